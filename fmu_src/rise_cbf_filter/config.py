@@ -1,0 +1,130 @@
+"""Validated configuration of the safety filter (gains, bounds, mode).
+
+Validated when it is built: every violation names the parameter, the value it got and
+the range it expects, so an FMU can forward the message to its FMI log unchanged.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from enum import Enum
+
+
+class ConfigError(ValueError):
+    """A configuration value outside its allowed range.
+
+    Attributes
+    ----------
+    parameter : str
+        Name of the offending parameter (as the FMU exposes it).
+    value : object
+        The value that was given.
+    expected : str
+        The allowed range, in words.
+    """
+
+    def __init__(self, parameter: str, value, expected: str):
+        self.parameter = parameter
+        self.value = value
+        self.expected = expected
+        super().__init__(f"parameter '{parameter}': got {value!r}, expected {expected}")
+
+
+class Mode(str, Enum):
+    """Which bound chi_i the QP (14) uses (the three controllers of Sec. V)."""
+
+    #: observer bound: chi_i = min(d_bar |grad B_i|, grad B_i^T d_hat + d_UB(t) |grad B_i|)
+    RISE = "rise"
+    #: worst case: chi_i = d_bar |grad B_i|, no observer
+    ROBUST = "robust"
+    #: secondary model alone: chi_i = 0, no observer, no RISE terms
+    MODEL = "model"
+
+
+class BoundForm(str, Enum):
+    """Which form of the estimation-error bound d_UB(t) is used."""
+
+    #: Sec. V: d_UB(t) = max(d_bar exp(-lambda t), floor)
+    FLOORED = "floored"
+    #: Sec. III-B: d_UB(t) = 2 d_bar exp(-lambda t)
+    THEOREM = "theorem"
+
+
+def _parse_enum(enum_cls, name: str, value):
+    try:
+        return enum_cls(value)
+    except ValueError:
+        allowed = ", ".join(repr(m.value) for m in enum_cls)
+        raise ConfigError(name, value, f"one of {allowed}") from None
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Gains and bounds of the RISE observer and CBF-QP, with the paper's values.
+
+    Parameters
+    ----------
+    alpha : float
+        Observer gain in (5); > 1 so that lambda in (8) is positive.
+    k_d : float
+        Observer gain in (6); > 0.
+    beta : float
+        RISE gain in (6); >= 0 (condition (7) is checked separately, it needs c1, c2).
+    d_bar : float
+        Bound on ||d(x)|| over the safe set (Assumption 3); >= 0.
+    d_ub_floor : float
+        Floor of the Sec. V bound form, >= 0 (0.01 in the paper).
+    k_b : float
+        gamma(x) = k_b B(x); > 0.
+    mode : Mode or str
+        'rise', 'robust' or 'model'.
+    bound_form : BoundForm or str
+        'floored' (Sec. V) or 'theorem' (Sec. III-B).
+    residual_tol : float
+        Largest constraint violation accepted from the QP solver; in (0, 1e-6].
+    """
+
+    alpha: float = 8.0
+    k_d: float = 2.0
+    beta: float = 1.5
+    d_bar: float = 3.0
+    d_ub_floor: float = 0.01
+    k_b: float = 10.0
+    mode: Mode = Mode.RISE
+    bound_form: BoundForm = BoundForm.FLOORED
+    residual_tol: float = 1e-8
+
+    def __post_init__(self):
+        for f in fields(self):
+            if f.name in ("mode", "bound_form"):
+                continue
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f.name, value, "a finite real number")
+            object.__setattr__(self, f.name, float(value))
+        object.__setattr__(self, "mode", _parse_enum(Mode, "mode", self.mode))
+        object.__setattr__(self, "bound_form", _parse_enum(BoundForm, "bound_form", self.bound_form))
+        if self.alpha <= 1.0:
+            raise ConfigError("alpha", self.alpha, "alpha > 1 (lambda = min(alpha - 1, k_d)/2 must be > 0)")
+        if self.k_d <= 0.0:
+            raise ConfigError("k_d", self.k_d, "k_d > 0")
+        if self.beta < 0.0:
+            raise ConfigError("beta", self.beta, "beta >= 0")
+        if self.d_bar < 0.0:
+            raise ConfigError("d_bar", self.d_bar, "d_bar >= 0")
+        if self.d_ub_floor < 0.0:
+            raise ConfigError("d_ub_floor", self.d_ub_floor, "d_ub_floor >= 0")
+        if self.k_b <= 0.0:
+            raise ConfigError("k_b", self.k_b, "k_b > 0")
+        if not 0.0 < self.residual_tol <= 1e-6:
+            raise ConfigError("residual_tol", self.residual_tol, "0 < residual_tol <= 1e-6")
+
+    @property
+    def uses_observer(self) -> bool:
+        """True when the RISE observer runs (mode 'rise')."""
+        return self.mode is Mode.RISE
+
+    @property
+    def rate(self) -> float:
+        """lambda = min(alpha - 1, k_d) / 2, eq. (8)."""
+        return min(self.alpha - 1.0, self.k_d) / 2.0

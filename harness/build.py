@@ -1,0 +1,46 @@
+"""Build the project's FMUs (pythonfmu, FMI 2 co-simulation) from their sources."""
+from __future__ import annotations
+
+import contextlib
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import plants
+import rise_cbf_filter
+
+
+@dataclass(frozen=True)
+class FmuSource:
+    """Where an FMU's slave script and the package it carries live."""
+
+    name: str
+    script: Path
+    package: Path
+
+    def build(self, out_dir: Path) -> Path:
+        """Build ``<out_dir>/<ModelIdentifier>.fmu`` and return its path."""
+        from pythonfmu.builder import FmuBuilder
+
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        # the builder imports the slave and may print; keep the CLI's output clean
+        with contextlib.redirect_stdout(io.StringIO()):
+            path = FmuBuilder.build_FMU(self.script, dest=out_dir, project_files=[self.package])
+        return Path(path)
+
+
+_FILTER_DIR = Path(rise_cbf_filter.__file__).resolve().parent
+_PLANTS_DIR = Path(plants.__file__).resolve().parent
+
+#: Every FMU the project builds, by role.
+FMU_SOURCES = {
+    "controller": FmuSource("RiseCbfController", _FILTER_DIR / "controller_fmu.py", _FILTER_DIR),
+    "plant": FmuSource("PaperPlant", _PLANTS_DIR / "paper_plant.py", _PLANTS_DIR),
+    "tracker": FmuSource("SpiralTracker", _PLANTS_DIR / "spiral_tracker.py", _PLANTS_DIR),
+}
+
+
+def build_all(out_dir: Path) -> dict[str, Path]:
+    """Build every FMU into out_dir; returns {role: path}."""
+    return {role: src.build(out_dir) for role, src in FMU_SOURCES.items()}

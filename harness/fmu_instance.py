@@ -1,0 +1,234 @@
+"""One FMI 2 co-simulation FMU instance (fmpy) with its log captured and fast ports.
+
+fmpy's ``FMU2Slave.getReal``/``setReal`` build ctypes arrays on every call; the master
+loop calls them 10^6 times per run, so :class:`RealPort` and :class:`IntegerPort` bind
+the raw C functions (``fmu.dll``) to preallocated buffers instead. Every call's status
+is checked; a status worse than fmi2Warning raises :class:`FmuCallError` with the
+instance, the function, the time and the FMU's last log lines.
+"""
+from __future__ import annotations
+
+import collections
+import ctypes
+import shutil
+from pathlib import Path
+from typing import Mapping, Optional, Sequence
+
+import numpy as np
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
+    fmi2CallbackFreeMemoryTYPE, fmi2Integer, fmi2Real, fmi2ValueReference
+
+STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+
+class FmuCallError(RuntimeError):
+    """An FMI call returned discard, error or fatal (or an FMU could not be loaded).
+
+    Attributes
+    ----------
+    instance : str
+    function : str
+    status : str
+    time : float or None
+    log : list of str
+        The FMU's last log lines.
+    """
+
+    def __init__(self, instance: str, function: str, status: str, time: Optional[float], log: Sequence[str],
+                 detail: str = ""):
+        self.instance, self.function, self.status, self.time, self.log = instance, function, status, time, list(log)
+        when = f" at t = {time:.6g}" if time is not None else ""
+        lines = "\n".join(f"    {line}" for line in self.log[-20:]) or "    (the FMU logged nothing)"
+        super().__init__(f"FMU '{instance}': {function} returned {status}{when}{detail}\n  last log lines:\n{lines}")
+
+
+class FmuLog:
+    """Collects an instance's log messages: counts by status and the last ``keep`` lines."""
+
+    def __init__(self, keep: int = 200):
+        self.lines = collections.deque(maxlen=keep)
+        self.counts = collections.Counter()
+
+    def __call__(self, component, instance_name, status, category, message):
+        status_name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        self.counts[status_name] += 1
+        self.lines.append(f"[{status_name}] {text}")
+
+
+class FmuInstance:
+    """Load, instantiate and initialise one FMU 2 co-simulation instance.
+
+    Parameters
+    ----------
+    path : Path
+        The .fmu file.
+    name : str
+        Instance name.
+    parameters : mapping, optional
+        Start values to set before initialisation, by variable name; the type of each
+        is taken from the model description.
+    start_time, stop_time : float
+    """
+
+    def __init__(self, path: Path, name: str, parameters: Optional[Mapping] = None,
+                 start_time: float = 0.0, stop_time: Optional[float] = None):
+        self.path, self.name = Path(path), name
+        if not self.path.is_file():
+            raise FileNotFoundError(f"FMU '{name}': no such file {self.path}")
+        self.description = read_model_description(str(self.path), validate=False)
+        self.variables = {v.name: v for v in self.description.modelVariables}
+        self._unzipdir = extract(str(self.path))
+        self.log = FmuLog()
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self.log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:  # formats the variadic C log messages before they reach Python
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(ctypes.byref(self._callbacks))
+        except (ImportError, OSError, AttributeError):
+            pass
+        self.fmu = FMU2Slave(guid=self.description.guid, unzipDirectory=self._unzipdir,
+                             modelIdentifier=self.description.coSimulation.modelIdentifier, instanceName=name)
+        self._instantiated = False
+        try:
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except Exception as err:  # fmpy raises a bare Exception("Failed to instantiate model")
+            raise FmuCallError(name, "fmi2Instantiate", "NULL", None, self.log.lines,
+                               detail=f" ({err}); the log lines above give the FMU's own cause") from None
+        self._instantiated = True
+        self._call("fmi2SetupExperiment", lambda: self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time))
+        self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
+        for key, value in (parameters or {}).items():
+            self.set_start(key, value)
+        self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
+        self._do_step = self.fmu.dll.fmi2DoStep
+        self._component = self.fmu.component
+
+    def _call(self, function: str, thunk, time: Optional[float] = None):
+        try:
+            return thunk()
+        except FMICallException as err:
+            raise FmuCallError(self.name, function, STATUS_NAMES[err.status], time, self.log.lines) from None
+
+    def variable(self, name: str):
+        """The model variable called ``name``, with a clear error for a wrong name."""
+        try:
+            return self.variables[name]
+        except KeyError:
+            known = ", ".join(sorted(self.variables))
+            raise KeyError(f"FMU '{self.name}' has no variable '{name}'; it has: {known}") from None
+
+    def set_start(self, name: str, value) -> None:
+        """Set one parameter or start value, converted to the variable's type."""
+        var = self.variable(name)
+        vr = [var.valueReference]
+        setters = {
+            "Real": lambda: self.fmu.setReal(vr, [float(value)]),
+            "Integer": lambda: self.fmu.setInteger(vr, [int(value)]),
+            "Enumeration": lambda: self.fmu.setInteger(vr, [int(value)]),
+            "Boolean": lambda: self.fmu.setBoolean(vr, [bool(value)]),
+            "String": lambda: self.fmu.setString(vr, [str(value)]),
+        }
+        self._call(f"fmi2Set{var.type} '{name}'", setters[var.type])
+
+    def get_value(self, name: str):
+        """Read one variable (slow path, for parameters and checks)."""
+        var = self.variable(name)
+        vr = [var.valueReference]
+        getters = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger, "Enumeration": self.fmu.getInteger,
+                   "Boolean": self.fmu.getBoolean, "String": self.fmu.getString}
+        return self._call(f"fmi2Get{var.type} '{name}'", lambda: getters[var.type](vr))[0]
+
+    def do_step(self, t: float, h: float) -> int:
+        """fmi2DoStep(t, h); raises FmuCallError on discard, error or fatal."""
+        status = self._do_step(self._component, t, h, 1)
+        if status > 1:
+            raise FmuCallError(self.name, "fmi2DoStep", STATUS_NAMES[status], t, self.log.lines)
+        return status
+
+    def real_port(self, names: Sequence[str], buffer: Optional[np.ndarray] = None) -> "RealPort":
+        return RealPort(self, names, buffer)
+
+    def integer_port(self, names: Sequence[str]) -> "IntegerPort":
+        return IntegerPort(self, names)
+
+    def close(self) -> None:
+        """Terminate and free the instance and remove its extracted files."""
+        if self._instantiated:
+            try:
+                self.fmu.terminate()
+            except FMICallException:
+                pass
+            self.fmu.freeInstance()
+            self._instantiated = False
+        shutil.rmtree(self._unzipdir, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class RealPort:
+    """A fixed list of Real variables read or written with one raw FMI call.
+
+    ``values`` is a float64 numpy array sharing memory with the ctypes buffer the FMU
+    reads from and writes to (pass ``buffer`` to place it inside a larger array).
+    """
+
+    def __init__(self, instance: FmuInstance, names: Sequence[str], buffer: Optional[np.ndarray] = None):
+        self.instance, self.names = instance, list(names)
+        n = len(self.names)
+        for name in self.names:
+            var = instance.variable(name)
+            if var.type != "Real":
+                raise TypeError(f"FMU '{instance.name}': variable '{name}' is {var.type}, expected Real")
+        self._vr = (fmi2ValueReference * n)(*[instance.variable(nm).valueReference for nm in self.names])
+        self.values = np.zeros(n) if buffer is None else buffer
+        if self.values.shape != (n,) or self.values.dtype != np.float64 or not self.values.flags.c_contiguous:
+            raise ValueError(f"buffer: got {self.values.shape} {self.values.dtype}, expected contiguous float64 ({n},)")
+        self._buf = (fmi2Real * n).from_buffer(self.values) if n else (fmi2Real * 0)()
+        self._n = n
+        self._get = instance.fmu.dll.fmi2GetReal
+        self._set = instance.fmu.dll.fmi2SetReal
+        self._c = instance.fmu.component
+
+    def get(self, t: Optional[float] = None) -> np.ndarray:
+        status = self._get(self._c, self._vr, self._n, self._buf)
+        if status > 1:
+            raise FmuCallError(self.instance.name, "fmi2GetReal", STATUS_NAMES[status], t, self.instance.log.lines)
+        return self.values
+
+    def set(self, t: Optional[float] = None) -> None:
+        status = self._set(self._c, self._vr, self._n, self._buf)
+        if status > 1:
+            raise FmuCallError(self.instance.name, "fmi2SetReal", STATUS_NAMES[status], t, self.instance.log.lines)
+
+
+class IntegerPort:
+    """Like :class:`RealPort`, for Integer variables (values as an int32 array)."""
+
+    def __init__(self, instance: FmuInstance, names: Sequence[str]):
+        self.instance, self.names = instance, list(names)
+        n = len(self.names)
+        for name in self.names:
+            var = instance.variable(name)
+            if var.type not in ("Integer", "Enumeration"):
+                raise TypeError(f"FMU '{instance.name}': variable '{name}' is {var.type}, expected Integer")
+        self._vr = (fmi2ValueReference * n)(*[instance.variable(nm).valueReference for nm in self.names])
+        self.values = np.zeros(n, dtype=np.int32)
+        self._buf = (fmi2Integer * n).from_buffer(self.values) if n else (fmi2Integer * 0)()
+        self._n = n
+        self._get = instance.fmu.dll.fmi2GetInteger
+        self._c = instance.fmu.component
+
+    def get(self, t: Optional[float] = None) -> np.ndarray:
+        status = self._get(self._c, self._vr, self._n, self._buf)
+        if status > 1:
+            raise FmuCallError(self.instance.name, "fmi2GetInteger", STATUS_NAMES[status], t, self.instance.log.lines)
+        return self.values

@@ -1,0 +1,198 @@
+"""Fixed-step co-simulation master (Gauss-Seidel) over FMI 2 co-simulation FMUs.
+
+Semantics, per communication step k (t_k = t0 + k h):
+
+1. The components are stepped in the given order. Each one's inputs are set from the
+   current output values (so a component sees the outputs its predecessors computed
+   in this same step), then ``doStep(t_k, h)`` is called.
+2. *Sampled* components (controllers: outputs computed from the inputs at t_k and held
+   over [t_k, t_k + h)) have their outputs read right after their ``doStep``.
+3. Row k of the record is taken: every output at t_k.
+4. *Integrating* components (plants: outputs after ``doStep`` are at t_k + h) have their
+   outputs read last, ready for step k + 1.
+
+With the order plant -> tracker -> controller this is exactly the paper's Euler loop:
+u_k = kappa*(x_k), x_{k+1} = x_k + h (f_k(x_k) + u_k).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from .fmu_instance import FmuCallError, FmuInstance
+
+
+@dataclass
+class Component:
+    """An instance in the loop and how its outputs relate to time.
+
+    Attributes
+    ----------
+    instance : FmuInstance
+    real_outputs : list of str
+        Real outputs to read every step (and record).
+    integer_outputs : list of str
+        Integer outputs to read every step (recorded as floats).
+    integrating : bool
+        True for plants (outputs at t + h after doStep), False for sampled components.
+    """
+
+    instance: FmuInstance
+    real_outputs: Sequence[str]
+    integer_outputs: Sequence[str] = ()
+    integrating: bool = False
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``dst.dst_var <- src.src_var`` (Real variables, by instance name)."""
+
+    src: str
+    src_var: str
+    dst: str
+    dst_var: str
+
+
+@dataclass
+class Record:
+    """What one run recorded.
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+    columns : list of str
+        ``"<instance>.<variable>"`` for every recorded output.
+    data : ndarray (N, len(columns))
+    completed : bool
+        False when the run stopped early (``error`` says why).
+    wall_s : float
+    """
+
+    t: np.ndarray
+    columns: list
+    data: np.ndarray
+    completed: bool = True
+    error: Optional[str] = None
+    wall_s: float = 0.0
+    warnings: dict = field(default_factory=dict)
+
+    def column(self, name: str) -> np.ndarray:
+        try:
+            return self.data[:, self.columns.index(name)]
+        except ValueError:
+            raise KeyError(f"no recorded column '{name}'; recorded: {', '.join(self.columns)}") from None
+
+    def columns_like(self, prefix: str, count: int) -> np.ndarray:
+        """Columns ``prefix[1]`` .. ``prefix[count]`` stacked, shape (N, count)."""
+        return np.stack([self.column(f"{prefix}[{i + 1}]") for i in range(count)], axis=1)
+
+
+class CoSimulation:
+    """Couple components with connections and step them at a fixed step.
+
+    Parameters
+    ----------
+    components : sequence of Component
+        In calling order.
+    connections : sequence of Connection
+    """
+
+    def __init__(self, components: Sequence[Component], connections: Sequence[Connection]):
+        self.components = list(components)
+        names = [c.instance.name for c in self.components]
+        if len(set(names)) != len(names):
+            raise ValueError(f"instance names: got {names}, expected unique names")
+        self._by_name = {c.instance.name: c for c in self.components}
+        # one array holds every Real output; each port reads straight into its slice
+        self.columns = []
+        slices = []
+        for c in self.components:
+            start = len(self.columns)
+            self.columns += [f"{c.instance.name}.{v}" for v in c.real_outputs]
+            slices.append((start, len(self.columns)))
+        self.n_real = len(self.columns)
+        for c in self.components:
+            self.columns += [f"{c.instance.name}.{v}" for v in c.integer_outputs]
+        self.values = np.zeros(self.n_real)
+        self._out_ports, self._int_ports, self._in_ports, self._in_index = [], [], [], []
+        for c, (a, b) in zip(self.components, slices):
+            self._out_ports.append(c.instance.real_port(c.real_outputs, self.values[a:b]))
+            self._int_ports.append(c.instance.integer_port(c.integer_outputs) if c.integer_outputs else None)
+        for c in self.components:
+            conns = [k for k in connections if k.dst == c.instance.name]
+            index = []
+            for k in conns:
+                if k.src not in self._by_name:
+                    raise ValueError(f"connection {k}: unknown source instance '{k.src}'")
+                col = f"{k.src}.{k.src_var}"
+                if col not in self.columns[:self.n_real]:
+                    raise ValueError(f"connection {k}: '{k.src_var}' is not a recorded Real output of '{k.src}'")
+                index.append(self.columns.index(col))
+            self._in_ports.append(c.instance.real_port([k.dst_var for k in conns]) if conns else None)
+            self._in_index.append(np.array(index, dtype=np.intp))
+        for k in connections:
+            if k.dst not in self._by_name:
+                raise ValueError(f"connection {k}: unknown destination instance '{k.dst}'")
+
+    def run(self, stop_time: float, step: float, start_time: float = 0.0,
+            progress: Optional[Callable[[int, int], None]] = None, progress_every: int = 2000) -> Record:
+        """Run from start_time to stop_time with communication step ``step``.
+
+        Returns the record of every output at t_k, k = 0 .. N - 1 (N = (stop - start) / step);
+        on an FMU failure the record holds the steps completed before it.
+        """
+        if not (step > 0.0 and np.isfinite(step)):
+            raise ValueError(f"step: got {step!r}, expected a finite step > 0")
+        n = int(round((stop_time - start_time) / step))
+        if n < 1 or abs(n * step - (stop_time - start_time)) > 1e-9 * max(1.0, stop_time):
+            raise ValueError(f"stop_time - start_time = {stop_time - start_time!r} is not a positive multiple of step = {step!r}")
+        data = np.empty((n, len(self.columns)))
+        t_grid = start_time + step * np.arange(n)
+        comps = list(zip(self.components, self._in_ports, self._in_index, self._out_ports, self._int_ports))
+        values = self.values
+        n_real = self.n_real
+        int_slices = []
+        col = n_real
+        for c, _, _, _, ip in comps:
+            if ip is not None:
+                int_slices.append((ip, col, col + len(c.integer_outputs)))
+                col += len(c.integer_outputs)
+        for c, _, _, out, _ in comps:  # initial outputs of the plants (x(t0))
+            if c.integrating:
+                out.get(start_time)
+        wall0 = time.perf_counter()
+        k = 0
+        error = None
+        try:
+            for k in range(n):
+                t = float(t_grid[k])
+                for c, inp, idx, out, _ in comps:
+                    if inp is not None:
+                        np.take(values, idx, out=inp.values)
+                        inp.set(t)
+                    c.instance.do_step(t, step)
+                    if not c.integrating:
+                        out.get(t)
+                row = data[k]
+                row[:n_real] = values
+                for ip, a, b in int_slices:
+                    row[a:b] = ip.get(t)
+                for c, _, _, out, _ in comps:
+                    if c.integrating:
+                        out.get(t + step)
+                if progress is not None and k % progress_every == 0:
+                    progress(k, n)
+            k = n
+        except FmuCallError as err:
+            error = str(err)
+        except KeyboardInterrupt:
+            error = f"interrupted by the user at t = {t_grid[k]:.6g}"
+        wall = time.perf_counter() - wall0
+        if progress is not None:
+            progress(k, n)
+        warnings = {c.instance.name: c.instance.log.counts.get("warning", 0) for c in self.components}
+        return Record(t=t_grid[:k], columns=list(self.columns), data=data[:k], completed=error is None,
+                      error=error, wall_s=wall, warnings=warnings)

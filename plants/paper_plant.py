@@ -1,0 +1,81 @@
+"""Plant FMU of the paper's example (FMI 2 co-simulation, pythonfmu).
+
+xdot = f_k(x) + u. Input u; outputs x and the true f_k(x), the ground truth for the
+identification check (a controller must never read it). Integration over each
+communication step with u held: explicit Euler in one step, as the paper does
+(``integrator = "euler"``), or ``substeps`` classical RK4 steps (``"rk4"``).
+Outputs after ``doStep(t, h)`` are the values at t + h.
+"""
+from __future__ import annotations
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Integer, Real, String
+
+from plants.paper_system import N_INPUTS, N_STATES, euler_step, f_k, rk4_step
+
+INTEGRATORS = ("euler", "rk4")
+
+
+class PaperPlant(Fmi2Slave):
+    """xdot = f_k(x) + u, f_k = (cos x1 sin x2 tanh x2 + sech^2 x1, sech^2 x1)."""
+
+    author = "rise-cbf-fmu"
+    description = "Sec. V plant of Isaly et al.: xdot = f_k(x) + u, outputs x and the true f_k(x)"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._x0 = np.zeros(N_STATES)
+        self._x = np.zeros(N_STATES)
+        self._u = np.zeros(N_INPUTS)
+        self._f = f_k(self._x)
+        self.integrator = "euler"
+        self.substeps = 10
+        par = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
+        for i in range(N_STATES):
+            self.register_variable(Real(f"x0[{i + 1}]", description=f"initial state, component {i + 1}",
+                                        getter=lambda i=i: float(self._x0[i]),
+                                        setter=lambda v, i=i: self._x0.__setitem__(i, v), **par))
+        self.register_variable(String("integrator", description="'euler' (one explicit Euler step per communication step) or 'rk4'", **par))
+        self.register_variable(Integer("substeps", description="RK4 steps per communication step (>= 1; used with 'rk4')", **par))
+        for i in range(N_INPUTS):
+            self.register_variable(Real(f"u[{i + 1}]", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                                        start=0.0, description=f"input u, component {i + 1}",
+                                        getter=lambda i=i: float(self._u[i]),
+                                        setter=lambda v, i=i: self._u.__setitem__(i, v)))
+        out = dict(causality=Fmi2Causality.output, variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact)
+        for i in range(N_STATES):
+            self.register_variable(Real(f"x[{i + 1}]", description=f"state x, component {i + 1}",
+                                        getter=lambda i=i: float(self._x[i]), **out))
+        for i in range(N_STATES):
+            self.register_variable(Real(f"f_true[{i + 1}]", description=f"true drift f_k(x), component {i + 1} (ground truth)",
+                                        getter=lambda i=i: float(self._f[i]), **out))
+
+    def exit_initialization_mode(self):
+        if self.integrator not in INTEGRATORS:
+            self.log(f"invalid parameter 'integrator': got {self.integrator!r}, expected one of {INTEGRATORS}", Fmi2Status.error)
+            raise ValueError(f"integrator: got {self.integrator!r}")
+        if int(self.substeps) < 1:
+            self.log(f"invalid parameter 'substeps': got {self.substeps!r}, expected an integer >= 1", Fmi2Status.error)
+            raise ValueError(f"substeps: got {self.substeps!r}")
+        if not np.all(np.isfinite(self._x0)):
+            self.log(f"invalid parameter 'x0': got {self._x0.tolist()}, expected finite values", Fmi2Status.error)
+            raise ValueError("x0 not finite")
+        self._x[:] = self._x0
+        self._f = f_k(self._x)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if not np.all(np.isfinite(self._u)):
+            i = int(np.argmin(np.isfinite(self._u)))
+            self.log(f"input 'u[{i + 1}]' is {self._u[i]!r} at t = {current_time:.6g}: expected a finite number", Fmi2Status.error)
+            return False
+        if self.integrator == "euler":
+            self._x = euler_step(self._x, self._u, step_size)
+        else:
+            n = int(self.substeps)
+            h = step_size / n
+            for _ in range(n):
+                self._x = rk4_step(self._x, self._u, h)
+        self._f = f_k(self._x)
+        return True

@@ -1,0 +1,57 @@
+"""Nominal tracker FMU (FMI 2 co-simulation, pythonfmu) of the paper's example.
+
+kappa_nom(t, x) = xd_dot(t) - f_k(x) - K (x - xd(t)),  xd(t) = min(0.1 t, 5) (sin t, -cos t),
+K = gain * I (default 5 / s; the paper does not give K). It uses the true f_k, as the
+paper's nominal law does. Like the controller it is a sampled component: at
+``doStep(t, h)`` it reads x(t) and outputs u_nom(t), held over [t, t + h).
+"""
+from __future__ import annotations
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Real
+
+from plants.paper_system import N_INPUTS, N_STATES, TRACKER_GAIN, nominal_tracker, spiral
+
+
+class SpiralTracker(Fmi2Slave):
+    """Tracks the desired spiral of Sec. V with the true dynamics f_k."""
+
+    author = "rise-cbf-fmu"
+    description = "Nominal spiral tracker of Sec. V: u_nom = xd_dot - f_k(x) - K (x - xd)"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.gain = TRACKER_GAIN
+        self._x = np.zeros(N_STATES)
+        self._u_nom = np.zeros(N_INPUTS)
+        self._xd = np.zeros(N_STATES)
+        self.register_variable(Real("gain", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                                    description="tracking gain K = gain * I, 1/s, > 0"))
+        for i in range(N_STATES):
+            self.register_variable(Real(f"x[{i + 1}]", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                                        start=0.0, description=f"measured state, component {i + 1}",
+                                        getter=lambda i=i: float(self._x[i]),
+                                        setter=lambda v, i=i: self._x.__setitem__(i, v)))
+        out = dict(causality=Fmi2Causality.output, variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact)
+        for i in range(N_INPUTS):
+            self.register_variable(Real(f"u_nom[{i + 1}]", description=f"nominal input, component {i + 1}",
+                                        getter=lambda i=i: float(self._u_nom[i]), **out))
+        for i in range(N_STATES):
+            self.register_variable(Real(f"xd[{i + 1}]", description=f"desired state xd(t), component {i + 1}",
+                                        getter=lambda i=i: float(self._xd[i]), **out))
+
+    def exit_initialization_mode(self):
+        if not (np.isfinite(self.gain) and self.gain > 0.0):
+            self.log(f"invalid parameter 'gain': got {self.gain!r}, expected gain > 0", Fmi2Status.error)
+            raise ValueError(f"gain: got {self.gain!r}")
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if not np.all(np.isfinite(self._x)):
+            i = int(np.argmin(np.isfinite(self._x)))
+            self.log(f"input 'x[{i + 1}]' is {self._x[i]!r} at t = {current_time:.6g}: expected a finite number", Fmi2Status.error)
+            return False
+        self._u_nom = nominal_tracker(current_time, self._x, self.gain)
+        self._xd = spiral(current_time)[0]
+        return True
