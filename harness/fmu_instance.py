@@ -141,7 +141,10 @@ class FmuInstance:
         vr = [var.valueReference]
         getters = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger, "Enumeration": self.fmu.getInteger,
                    "Boolean": self.fmu.getBoolean, "String": self.fmu.getString}
-        return self._call(f"fmi2Get{var.type} '{name}'", lambda: getters[var.type](vr))[0]
+        value = self._call(f"fmi2Get{var.type} '{name}'", lambda: getters[var.type](vr))[0]
+        if var.type == "Boolean":
+            return bool(value)
+        return value.decode("utf-8") if isinstance(value, bytes) else value
 
     def do_step(self, t: float, h: float) -> int:
         """fmi2DoStep(t, h); raises FmuCallError on discard, error or fatal."""

@@ -11,8 +11,9 @@ Semantics, per communication step k (t_k = t0 + k h):
 4. *Integrating* components (plants: outputs after ``doStep`` are at t_k + h) have their
    outputs read last, ready for step k + 1.
 
-With the order plant -> tracker -> controller this is exactly the paper's Euler loop:
-u_k = kappa*(x_k), x_{k+1} = x_k + h (f_k(x_k) + u_k).
+With the order tracker -> controller -> plant this is exactly the paper's Euler loop:
+u_k = kappa*(x_k), x_{k+1} = x_k + h (f_k(x_k) + u_k). Putting the plant first would
+feed it u_{k-1}: a one-step delay (what a Jacobi master does).
 """
 from __future__ import annotations
 

@@ -1,6 +1,8 @@
 """The four closed loops of Sec. V, as co-simulations of the three FMUs.
 
-plant (PaperPlant) -> tracker (SpiralTracker) -> controller (RiseCbfController) -> plant
+Data flow: plant x_k -> tracker (u_nom_k) -> controller (u_k) -> plant (x_{k+1}).
+The components are stepped in the order tracker, controller, plant, so the loop is the
+paper's Euler loop with no extra delay (see :mod:`harness.master`).
 """
 from __future__ import annotations
 
@@ -103,10 +105,11 @@ def run_paper_case(case: PaperCase, fmus: dict, stop_time: float = PAPER_STOP_TI
         instances.append(tracker)
         controller = FmuInstance(Path(fmus["controller"]), "controller", case.parameters(), stop_time=stop_time)
         instances.append(controller)
+        # calling order = data flow within a step: u_k = kappa*(x_k) reaches the plant in step k
         components = [
-            Component(plant, STATE_NAMES + ("f_true[1]", "f_true[2]"), integrating=True),
             Component(tracker, ("u_nom[1]", "u_nom[2]", "xd[1]", "xd[2]")),
             Component(controller, CONTROLLER_REALS, CONTROLLER_INTEGERS),
+            Component(plant, STATE_NAMES + ("f_true[1]", "f_true[2]"), integrating=True),
         ]
         connections = [Connection("plant", v, "tracker", v) for v in STATE_NAMES]
         connections += [Connection("plant", v, "controller", v) for v in STATE_NAMES]

@@ -10,10 +10,14 @@ after ``doStep(t, h)`` are therefore the values at the sample t: a master must c
 this FMU before the plant within a step (Gauss-Seidel: plant outputs -> nominal
 controller -> this FMU -> plant).
 
-Failures: a NaN or infinite input makes ``doStep`` return fmi2Error with a log message
-naming the input. A QP that is infeasible or inaccurate is solved again with slack
-(``qp_status`` 2 or 3, ``slack`` > 0, warning logged); if that fails too the previous u
-is held, ``qp_status`` is 4 and ``doStep`` returns fmi2Error.
+Failures: a NaN or infinite input makes ``doStep`` fail with an fmi2Error-status log
+message naming the input and its value (pythonfmu 0.7 returns fmi2Discard from a failed
+``doStep``, its only non-fatal failure status); the outputs keep their last values. A QP
+that is infeasible or inaccurate is solved again with slack (``qp_status`` 2 or 3,
+``slack`` > 0, a warning logged with the time, x, u_nom, B and u); if that fails too the
+previous u is held, ``qp_status`` is 4 and ``doStep`` fails the same way. Invalid
+parameters fail ``fmi2ExitInitializationMode`` with a message naming the parameter, the
+value and the allowed range.
 """
 from __future__ import annotations
 

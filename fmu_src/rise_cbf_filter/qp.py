@@ -16,7 +16,7 @@ Failure policy (documented for the FMU too):
 
 * ``OPTIMAL``: the QP was solved and u satisfies every row to ``residual_tol``.
 * ``INFEASIBLE``: OSQP proved the QP primal infeasible. u is the solution of the
-  slack-relaxed QP ``min ||u - u_nom||^2 + rho ||s||^2, A_bar u - s <= b_bar, s >= 0``
+  slack-relaxed QP ``min ||u - u_nom||^2 + rho ||s||^2, A_bar u - s <= b_bar, s >= 0`` (rho = 1e3)
   with the input constraints kept hard; ``slack`` is max_i s_i > 0 (how far the barrier
   rows are violated).
 * ``INACCURATE``: OSQP stopped without a solution meeting ``residual_tol``; u is the
@@ -40,8 +40,13 @@ OSQP_SETTINGS = dict(
     polishing=False, max_iter=20000, warm_starting=True,
 )
 
-#: Penalty on the squared slack of the relaxed QP.
-SLACK_PENALTY = 1e8
+#: Penalty on the squared slack of the relaxed QP. Larger values make the ADMM iteration
+#: crawl on this degenerate problem (1e4: ~40,000 iterations); 1e3 converges in a few
+#: thousand, and the relaxed u then trades at most ~||u - u_nom|| / 1e3 of extra slack.
+SLACK_PENALTY = 1e3
+
+#: The relaxed QP runs only on failure steps; it may take more iterations.
+RELAXED_SETTINGS = dict(OSQP_SETTINGS, eps_abs=1e-9, eps_rel=1e-9, max_iter=100000)
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
 _INFEASIBLE = (int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE),
@@ -144,7 +149,7 @@ class SafetyQP:
         self._lr = np.r_[self._lower, np.zeros(self.r)]
         self._ur = np.r_[np.zeros(self.n_rows), np.full(self.r, np.inf)]
         self._relaxed = osqp.OSQP()
-        self._relaxed.setup(p_relaxed, self._qr, self._ar_pattern, self._lr, self._ur, **OSQP_SETTINGS)
+        self._relaxed.setup(p_relaxed, self._qr, self._ar_pattern, self._lr, self._ur, **RELAXED_SETTINGS)
 
     def reset(self) -> None:
         """Forget the held input (warm starts are harmless and kept)."""
@@ -188,7 +193,7 @@ class SafetyQP:
                             slack=0.0, solver_status="nominal feasible")
         np.multiply(u_nom, -2.0, out=self._q)
         self._solver.update(q=self._q, l=lo, u=up, Ax=a.ravel(order="F"))
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         solver_status = res.info.status
         status = QPStatus.OPTIMAL
         slack = 0.0
@@ -216,7 +221,7 @@ class SafetyQP:
         self._lr[:n] = self._lower
         self._ur[:n] = self._upper
         self._relaxed.update(q=self._qr, l=self._lr, u=self._ur, Ax=ar.ravel(order="F"))
-        res = self._relaxed.solve()
+        res = self._relaxed.solve(raise_error=False)
         if res.info.status_val != _SOLVED or not np.all(np.isfinite(res.x)):
             return None, np.inf
         z = res.x

@@ -1,0 +1,625 @@
+"""Step-cost benchmark: the safety filter in process, through its FMU, and co-simulated.
+
+Everything is measured in one process, one after the other, so the ratios between the
+figures are meaningful on a shared machine (the absolute numbers are not portable):
+
+(a)  ``SafetyFilter.step`` called in process (the baseline);
+(b)  the same step through the controller FMU in an fmpy loop with the harness's raw
+     ports (:class:`harness.fmu_instance.RealPort` / ``IntegerPort``);
+(b') the same FMU loop through fmpy's ``FMU2Slave.setReal/getReal/getInteger/doStep``;
+(c)  one step of the three-FMU co-simulation (``run_paper_case``, dnn-rise), short run;
+(d)  with ``--full``: the whole dnn-rise paper case, 50 s at h = 1e-4.
+
+The inputs of (a), (b), (b') are replayed from a recorded pure-numpy closed loop
+(filter + nominal tracker + explicit Euler plant) that reaches the boundary of the safe
+square, so that the QP is actually solved in the timed window. See ``bench/README.md``.
+
+Usage::
+
+    PYTHONPATH=.:fmu_src python bench/bench_step.py [--steps N] [--full] [--out FILE.json]
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import math
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+# the script must run from a checkout without installing the project
+_ROOT = Path(__file__).resolve().parents[1]
+for _p in (_ROOT / "fmu_src", _ROOT):
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
+
+import rise_cbf_filter  # noqa: E402
+from rise_cbf_filter import FilterConfig, build_paper_filter  # noqa: E402
+from plants.paper_system import euler_step, nominal_tracker  # noqa: E402
+
+#: Communication / sample step of the paper (s).
+STEP = 1e-4
+#: The controller parameters of the dnn-rise case (the paper's values otherwise).
+CONTROLLER_PARAMETERS = {"mode": "rise", "secondary_model": True, "beta": 1.5}
+#: Inputs of the controller FMU, in the order of the replayed array columns.
+CONTROLLER_INPUTS = ("x[1]", "x[2]", "u_nom[1]", "u_nom[2]")
+#: ``run_paper_case`` calls its progress callback every this many steps (master default).
+PROGRESS_EVERY = 2000
+#: Largest |u_fmu - u_inproc| accepted before the benchmark declares a mismatch.
+AGREEMENT_TOL = 1e-12
+
+
+class BenchmarkError(RuntimeError):
+    """The benchmark could not measure what it claims to measure (e.g. results disagree)."""
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+@dataclass
+class Trajectory:
+    """A recorded closed loop: the inputs to replay and what the filter answered.
+
+    Attributes
+    ----------
+    t : list of float
+        Sample times t_k = k h (python floats, so that no loop converts them).
+    x : ndarray, shape (N, 2)
+        Measured state x_k.
+    u_nom : ndarray, shape (N, 2)
+        Nominal input kappa_nom(t_k, x_k).
+    u : ndarray, shape (N, 2)
+        Safe input the filter returned in the closed loop.
+    n_active : ndarray, shape (N,)
+        Active QP rows at u_k.
+    qp_solved : ndarray of bool, shape (N,)
+        True where u_nom violated a barrier row, i.e. OSQP was called (u_k != u_nom_k).
+    wall_s : float
+        Wall time of the generation.
+    """
+
+    t: list
+    x: np.ndarray
+    u_nom: np.ndarray
+    u: np.ndarray
+    n_active: np.ndarray
+    qp_solved: np.ndarray
+    wall_s: float
+
+    @property
+    def n(self) -> int:
+        """Number of recorded steps."""
+        return len(self.t)
+
+
+def make_filter():
+    """The in-process filter of the dnn-rise case (same parameters as the FMU's)."""
+    return build_paper_filter(FilterConfig(beta=CONTROLLER_PARAMETERS["beta"], mode=CONTROLLER_PARAMETERS["mode"]),
+                              secondary_model=CONTROLLER_PARAMETERS["secondary_model"])
+
+
+def record_closed_loop(sim_time: float, h: float = STEP, input_delay: bool = False) -> Trajectory:
+    """Run the pure-numpy filtered closed loop and record its inputs and outputs.
+
+    x_{k+1} = x_k + h (f_k(x_k) + u_k), u_k = filter(t_k, x_k, u_nom_k), u_nom_k from
+    :func:`plants.paper_system.nominal_tracker`, x_0 = 0: the paper's Euler loop.
+
+    Parameters
+    ----------
+    sim_time : float
+        Simulated time (s); the state reaches the square's boundary after ~10.3 s.
+    h : float
+        Step (s).
+    input_delay : bool
+        Apply the previous step's input instead, x_{k+1} = x_k + h (f_k(x_k) + u_{k-1})
+        with u_{-1} = 0 (only to check what the co-simulation master computes).
+
+    Returns
+    -------
+    Trajectory
+    """
+    n = int(round(sim_time / h))
+    filt = make_filter()
+    t = [k * h for k in range(n)]
+    xs, u_noms, us = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    n_active = np.empty(n, dtype=np.int32)
+    solved = np.empty(n, dtype=bool)
+    x = np.zeros(2)
+    u_applied = np.zeros(2)
+    wall0 = time.perf_counter()
+    for k in range(n):
+        u_nom = nominal_tracker(t[k], x)
+        s = filt.step(t[k], x, u_nom, h)
+        xs[k], u_noms[k], us[k] = x, u_nom, s.u
+        n_active[k] = s.n_active
+        solved[k] = s.du_norm > 0.0
+        if not input_delay:
+            u_applied = s.u
+        x = euler_step(x, u_applied, h)
+        u_applied = s.u
+    return Trajectory(t, xs, u_noms, us, n_active, solved, time.perf_counter() - wall0)
+
+
+# --------------------------------------------------------------------------- replays
+
+
+@dataclass
+class Replay:
+    """One way of running the filter over the recorded inputs, timed block by block.
+
+    Attributes
+    ----------
+    key, label : str
+    run : callable
+        ``run(k0, k1)`` replays steps k0 .. k1 - 1 (in order, each exactly once).
+    u : ndarray, shape (N, 2)
+        The safe input each step returned.
+    status : ndarray, shape (N, 2)
+        (qp_status, n_active) of each step.
+    block_us : list of float
+        us/step of every block of the timed (constrained) window.
+    free_block_us : list of float
+        us/step of every block of the prefix in which the QP was never solved.
+    """
+
+    key: str
+    label: str
+    run: Callable[[int, int], None]
+    u: np.ndarray
+    status: np.ndarray
+    block_us: list = field(default_factory=list)
+    free_block_us: list = field(default_factory=list)
+
+
+def inprocess_replay(traj: Trajectory, h: float) -> Replay:
+    """(a): ``SafetyFilter.step`` in process."""
+    filt = make_filter()
+    step = filt.step
+    t, x, u_nom = traj.t, traj.x, traj.u_nom
+    u_out = np.zeros((traj.n, 2))
+    st_out = np.zeros((traj.n, 2), dtype=np.int32)
+
+    def run(k0: int, k1: int) -> None:
+        for k in range(k0, k1):
+            s = step(t[k], x[k], u_nom[k], h)
+            u_out[k] = s.u
+            st_out[k] = (s.status, s.n_active)
+
+    return Replay("a", "(a) in-process SafetyFilter.step", run, u_out, st_out)
+
+
+def fmu_port_replay(inst, traj: Trajectory, h: float) -> Replay:
+    """(b): controller FMU, harness raw ports (one C call per set/get) + ``do_step``."""
+    from harness.paper_cases import CONTROLLER_INTEGERS, CONTROLLER_REALS
+
+    if CONTROLLER_REALS[:2] != ("u[1]", "u[2]"):
+        raise BenchmarkError(f"CONTROLLER_REALS starts with {CONTROLLER_REALS[:2]}, expected u[1], u[2]")
+    inp = inst.real_port(list(CONTROLLER_INPUTS))
+    out = inst.real_port(list(CONTROLLER_REALS))
+    ints = inst.integer_port(list(CONTROLLER_INTEGERS))
+    in_vals, out_vals, int_vals = inp.values, out.values, ints.values
+    t, z = traj.t, np.ascontiguousarray(np.hstack([traj.x, traj.u_nom]))
+    do_step = inst.do_step
+    u_out = np.zeros((traj.n, 2))
+    st_out = np.zeros((traj.n, 2), dtype=np.int32)
+
+    def run(k0: int, k1: int) -> None:
+        for k in range(k0, k1):
+            tk = t[k]
+            in_vals[:] = z[k]
+            inp.set(tk)
+            do_step(tk, h)
+            out.get(tk)
+            ints.get(tk)
+            u_out[k] = out_vals[:2]
+            st_out[k] = int_vals
+
+    return Replay("b", "(b) FMU, raw ports (RealPort/IntegerPort)", run, u_out, st_out)
+
+
+def fmu_wrapper_replay(inst, traj: Trajectory, h: float) -> Replay:
+    """(b'): controller FMU through fmpy's ``FMU2Slave`` wrapper methods."""
+    from harness.paper_cases import CONTROLLER_INTEGERS, CONTROLLER_REALS
+
+    fmu = inst.fmu
+    vr_in = [inst.variable(n).valueReference for n in CONTROLLER_INPUTS]
+    vr_out = [inst.variable(n).valueReference for n in CONTROLLER_REALS]
+    vr_int = [inst.variable(n).valueReference for n in CONTROLLER_INTEGERS]
+    set_real, get_real, get_integer, do_step = fmu.setReal, fmu.getReal, fmu.getInteger, fmu.doStep
+    t, z = traj.t, np.hstack([traj.x, traj.u_nom])
+    u_out = np.zeros((traj.n, 2))
+    st_out = np.zeros((traj.n, 2), dtype=np.int32)
+
+    def run(k0: int, k1: int) -> None:
+        for k in range(k0, k1):
+            set_real(vr_in, z[k])
+            do_step(t[k], h)
+            y = get_real(vr_out)
+            q = get_integer(vr_int)
+            u_out[k] = y[:2]
+            st_out[k] = q
+
+    return Replay("b_prime", "(b') FMU, fmpy FMU2Slave.setReal/getReal/doStep", run, u_out, st_out)
+
+
+def blocks_of(k0: int, k1: int, size: int) -> list:
+    """[(a, b), ...] covering k0 .. k1 - 1 in chunks of ``size`` (the last may be shorter)."""
+    return [(a, min(a + size, k1)) for a in range(k0, k1, size)]
+
+
+def time_replays(replays: Sequence[Replay], traj: Trajectory, timed_steps: int, n_blocks: int,
+                 log: Callable[[str], None]) -> dict:
+    """Replay the whole trajectory with every variant, in lockstep, timing each block.
+
+    The variants advance block by block (the order rotating from block to block), so
+    a load change on the machine hits all of them alike. The last ``timed_steps``
+    steps (where the QP is solved) are the timed window, split into ``n_blocks``
+    blocks; the prefix is replayed in blocks of the same size, and the prefix blocks in
+    which the QP was never solved give the "free" (nominal-feasible) figure.
+
+    Returns
+    -------
+    dict
+        Facts about the windows (step ranges, QP fractions).
+    """
+    n = traj.n
+    size = timed_steps // n_blocks
+    window0 = n - size * n_blocks
+    prefix = blocks_of(0, window0, size)
+    window = blocks_of(window0, n, size)
+    schedule = [(a, b, False) for a, b in prefix] + [(a, b, True) for a, b in window]
+    perf = time.perf_counter
+    for j, (a, b, timed) in enumerate(schedule):
+        free = not timed and not traj.qp_solved[a:b].any()
+        r = j % len(replays)
+        for rep in list(replays[r:]) + list(replays[:r]):
+            gc.collect()
+            t0 = perf()
+            rep.run(a, b)
+            us = (perf() - t0) / (b - a) * 1e6
+            if timed:
+                rep.block_us.append(us)
+            elif free:
+                rep.free_block_us.append(us)
+        if timed:
+            log(f"  block {j + 1}/{len(schedule)} (t = {traj.t[a]:.2f} .. {(b * STEP):.2f} s, timed): "
+                + ", ".join(f"{rep.key} {rep.block_us[-1]:.1f}" for rep in replays) + " us/step")
+        elif j % 5 == 0:
+            log(f"  block {j + 1}/{len(schedule)} (t = {traj.t[a]:.2f} s, prefix{', QP-free' if free else ''})")
+    free_steps = sum(b - a for a, b in prefix if not traj.qp_solved[a:b].any())
+    return {
+        "block_steps": size,
+        "timed_window": {"first_step": window0, "steps": n - window0, "blocks": len(window),
+                         "t_start": traj.t[window0], "t_stop": n * STEP,
+                         "qp_solved_fraction": float(traj.qp_solved[window0:].mean()),
+                         "active_fraction": float((traj.n_active[window0:] > 0).mean())},
+        "free_prefix": {"steps": free_steps, "blocks": sum(1 for a, b in prefix if not traj.qp_solved[a:b].any())},
+    }
+
+
+# --------------------------------------------------------------------------- co-simulation
+
+
+class BlockClock:
+    """``run_paper_case`` progress callback that timestamps every PROGRESS_EVERY steps."""
+
+    def __init__(self):
+        self.stamps = []
+
+    def __call__(self, k: int, n: int) -> None:
+        """Record (k, perf_counter()) for the progress call after step k."""
+        self.stamps.append((k, time.perf_counter()))
+
+    def blocks(self) -> list:
+        """[(k0, k1, us_per_step), ...] for the full blocks between the loop's callbacks.
+
+        The master calls back after step k when k % PROGRESS_EVERY == 0, and once more
+        after the loop; that last interval includes post-loop work and is dropped.
+        """
+        out = []
+        for (k0, t0), (k1, t1) in zip(self.stamps[:-2], self.stamps[1:-1]):
+            if k1 > k0:
+                out.append((k0 + 1, k1 + 1, (t1 - t0) / (k1 - k0) * 1e6))
+        return out
+
+
+def run_cosim(fmus: dict, stop_time: float, traj: Optional[Trajectory],
+              traj_delayed: Optional[Trajectory] = None) -> dict:
+    """Run the dnn-rise case through ``run_paper_case`` and time it.
+
+    Parameters
+    ----------
+    fmus : dict
+        {"plant": path, "tracker": path, "controller": path}.
+    stop_time : float
+    traj : Trajectory, optional
+        The numpy closed loop, to compare the co-simulated x and u with.
+    traj_delayed : Trajectory, optional
+        The same loop with a one-step input delay, compared likewise.
+
+    Returns
+    -------
+    dict
+        wall times, us/step (whole loop and median over blocks, split by whether the
+        block contained QP solves) and the agreement with the numpy loop.
+    """
+    from harness.paper_cases import PAPER_CASES, run_paper_case
+
+    clock = BlockClock()
+    wall0 = time.perf_counter()
+    record = run_paper_case(PAPER_CASES["dnn-rise"], fmus, stop_time=stop_time, step=STEP, progress=clock)
+    wall_total = time.perf_counter() - wall0
+    if not record.completed:
+        raise BenchmarkError(f"co-simulation stopped early: {record.error}")
+    n = len(record.t)
+    du = record.column("controller.du_norm")
+    blocks = clock.blocks()
+    qp_blocks = [us for a, b, us in blocks if np.any(du[a:b] > 0.0)]
+    free_blocks = [us for a, b, us in blocks if not np.any(du[a:b] > 0.0)]
+    res = {
+        "stop_time": stop_time, "steps": n,
+        "wall_loop_s": record.wall_s, "wall_total_s": wall_total,
+        "us_per_step_loop": record.wall_s / n * 1e6,
+        "us_per_step_median_block": float(np.median([b[2] for b in blocks])) if blocks else math.nan,
+        "block_steps": PROGRESS_EVERY, "blocks": len(blocks),
+        "us_per_step_qp_blocks": float(np.median(qp_blocks)) if qp_blocks else None,
+        "n_qp_blocks": len(qp_blocks),
+        "us_per_step_free_blocks": float(np.median(free_blocks)) if free_blocks else None,
+        "n_free_blocks": len(free_blocks),
+        "qp_solved_fraction": float(np.mean(du > 0.0)),
+        "real_time_factor": stop_time / record.wall_s,
+        "real_time_factor_incl_setup": stop_time / wall_total,
+    }
+    x_cs = record.columns_like("plant.x", 2)
+    u_cs = record.columns_like("controller.u", 2)
+    for key, ref in (("vs_numpy_loop", traj), ("vs_numpy_loop_input_delay", traj_delayed)):
+        if ref is not None:
+            m = min(n, ref.n)
+            res[key] = {"steps_compared": m, "max_abs_dx": float(np.max(np.abs(x_cs[:m] - ref.x[:m]))),
+                        "max_abs_du": float(np.max(np.abs(u_cs[:m] - ref.u[:m])))}
+    return res
+
+
+# --------------------------------------------------------------------------- report
+
+
+def summary_stats(values: Sequence[float]) -> dict:
+    """median / min / max of per-block us/step."""
+    if not values:
+        return {"median": None, "min": None, "max": None, "n_blocks": 0}
+    v = np.asarray(values, dtype=float)
+    return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max()), "n_blocks": int(v.size)}
+
+
+def fmt(v: Optional[float], spec: str = ".1f") -> str:
+    """``format(v, spec)``, or "-" for a missing value."""
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def print_table(results: dict) -> None:
+    """The human-readable summary of ``results`` (also what the JSON holds)."""
+    rep, tw = results["replay"], results["replay"]["windows"]["timed_window"]
+    base = rep["a"]["window"]["median"]
+    base_free = rep["a"]["free"]["median"]
+    print()
+    print(f"Step cost, h = {STEP:g} s, median us/step over blocks of {rep['windows']['block_steps']} steps "
+          f"(min..max in brackets)")
+    print(f"timed window: t = {tw['t_start']:.2f} .. {tw['t_stop']:.2f} s, {tw['blocks']} blocks, "
+          f"QP solved in {100 * tw['qp_solved_fraction']:.0f}% of the steps; "
+          f"'free' = prefix blocks with no QP solve ({rep['windows']['free_prefix']['blocks']} blocks)")
+    print()
+    head = f"{'figure':54s} {'us/step':>8s} {'[min..max]':>17s} {'ratio/(a)':>9s} {'free':>7s} {'ratio':>6s}"
+    print(head)
+    print("-" * len(head))
+    for key in ("a", "b", "b_prime"):
+        r = rep[key]
+        w, f = r["window"], r["free"]
+        print(f"{r['label']:54s} {fmt(w['median']):>8s} {'[' + fmt(w['min']) + '..' + fmt(w['max']) + ']':>17s} "
+              f"{fmt(w['median'] / base, '.2f'):>9s} {fmt(f['median']):>7s} "
+              f"{fmt(f['median'] / base_free if f['median'] and base_free else None, '.2f'):>6s}")
+    c = results["cosim"]
+    c_free = c["us_per_step_free_blocks"]
+    label = f"(c) co-simulation step, 3 FMUs (dnn-rise, {c['stop_time']:g} s)"
+    print(f"{label:54s} {fmt(c['us_per_step_median_block']):>8s} {'':>17s} "
+          f"{fmt(c['us_per_step_median_block'] / base, '.2f'):>9s} {fmt(c_free):>7s} "
+          f"{fmt(c_free / base_free if c_free and base_free else None, '.2f'):>6s}")
+    print()
+    print(f"ratio/(a) = figure / (a) over the timed window; 'free' columns: the same over QP-free blocks "
+          f"((c) over its {c['n_free_blocks']} QP-free blocks of {c['block_steps']} steps).")
+    print(f"(c) whole loop: {c['steps']} steps in {c['wall_loop_s']:.2f} s = {c['us_per_step_loop']:.1f} us/step "
+          f"({c['wall_total_s']:.2f} s with instantiation), real-time factor {c['real_time_factor']:.3f}")
+    ag = results["agreement"]
+    print()
+    print(f"agreement over all {ag['steps']} replayed steps: max |u_fmu - u_inproc| = {ag['max_abs_du_b']:.3g} (b), "
+          f"{ag['max_abs_du_b_prime']:.3g} (b'); max |u_inproc - u_closed_loop| = {ag['max_abs_du_a_vs_loop']:.3g}; "
+          f"qp_status/n_active mismatches: {ag['status_mismatches_b']} (b), {ag['status_mismatches_b_prime']} (b')")
+    vs, vd = c.get("vs_numpy_loop"), c.get("vs_numpy_loop_input_delay")
+    if vs:
+        print(f"(c) vs numpy loop x+ = x + h(f(x) + u_k) over {vs['steps_compared']} steps: "
+              f"max |dx| = {vs['max_abs_dx']:.3g}, max |du| = {vs['max_abs_du']:.3g}")
+    if vd:
+        print(f"(c) vs numpy loop x+ = x + h(f(x) + u_(k-1)) over {vd['steps_compared']} steps: "
+              f"max |dx| = {vd['max_abs_dx']:.3g}, max |du| = {vd['max_abs_du']:.3g}")
+    d = results.get("full")
+    if d:
+        print()
+        print(f"(d) full paper case dnn-rise, {d['stop_time']:g} s at h = {STEP:g} s ({d['steps']} steps):")
+        print(f"    wall {d['wall_loop_s']:.1f} s loop ({d['wall_total_s']:.1f} s incl. instantiation), "
+              f"{d['us_per_step_loop']:.1f} us/step, real-time factor {d['real_time_factor']:.4f} "
+              f"({d['real_time_factor_incl_setup']:.4f} incl. instantiation)")
+        print(f"    median over blocks of {d['block_steps']} steps: {fmt(d['us_per_step_median_block'])} us/step; "
+              f"blocks with QP solves {fmt(d['us_per_step_qp_blocks'])} ({d['n_qp_blocks']}), "
+              f"QP-free blocks {fmt(d['us_per_step_free_blocks'])} ({d['n_free_blocks']}); "
+              f"QP solved in {100 * d['qp_solved_fraction']:.0f}% of the steps")
+        vs = d.get("vs_numpy_loop")
+        if vs:
+            print(f"    vs numpy loop x+ = x + h(f(x) + u_k) over {vs['steps_compared']} steps: "
+                  f"max |dx| = {vs['max_abs_dx']:.3g}, max |du| = {vs['max_abs_du']:.3g}")
+    env = results["environment"]
+    print()
+    print(f"peak RSS {env['peak_rss_mib']:.0f} MiB; load average {env['loadavg_start'][0]:.2f} at start, "
+          f"{env['loadavg_end'][0]:.2f} at end; {env['cpu_count']} CPUs; total {results['wall_total_s']:.0f} s")
+
+
+def git_state() -> dict:
+    """HEAD and the modified files of the checkout (other people edit it concurrently)."""
+    def git(*cmd):
+        try:
+            return subprocess.run(["git", "-C", str(_ROOT), *cmd], capture_output=True, text=True, timeout=10,
+                                  check=True).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return None
+    status = git("status", "--porcelain", "--untracked-files=no")
+    return {"head": git("rev-parse", "HEAD"), "modified": status.splitlines() if status else []}
+
+
+def environment() -> dict:
+    """Interpreter, package versions, machine and git state, for the JSON record."""
+    versions = {}
+    for dist in ("numpy", "scipy", "osqp", "fmpy", "pythonfmu"):
+        try:
+            versions[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            versions[dist] = None
+    return {"python": sys.version.split()[0], "platform": platform.platform(), "cpu_count": os.cpu_count(),
+            "versions": versions, "rise_cbf_filter": str(Path(rise_cbf_filter.__file__).parent),
+            "git": git_state(), "loadavg_start": list(os.getloadavg())}
+
+
+# --------------------------------------------------------------------------- main
+
+
+def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
+    """Parse and check the command line (errors exit through ``argparse``)."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="Figures are explained in bench/README.md.")
+    p.add_argument("--steps", type=int, default=25000,
+                   help="timed steps per variant of (a), (b), (b'): the last N steps of the replay (default 25000)")
+    p.add_argument("--blocks", type=int, default=5, help="blocks the timed window is split into (default 5)")
+    p.add_argument("--sim-time", type=float, default=14.0,
+                   help="length of the recorded closed loop in s (default 14; the QP becomes active after ~10.3 s)")
+    p.add_argument("--cosim-time", type=float, default=2.0,
+                   help="simulated time of the short co-simulation (c), s (default 2)")
+    p.add_argument("--full", action="store_true", help="also run (d): dnn-rise for 50 s at h = 1e-4 (~1-2 min)")
+    p.add_argument("--full-time", type=float, default=50.0, help=argparse.SUPPRESS)
+    p.add_argument("--out", type=Path, default=None, help="write the results as JSON to this file")
+    p.add_argument("--quiet", action="store_true", help="print only the final table")
+    args = p.parse_args(argv)
+    if not (math.isfinite(args.sim_time) and args.sim_time > 0):
+        p.error(f"--sim-time: got {args.sim_time}, expected a finite time > 0")
+    n = int(round(args.sim_time / STEP))
+    if args.blocks < 1:
+        p.error(f"--blocks: got {args.blocks}, expected >= 1")
+    if args.steps < args.blocks:
+        p.error(f"--steps: got {args.steps}, expected >= --blocks ({args.blocks})")
+    if args.steps > n:
+        p.error(f"--steps {args.steps} exceeds the {n} steps of --sim-time {args.sim_time:g}")
+    for name in ("cosim_time", "full_time"):
+        v = getattr(args, name)
+        k = v / STEP
+        if not (math.isfinite(v) and v > 0 and abs(k - round(k)) < 1e-6 and round(k) >= 3 * PROGRESS_EVERY):
+            p.error(f"--{name.replace('_', '-')}: got {v}, expected a multiple of {STEP:g} s of at least "
+                    f"{3 * PROGRESS_EVERY * STEP:g} s")
+    return args
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the benchmark; 0 on success, 1 when the FMU and the in-process filter disagree."""
+    args = parse_args(argv)
+    from harness.build import build_all
+    from harness.fmu_instance import FmuInstance
+
+    log = (lambda msg: None) if args.quiet else (lambda msg: print(msg, flush=True))
+    wall0 = time.perf_counter()
+    results = {"step": STEP, "controller_parameters": CONTROLLER_PARAMETERS, "environment": environment(),
+               "arguments": {"steps": args.steps, "blocks": args.blocks, "sim_time": args.sim_time,
+                             "cosim_time": args.cosim_time, "full": args.full}}
+
+    log(f"recording the numpy closed loop for {args.sim_time:g} s ({int(round(args.sim_time / STEP))} steps) ...")
+    traj = record_closed_loop(args.sim_time)
+    first = int(np.argmax(traj.qp_solved)) if traj.qp_solved.any() else None
+    log(f"  {traj.wall_s:.1f} s; max |x_i| = {np.abs(traj.x).max():.4f}; "
+        + (f"first QP solve at t = {traj.t[first]:.4f} s" if first is not None else "the QP is never solved"))
+    results["trajectory"] = {"steps": traj.n, "wall_s": traj.wall_s, "max_abs_x": float(np.abs(traj.x).max()),
+                             "first_qp_solve_t": traj.t[first] if first is not None else None,
+                             "qp_solved_fraction": float(traj.qp_solved.mean())}
+
+    with tempfile.TemporaryDirectory(prefix="bench_step_") as tmp:
+        log("building the FMUs ...")
+        t_build = time.perf_counter()
+        fmus = build_all(Path(tmp))  # FMU_SOURCES[role].build(tmp) for controller, plant, tracker
+        results["build_s"] = time.perf_counter() - t_build
+
+        log(f"replaying {traj.n} steps with (a), (b), (b') in lockstep; timed window = last {args.steps} steps ...")
+        with FmuInstance(fmus["controller"], "controller", CONTROLLER_PARAMETERS) as inst_b, \
+                FmuInstance(fmus["controller"], "controller_wrapped", CONTROLLER_PARAMETERS) as inst_bp:
+            replays = [inprocess_replay(traj, STEP), fmu_port_replay(inst_b, traj, STEP),
+                       fmu_wrapper_replay(inst_bp, traj, STEP)]
+            windows = time_replays(replays, traj, args.steps, args.blocks, log)
+            fmu_log_counts = {inst_b.name: dict(inst_b.log.counts), inst_bp.name: dict(inst_bp.log.counts)}
+        ra, rb, rbp = replays
+        results["replay"] = {"windows": windows, "fmu_log_counts": fmu_log_counts}
+        for rep in replays:
+            results["replay"][rep.key] = {"label": rep.label, "window": summary_stats(rep.block_us),
+                                          "free": summary_stats(rep.free_block_us),
+                                          "block_us": rep.block_us}
+        base = results["replay"]["a"]["window"]["median"]
+        results["ratios"] = {f"{k}/a": results["replay"][k]["window"]["median"] / base for k in ("b", "b_prime")}
+
+        agreement = {
+            "steps": traj.n,
+            "max_abs_du_b": float(np.max(np.abs(rb.u - ra.u))),
+            "max_abs_du_b_prime": float(np.max(np.abs(rbp.u - ra.u))),
+            "max_abs_du_a_vs_loop": float(np.max(np.abs(ra.u - traj.u))),
+            "status_mismatches_b": int(np.count_nonzero(np.any(rb.status != ra.status, axis=1))),
+            "status_mismatches_b_prime": int(np.count_nonzero(np.any(rbp.status != ra.status, axis=1))),
+        }
+        results["agreement"] = agreement
+
+        log(f"co-simulating dnn-rise for {args.cosim_time:g} s (c) ...")
+        delayed = record_closed_loop(args.cosim_time, input_delay=True)
+        results["cosim"] = run_cosim(fmus, args.cosim_time, traj, delayed)
+        c = results["cosim"]
+        results["ratios"]["c/a"] = c["us_per_step_median_block"] / base
+        if c["us_per_step_free_blocks"] and results["replay"]["a"]["free"]["median"]:
+            results["ratios"]["c_free/a_free"] = c["us_per_step_free_blocks"] / results["replay"]["a"]["free"]["median"]
+
+        if args.full:
+            log(f"(d) full paper case dnn-rise, {args.full_time:g} s ...")
+            results["full"] = run_cosim(fmus, args.full_time, traj)
+
+    env = results["environment"]
+    env["loadavg_end"] = list(os.getloadavg())
+    env["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+    results["wall_total_s"] = time.perf_counter() - wall0
+    print_table(results)
+
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(results, indent=2, default=float) + "\n")
+        print(f"wrote {args.out}")
+
+    worst = max(agreement["max_abs_du_b"], agreement["max_abs_du_b_prime"])
+    if worst > AGREEMENT_TOL or agreement["status_mismatches_b"] or agreement["status_mismatches_b_prime"]:
+        print(f"bench_step: the FMU and the in-process filter disagree (max |du| = {worst:.3g} > {AGREEMENT_TOL:g} "
+              f"or qp_status/n_active differ): the figures do not compare the same computation", file=sys.stderr)
+        return 1
+    if not traj.qp_solved[windows["timed_window"]["first_step"]:].any():
+        print("bench_step: warning: the QP is never solved in the timed window (raise --sim-time)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
