@@ -7,6 +7,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from plants.paper_system import TRACKER_GAIN
+
 from .paper_cases import PAPER_CASES, PAPER_STEP, PAPER_STOP_TIME
 
 
@@ -52,7 +54,7 @@ def cmd_paper(args) -> int:
           f"for {args.stop_time:g} s at h = {args.step:g} s ({int(round(n))} steps each)")
     summaries = run_cases(cases, fmus, args.stop_time, args.step, out, workers=args.workers,
                           csv_interval=args.csv_interval, tolerance=args.tolerance,
-                          show_progress=not args.no_progress)
+                          show_progress=not args.no_progress, tracker_gain=args.tracker_gain)
     write_summary(summaries, out / "summary.json")
     print(verdict_table(summaries))
     print(f"wrote {out / 'summary.json'}, one CSV and two PNG plots per case into {out} "
@@ -86,6 +88,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv-interval", type=_positive_float, default=0.01, help="time between CSV rows in s (default 0.01)")
     p.add_argument("--tolerance", type=_positive_float, default=0.01,
                    help="||d_tilde|| level for the settle time (default 0.01, as in Sec. V-C)")
+    p.add_argument("--tracker-gain", type=_positive_float, default=TRACKER_GAIN,
+                   help=f"nominal tracker gain K = gain * I in 1/s (default {TRACKER_GAIN:g}; the paper gives no K)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_paper)
 

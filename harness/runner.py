@@ -8,6 +8,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Optional, Sequence
 
+from plants.paper_system import TRACKER_GAIN
+
 from .paper_cases import PAPER_CASES, PaperCase
 
 _PROGRESS = None  # shared array of completed steps, one slot per case (set in each worker)
@@ -19,7 +21,7 @@ def _init_worker(progress):
 
 
 def run_case_to_files(case_name: str, slot: int, fmus: dict, stop_time: float, step: float, out_dir: str,
-                      csv_interval: float, tolerance: float) -> dict:
+                      csv_interval: float, tolerance: float, tracker_gain: float) -> dict:
     """Run one case, write ``<case>.csv`` and its plots, return its summary."""
     from .evaluate import evaluate_case
     from .paper_cases import run_paper_case
@@ -32,8 +34,10 @@ def run_case_to_files(case_name: str, slot: int, fmus: dict, stop_time: float, s
         if _PROGRESS is not None:
             _PROGRESS[slot] = k
 
-    record = run_paper_case(case, fmus, stop_time=stop_time, step=step, progress=progress)
+    record = run_paper_case(case, fmus, stop_time=stop_time, step=step, progress=progress,
+                            tracker_parameters={"gain": tracker_gain})
     summary = evaluate_case(case, record, step, stop_time, tolerance=tolerance)
+    summary["tracker_gain"] = float(tracker_gain)
     if len(record.t) >= 3:
         write_csv(record, out / f"{case.name}.csv", every=max(1, int(round(csv_interval / step))))
         summary["plots"] = [plot_trajectory(record, summary, out / f"{case.name}_trajectory.png").name,
@@ -45,7 +49,7 @@ def run_case_to_files(case_name: str, slot: int, fmus: dict, stop_time: float, s
 
 def run_cases(cases: Sequence[PaperCase], fmus: dict, stop_time: float, step: float, out_dir: Path,
               workers: Optional[int] = None, csv_interval: float = 0.01, tolerance: float = 0.01,
-              show_progress: bool = True) -> list:
+              show_progress: bool = True, tracker_gain: float = TRACKER_GAIN) -> list:
     """Run the cases in up to ``workers`` processes (default: one per core); summaries in case order."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -60,7 +64,7 @@ def run_cases(cases: Sequence[PaperCase], fmus: dict, stop_time: float, step: fl
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                              initargs=(progress,)) as pool:
         futures = [pool.submit(run_case_to_files, c.name, i, {k: str(v) for k, v in fmus.items()}, stop_time, step,
-                               str(out_dir), csv_interval, tolerance) for i, c in enumerate(cases)]
+                               str(out_dir), csv_interval, tolerance, tracker_gain) for i, c in enumerate(cases)]
         while not all(f.done() for f in futures):
             time.sleep(0.5)
             if bar is not None:

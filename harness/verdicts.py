@@ -85,7 +85,8 @@ class IdentificationVerdict:
         Remark 6, measurable: max ||x_tilde(t)|| / E(t) on [0, envelope_until].
     xtilde_bound_met : bool
     identified : bool
-        envelope_holds and settle_time is not None.
+        envelope_holds, settle_time is not None and dtilde_floor <= tolerance (the error
+        is below the tolerance over the whole final ``tail_fraction`` of the run).
     """
 
     rate: float
@@ -162,7 +163,8 @@ def identification_verdict(t: np.ndarray, d_tilde: np.ndarray, x_tilde_norm: np.
     settle = settle_time(t, norm, tolerance)
     if d0 == 0.0:  # nothing to identify: only the settle time says anything
         return IdentificationVerdict(float(rate), 0.0, float(norm[-1]), floor, float(t[0]), 0.0, float(t[0]), True,
-                                     0.0, float(envelope_rtol), float(tolerance), settle, 0.0, True, settle is not None)
+                                     0.0, float(envelope_rtol), float(tolerance), settle, 0.0, True,
+                                     settle is not None and floor <= tolerance)
     envelope = d0 * np.exp(-rate * (t - t[0]))
     worst, t_worst, until = _worst_ratio(t, norm, envelope, tolerance)
     to_floor = _worst_ratio(t, norm, envelope, floor)[0]
@@ -173,7 +175,7 @@ def identification_verdict(t: np.ndarray, d_tilde: np.ndarray, x_tilde_norm: np.
         worst_envelope_ratio=worst, t_worst_ratio=t_worst, envelope_holds=holds,
         worst_envelope_ratio_to_floor=to_floor, envelope_rtol=float(envelope_rtol), tolerance=float(tolerance),
         settle_time=settle, xtilde_worst_ratio=xworst, xtilde_bound_met=bool(xworst <= 1.0 + envelope_rtol),
-        identified=bool(holds and settle is not None),
+        identified=bool(holds and settle is not None and floor <= tolerance),
     )
 
 

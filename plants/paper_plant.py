@@ -9,10 +9,11 @@ Outputs after ``doStep(t, h)`` are the values at t + h.
 from __future__ import annotations
 
 import numpy as np
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
-from pythonfmu.variables import Integer, Real, String
+from pythonfmu.variables import Integer, String
 
+from plants.fmu_variables import register_vector
 from plants.paper_system import N_INPUTS, N_STATES, euler_step, f_k, rk4_step
 
 INTEGRATORS = ("euler", "rk4")
@@ -33,24 +34,13 @@ class PaperPlant(Fmi2Slave):
         self.integrator = "euler"
         self.substeps = 10
         par = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
-        for i in range(N_STATES):
-            self.register_variable(Real(f"x0[{i + 1}]", description=f"initial state, component {i + 1}",
-                                        getter=lambda i=i: float(self._x0[i]),
-                                        setter=lambda v, i=i: self._x0.__setitem__(i, v), **par))
+        register_vector(self, "x0", self, "_x0", Fmi2Causality.parameter, "initial state", N_STATES,
+                        variability=Fmi2Variability.fixed)
         self.register_variable(String("integrator", description="'euler' (one explicit Euler step per communication step) or 'rk4'", **par))
         self.register_variable(Integer("substeps", description="RK4 steps per communication step (>= 1; used with 'rk4')", **par))
-        for i in range(N_INPUTS):
-            self.register_variable(Real(f"u[{i + 1}]", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
-                                        start=0.0, description=f"input u, component {i + 1}",
-                                        getter=lambda i=i: float(self._u[i]),
-                                        setter=lambda v, i=i: self._u.__setitem__(i, v)))
-        out = dict(causality=Fmi2Causality.output, variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact)
-        for i in range(N_STATES):
-            self.register_variable(Real(f"x[{i + 1}]", description=f"state x, component {i + 1}",
-                                        getter=lambda i=i: float(self._x[i]), **out))
-        for i in range(N_STATES):
-            self.register_variable(Real(f"f_true[{i + 1}]", description=f"true drift f_k(x), component {i + 1} (ground truth)",
-                                        getter=lambda i=i: float(self._f[i]), **out))
+        register_vector(self, "u", self, "_u", Fmi2Causality.input, "input u", N_INPUTS)
+        register_vector(self, "x", self, "_x", Fmi2Causality.output, "state x", N_STATES)
+        register_vector(self, "f_true", self, "_f", Fmi2Causality.output, "true drift f_k(x) (ground truth)", N_STATES)
 
     def exit_initialization_mode(self):
         if self.integrator not in INTEGRATORS:

@@ -8,10 +8,11 @@ paper's nominal law does. Like the controller it is a sampled component: at
 from __future__ import annotations
 
 import numpy as np
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Real
 
+from plants.fmu_variables import register_vector
 from plants.paper_system import N_INPUTS, N_STATES, TRACKER_GAIN, nominal_tracker, spiral
 
 
@@ -29,18 +30,9 @@ class SpiralTracker(Fmi2Slave):
         self._xd = np.zeros(N_STATES)
         self.register_variable(Real("gain", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
                                     description="tracking gain K = gain * I, 1/s, > 0"))
-        for i in range(N_STATES):
-            self.register_variable(Real(f"x[{i + 1}]", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
-                                        start=0.0, description=f"measured state, component {i + 1}",
-                                        getter=lambda i=i: float(self._x[i]),
-                                        setter=lambda v, i=i: self._x.__setitem__(i, v)))
-        out = dict(causality=Fmi2Causality.output, variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact)
-        for i in range(N_INPUTS):
-            self.register_variable(Real(f"u_nom[{i + 1}]", description=f"nominal input, component {i + 1}",
-                                        getter=lambda i=i: float(self._u_nom[i]), **out))
-        for i in range(N_STATES):
-            self.register_variable(Real(f"xd[{i + 1}]", description=f"desired state xd(t), component {i + 1}",
-                                        getter=lambda i=i: float(self._xd[i]), **out))
+        register_vector(self, "x", self, "_x", Fmi2Causality.input, "measured state", N_STATES)
+        register_vector(self, "u_nom", self, "_u_nom", Fmi2Causality.output, "nominal input", N_INPUTS)
+        register_vector(self, "xd", self, "_xd", Fmi2Causality.output, "desired state xd(t)", N_STATES)
 
     def exit_initialization_mode(self):
         if not (np.isfinite(self.gain) and self.gain > 0.0):
