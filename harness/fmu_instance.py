@@ -97,14 +97,20 @@ class FmuInstance:
         try:
             self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         except Exception as err:  # fmpy raises a bare Exception("Failed to instantiate model")
+            self.fmu.freeLibrary()
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
             raise FmuCallError(name, "fmi2Instantiate", "NULL", None, self.log.lines,
-                               detail=f" ({err}); the log lines above give the FMU's own cause") from None
+                               detail=f" ({err}); the FMU's own log below gives the cause") from None
         self._instantiated = True
-        self._call("fmi2SetupExperiment", lambda: self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time))
-        self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
-        for key, value in (parameters or {}).items():
-            self.set_start(key, value)
-        self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
+        try:
+            self._call("fmi2SetupExperiment", lambda: self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time))
+            self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
+            for key, value in (parameters or {}).items():
+                self.set_start(key, value)
+            self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
+        except BaseException:
+            self.close()
+            raise
         self._do_step = self.fmu.dll.fmi2DoStep
         self._component = self.fmu.component
 

@@ -70,6 +70,10 @@ class Record:
     completed : bool
         False when the run stopped early (``error`` says why).
     wall_s : float
+    warnings : dict
+        Warning-status log messages per instance.
+    logs : dict
+        The last log lines per instance (filled by the caller that owns the instances).
     """
 
     t: np.ndarray
@@ -79,6 +83,7 @@ class Record:
     error: Optional[str] = None
     wall_s: float = 0.0
     warnings: dict = field(default_factory=dict)
+    logs: dict = field(default_factory=dict)
 
     def column(self, name: str) -> np.ndarray:
         try:

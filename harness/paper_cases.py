@@ -116,7 +116,7 @@ def run_paper_case(case: PaperCase, fmus: dict, stop_time: float = PAPER_STOP_TI
         connections += [Connection("tracker", f"u_nom[{i}]", "controller", f"u_nom[{i}]") for i in (1, 2)]
         connections += [Connection("controller", f"u[{i}]", "plant", f"u[{i}]") for i in (1, 2)]
         record = CoSimulation(components, connections).run(stop_time, step, progress=progress)
-        record.logs = {inst.name: list(inst.log.lines) for inst in instances}
+        record.logs = {inst.name: list(inst.log.lines) for inst in instances}  # before close() drops them
         return record
     finally:
         for inst in instances:

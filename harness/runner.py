@@ -43,7 +43,7 @@ def run_case_to_files(case_name: str, slot: int, fmus: dict, stop_time: float, s
         summary["plots"] = [plot_trajectory(record, summary, out / f"{case.name}_trajectory.png").name,
                             plot_identification(record, summary, out / f"{case.name}_dtilde.png").name]
         summary["csv"] = f"{case.name}.csv"
-    summary["fmu_log_tail"] = {k: v[-10:] for k, v in getattr(record, "logs", {}).items() if v}
+    summary["fmu_log_tail"] = {k: v[-10:] for k, v in record.logs.items() if v}
     return summary
 
 
@@ -60,7 +60,9 @@ def run_cases(cases: Sequence[PaperCase], fmus: dict, stop_time: float, step: fl
     bar = None
     if show_progress:
         from tqdm import tqdm
-        bar = tqdm(total=n_steps * len(cases), unit="step", unit_scale=True, desc="co-simulating", smoothing=0.1)
+        # disable=None: a bar on a terminal, nothing in logs and CI
+        bar = tqdm(total=n_steps * len(cases), unit="step", unit_scale=True, desc="co-simulating", smoothing=0.1,
+                   disable=None)
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                              initargs=(progress,)) as pool:
         futures = [pool.submit(run_case_to_files, c.name, i, {k: str(v) for k, v in fmus.items()}, stop_time, step,

@@ -108,3 +108,35 @@ def test_wrong_variable_name_lists_known_ones(fmus):
     with FmuInstance(fmus["tracker"], "t") as t:
         with pytest.raises(KeyError, match="has no variable 'x\\[3\\]'; it has: .*gain"):
             t.real_port(["x[3]"])
+
+
+BROKEN_SLAVE = '''
+import os
+from pythonfmu import Fmi2Slave, Fmi2Causality, Real
+
+
+class BrokenSlave(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        if os.environ.get("RISE_CBF_BREAK"):
+            import a_module_that_is_not_installed  # noqa: F401
+        self.y = 0.0
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, t, h):
+        return True
+'''
+
+
+def test_missing_dependency_inside_fmu_shows_its_real_cause(tmp_path, monkeypatch):
+    """fmpy alone says only "Failed to instantiate model"; the harness must show why."""
+    from pythonfmu.builder import FmuBuilder
+
+    script = tmp_path / "broken_slave.py"
+    script.write_text(BROKEN_SLAVE)
+    path = FmuBuilder.build_FMU(script, dest=tmp_path)
+    monkeypatch.setenv("RISE_CBF_BREAK", "1")
+    with pytest.raises(FmuCallError) as info:
+        FmuInstance(path, "broken")
+    assert info.value.function == "fmi2Instantiate"
+    assert "No module named 'a_module_that_is_not_installed'" in str(info.value)
