@@ -22,6 +22,9 @@ from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, 
 
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
 
+#: Logger callbacks of instantiations that failed, kept alive for the process's lifetime.
+_ORPHANED_CALLBACKS = []
+
 
 class FmuCallError(RuntimeError):
     """An FMI call returned discard, error or fatal (or an FMU could not be loaded).
@@ -97,8 +100,9 @@ class FmuInstance:
         try:
             self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         except Exception as err:  # fmpy raises a bare Exception("Failed to instantiate model")
-            self.fmu.freeLibrary()
-            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            # pythonfmu may still call the logger of a failed instantiation later: its
+            # ctypes thunk must outlive this object, or the interpreter crashes in a GC
+            _ORPHANED_CALLBACKS.append(self._callbacks)
             raise FmuCallError(name, "fmi2Instantiate", "NULL", None, self.log.lines,
                                detail=f" ({err}); the FMU's own log below gives the cause") from None
         self._instantiated = True
@@ -109,7 +113,11 @@ class FmuInstance:
                 self.set_start(key, value)
             self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
         except BaseException:
-            self.close()
+            # a pythonfmu FMU whose initialization raised is left in a state where freeing
+            # it (or unloading its library) crashes the interpreter at a later garbage
+            # collection: keep the instance and its logger alive (a small leak, on this error path only)
+            _ORPHANED_CALLBACKS.append((self._callbacks, self.fmu))
+            self._instantiated = False
             raise
         self._do_step = self.fmu.dll.fmi2DoStep
         self._component = self.fmu.component
