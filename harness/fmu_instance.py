@@ -191,61 +191,58 @@ class FmuInstance:
         self.close()
 
 
-class RealPort:
-    """A fixed list of Real variables read or written with one raw FMI call.
+class _Port:
+    """A fixed list of variables of one type, read or written with one raw FMI call.
 
-    ``values`` is a float64 numpy array sharing memory with the ctypes buffer the FMU
-    reads from and writes to (pass ``buffer`` to place it inside a larger array).
+    ``values`` is a numpy array sharing memory with the ctypes buffer the FMU reads
+    from and writes to.
     """
 
+    #: (FMI type names accepted, numpy dtype, ctypes element type, C function suffix)
+    kind = (("Real",), np.float64, fmi2Real, "Real")
+
     def __init__(self, instance: FmuInstance, names: Sequence[str], buffer: Optional[np.ndarray] = None):
+        types, dtype, ctype, self._suffix = self.kind
         self.instance, self.names = instance, list(names)
         n = len(self.names)
         for name in self.names:
             var = instance.variable(name)
-            if var.type != "Real":
-                raise TypeError(f"FMU '{instance.name}': variable '{name}' is {var.type}, expected Real")
+            if var.type not in types:
+                raise TypeError(f"FMU '{instance.name}': variable '{name}' is {var.type}, expected {types[0]}")
         self._vr = (fmi2ValueReference * n)(*[instance.variable(nm).valueReference for nm in self.names])
-        self.values = np.zeros(n) if buffer is None else buffer
-        if self.values.shape != (n,) or self.values.dtype != np.float64 or not self.values.flags.c_contiguous:
-            raise ValueError(f"buffer: got {self.values.shape} {self.values.dtype}, expected contiguous float64 ({n},)")
-        self._buf = (fmi2Real * n).from_buffer(self.values) if n else (fmi2Real * 0)()
+        self.values = np.zeros(n, dtype=dtype) if buffer is None else buffer
+        if self.values.shape != (n,) or self.values.dtype != dtype or not self.values.flags.c_contiguous:
+            raise ValueError(f"buffer: got {self.values.shape} {self.values.dtype}, expected contiguous "
+                             f"{np.dtype(dtype).name} ({n},)")
+        self._buf = (ctype * n).from_buffer(self.values) if n else (ctype * 0)()
         self._n = n
-        self._get = instance.fmu.dll.fmi2GetReal
-        self._set = instance.fmu.dll.fmi2SetReal
+        self._get = getattr(instance.fmu.dll, f"fmi2Get{self._suffix}")
+        self._set = getattr(instance.fmu.dll, f"fmi2Set{self._suffix}")
         self._c = instance.fmu.component
 
     def get(self, t: Optional[float] = None) -> np.ndarray:
+        """Read the variables into ``values`` (and return it)."""
         status = self._get(self._c, self._vr, self._n, self._buf)
         if status > 1:
-            raise FmuCallError(self.instance.name, "fmi2GetReal", STATUS_NAMES[status], t, self.instance.log.lines)
+            raise FmuCallError(self.instance.name, f"fmi2Get{self._suffix}", STATUS_NAMES[status], t,
+                               self.instance.log.lines)
         return self.values
 
     def set(self, t: Optional[float] = None) -> None:
+        """Write ``values`` to the variables."""
         status = self._set(self._c, self._vr, self._n, self._buf)
         if status > 1:
-            raise FmuCallError(self.instance.name, "fmi2SetReal", STATUS_NAMES[status], t, self.instance.log.lines)
+            raise FmuCallError(self.instance.name, f"fmi2Set{self._suffix}", STATUS_NAMES[status], t,
+                               self.instance.log.lines)
 
 
-class IntegerPort:
-    """Like :class:`RealPort`, for Integer variables (values as an int32 array)."""
+class RealPort(_Port):
+    """Real variables as a float64 array (pass ``buffer`` to place it inside a larger array)."""
 
-    def __init__(self, instance: FmuInstance, names: Sequence[str]):
-        self.instance, self.names = instance, list(names)
-        n = len(self.names)
-        for name in self.names:
-            var = instance.variable(name)
-            if var.type not in ("Integer", "Enumeration"):
-                raise TypeError(f"FMU '{instance.name}': variable '{name}' is {var.type}, expected Integer")
-        self._vr = (fmi2ValueReference * n)(*[instance.variable(nm).valueReference for nm in self.names])
-        self.values = np.zeros(n, dtype=np.int32)
-        self._buf = (fmi2Integer * n).from_buffer(self.values) if n else (fmi2Integer * 0)()
-        self._n = n
-        self._get = instance.fmu.dll.fmi2GetInteger
-        self._c = instance.fmu.component
+    kind = (("Real",), np.float64, fmi2Real, "Real")
 
-    def get(self, t: Optional[float] = None) -> np.ndarray:
-        status = self._get(self._c, self._vr, self._n, self._buf)
-        if status > 1:
-            raise FmuCallError(self.instance.name, "fmi2GetInteger", STATUS_NAMES[status], t, self.instance.log.lines)
-        return self.values
+
+class IntegerPort(_Port):
+    """Integer (or Enumeration) variables as an int32 array."""
+
+    kind = (("Integer", "Enumeration"), np.int32, fmi2Integer, "Integer")
