@@ -33,14 +33,20 @@ class FmuSource:
 _FILTER_DIR = Path(rise_cbf_filter.__file__).resolve().parent
 _PLANTS_DIR = Path(plants.__file__).resolve().parent
 
-#: Every FMU the project builds, by role.
+#: The paper's controller: the generic controller FMU with the Sec. V description.
+PAPER_DESCRIPTION = _PLANTS_DIR / "descriptions" / "paper.py"
+
+#: The other FMUs the paper needs, by role.
 FMU_SOURCES = {
-    "controller": FmuSource("RiseCbfController", _FILTER_DIR / "controller_fmu.py", _FILTER_DIR),
     "plant": FmuSource("PaperPlant", _PLANTS_DIR / "paper_plant.py", _PLANTS_DIR),
     "tracker": FmuSource("SpiralTracker", _PLANTS_DIR / "spiral_tracker.py", _PLANTS_DIR),
 }
 
 
 def build_all(out_dir: Path) -> dict[str, Path]:
-    """Build every FMU into out_dir; returns {role: path}."""
-    return {role: src.build(out_dir) for role, src in FMU_SOURCES.items()}
+    """Build the paper's controller, plant and tracker FMUs into out_dir; returns {role: path}."""
+    from .build_system import build_controller_fmu
+
+    paths = {"controller": build_controller_fmu(PAPER_DESCRIPTION, out_dir)}
+    paths.update({role: src.build(out_dir) for role, src in FMU_SOURCES.items()})
+    return paths

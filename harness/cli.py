@@ -25,6 +25,22 @@ def _positive_float(text: str) -> float:
 def cmd_build(args) -> int:
     from .build import build_all
 
+    if args.system:
+        from rise_cbf_filter.system import DescriptionError
+
+        from .build_system import build_controller_fmu
+
+        reports = []
+        try:
+            path = build_controller_fmu(Path(args.system), Path(args.out), n_samples=args.samples, report=reports)
+        except DescriptionError as err:
+            print(f"rise-cbf build: {args.system}: {err}", file=sys.stderr)
+            return 2
+        r = reports[0]
+        print(f"validated {args.system}: {r.r} barrier components, {r.n_samples} safe-set samples, Jacobian error "
+              f"{r.jacobian_max_error:.2e}, Remark 7 margin {r.feasibility_margin:.4g} (worst at {r.worst_point})")
+        print(f"controller {path}")
+        return 0
     for role, path in build_all(Path(args.out)).items():
         print(f"{role:10s} {path}")
     return 0
@@ -73,8 +89,13 @@ def make_parser() -> argparse.ArgumentParser:
         "RISE disturbance observer + CBF-QP safety filter as FMUs: build them, reproduce the paper's Sec. V."))
     sub = parser.add_subparsers(dest="command", required=True)
 
-    b = sub.add_parser("build", help="build every FMU (controller, plant, tracker)")
+    b = sub.add_parser("build", help="build the paper's FMUs, or a controller FMU from a system description")
     b.add_argument("--out", default="fmus", help="output folder (default: ./fmus)")
+    b.add_argument("--system", default=None, metavar="FILE.py",
+                   help="a system description (defines describe(resources)); builds only its <name>Controller.fmu "
+                        "after validating it")
+    b.add_argument("--samples", type=int, default=300,
+                   help="safe-set samples for the validation (Jacobian and Remark 7 checks; default 300)")
     b.set_defaults(func=cmd_build)
 
     p = sub.add_parser("paper", help="co-simulate the four cases of Sec. V and write verdicts, CSVs and plots")

@@ -6,6 +6,17 @@ from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability
 from pythonfmu.variables import Real
 
 
+#: pythonfmu 0.7's C++ loader drops one reference to the slave module's globals dict and to
+#: every value in it on each instantiation; held references compensate (see
+#: rise_cbf_filter.system_controller_fmu, which has the same guard).
+_MODULE_REFS = []
+
+
+def hold_module_refs(module_globals: dict) -> None:
+    """Hold one reference to the module dict and its values for the next instantiation."""
+    _MODULE_REFS.append((module_globals, tuple(module_globals.values())))
+
+
 def register_vector(slave, name: str, owner, attribute: str, causality, description: str, size: int,
                     variability=Fmi2Variability.continuous) -> None:
     """Register ``name[1..size]`` read from (and, for inputs/parameters, written to) ``owner.attribute``.

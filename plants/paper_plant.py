@@ -8,12 +8,14 @@ Outputs after ``doStep(t, h)`` are the values at t + h.
 """
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer, String
 
-from plants.fmu_variables import register_vector
+from plants.fmu_variables import hold_module_refs, register_vector
 from plants.paper_system import N_INPUTS, N_STATES, euler_step, f_k, rk4_step
 
 INTEGRATORS = ("euler", "rk4")
@@ -27,6 +29,7 @@ class PaperPlant(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        hold_module_refs(vars(sys.modules[type(self).__module__]))
         self._x0 = np.zeros(N_STATES)
         self._x = np.zeros(N_STATES)
         self._u = np.zeros(N_INPUTS)
@@ -69,3 +72,6 @@ class PaperPlant(Fmi2Slave):
                 self._x = rk4_step(self._x, self._u, h)
         self._f = f_k(self._x)
         return True
+
+
+hold_module_refs(globals())  # before the first instantiation (pythonfmu 0.7 refcount bug)

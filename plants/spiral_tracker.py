@@ -7,12 +7,14 @@ paper's nominal law does. Like the controller it is a sampled component: at
 """
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Real
 
-from plants.fmu_variables import register_vector
+from plants.fmu_variables import hold_module_refs, register_vector
 from plants.paper_system import N_INPUTS, N_STATES, TRACKER_GAIN, nominal_tracker, spiral
 
 
@@ -24,6 +26,7 @@ class SpiralTracker(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        hold_module_refs(vars(sys.modules[type(self).__module__]))
         self.gain = TRACKER_GAIN
         self._x = np.zeros(N_STATES)
         self._u_nom = np.zeros(N_INPUTS)
@@ -47,3 +50,6 @@ class SpiralTracker(Fmi2Slave):
         self._u_nom = nominal_tracker(current_time, self._x, self.gain)
         self._xd = spiral(current_time)[0]
         return True
+
+
+hold_module_refs(globals())  # before the first instantiation (pythonfmu 0.7 refcount bug)

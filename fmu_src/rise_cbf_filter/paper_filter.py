@@ -37,5 +37,6 @@ def build_paper_filter(config: FilterConfig, c: float = 1.0, secondary_model: bo
         raise ConfigError("c", c, "a finite half-width c > 0")
     drift = None
     if secondary_model:
-        drift = MlpModel.load(weights_path or DEFAULT_WEIGHTS_PATH)
+        model = MlpModel.load(weights_path or DEFAULT_WEIGHTS_PATH)
+        drift = lambda t, x: model(x)  # noqa: E731  (autonomous: f = f_hat_k(x))
     return SafetyFilter(config, BoxBarrier(N_STATES, c), N_INPUTS, known_drift=drift)

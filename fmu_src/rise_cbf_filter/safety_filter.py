@@ -77,10 +77,10 @@ class SafetyFilter:
     m : int
         Input dimension.
     known_drift : callable, optional
-        ``f(x) -> (n,)``, the known part of the drift (a secondary model, e.g. a DNN).
-        None means f = 0.
+        ``f(t, x) -> (n,)``, the known part of the drift (including a secondary model,
+        e.g. a DNN). None means f = 0.
     input_gain : callable, optional
-        ``g(x) -> (n, m)``. None means g = I (n = m).
+        ``g(t, x) -> (n, m)``. None means g = I (n = m).
     input_constraints : InputConstraints, optional
         psi(x, u) <= 0 as linear rows and box bounds. None means Psi = R^m.
     """
@@ -148,8 +148,8 @@ class SafetyFilter:
         cfg = self.config
         if self._t0 is None:
             self._t0 = t
-        f = self.known_drift(x) if self.known_drift is not None else self._zeros_n
-        g = self.input_gain(x) if self.input_gain is not None else self._g_identity
+        f = self.known_drift(t, x) if self.known_drift is not None else self._zeros_n
+        g = self.input_gain(t, x) if self.input_gain is not None else self._g_identity
         b = self.barrier.value(x)
         jac = self.barrier.jacobian(x)
 

@@ -1,0 +1,445 @@
+"""A user's system, described once: known dynamics, barrier, input limits, gains.
+
+A description is a Python module (a file) defining ``describe(params, resources)``
+that returns a :class:`SystemDescription`. ``rise-cbf build --system FILE`` bundles that
+file (and the ``data_files`` it names) inside a controller FMU whose variables are
+named from it; the FMU calls ``describe`` once when it is instantiated (to lay out its
+variables, with the default parameter values) and again when it leaves initialization
+(with the values the user set). Every callback takes ``(t, x, params)``; ``params`` is
+the dict of the description's named parameters.
+
+The description is validated when it is built (:func:`validate_description`): shapes,
+signs, gains, finiteness of B and its Jacobian on samples of the safe set, the
+Jacobian against central finite differences, and the feasibility condition of
+Remark 7 (K_UB(x) nonempty), each with a "got ..., expected ..." message that names
+the problem and, where it applies, the worst sampled point.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from .barrier import Barrier
+from .config import FilterConfig
+from .input_constraints import InputConstraints
+from .safety_filter import SafetyFilter
+
+
+class DescriptionError(ValueError):
+    """A system description that cannot work, with what was got and what was expected."""
+
+
+#: Relative step of the central finite differences used to check (and, for
+#: ``jacobian="finite-difference"``, compute) the barrier Jacobian.
+FD_STEP = 1e-6
+
+
+@dataclass
+class SystemDescription:
+    """Everything the safety filter needs to know about one system.
+
+    Parameters
+    ----------
+    name : str
+        Identifier; the controller FMU is called ``<name>Controller``.
+    n, m : int
+        State and input dimensions.
+    barrier : callable
+        ``barrier(t, x, params) -> (r,)``, B(x); S = {x : B(x) <= 0}.
+    barrier_jacobian : callable or str
+        ``(t, x, params) -> (r, n)`` (row i is grad B_i^T), or ``"complex-step"``
+        (automatic: Im(B(x + i h e_j)) / h with h = 1e-30, exact to rounding for B made of
+        analytic numpy functions; it needs B to accept complex x) or
+        ``"finite-difference"`` (central differences, step 1e-6 max(1, |x_j|)).
+    config : FilterConfig
+        Gains, d_bar, k_b, mode, bound form.
+    drift : callable, optional
+        ``f(t, x, params) -> (n,)``, the known drift; None means 0.
+    input_gain : callable, optional
+        ``g(t, x, params) -> (n, m)``; None means the identity (n == m).
+    secondary_model : callable, optional
+        ``f_hat(t, x, params) -> (n,)`` added to the drift (e.g. a trained network).
+    input_lower, input_upper : sequence of float, optional
+        Box bounds on u (+-inf where unbounded).
+    input_rows : callable, optional
+        ``(t, x, params) -> (A_u (k, m), b_u (k,))``: general rows A_u u <= b_u.
+    nominal : callable, optional
+        ``(t, x, params) -> (m,)``: a built-in nominal law. None means the FMU has a
+        ``u_nom`` input instead.
+    params : dict
+        Named parameters (float, int, bool or str defaults) the FMU exposes.
+    check_params : callable, optional
+        ``check_params(params)`` raising :class:`~rise_cbf_filter.config.ConfigError`
+        for a value out of range; called whenever the filter is built.
+    sample_lower, sample_upper : sequence of float
+        A box containing S; the safe set is sampled from it (rejecting B > 0).
+    state_names, input_names, barrier_names : sequence of str, optional
+        Names; FMI structured names ``x[1]``.. by default.
+    data_files : sequence of str
+        Files beside the description to bundle in the FMU (``resources`` in ``describe``).
+    description : str
+    """
+
+    name: str
+    n: int
+    m: int
+    barrier: Callable
+    config: FilterConfig
+    sample_lower: Sequence[float]
+    sample_upper: Sequence[float]
+    barrier_jacobian: object = "complex-step"
+    drift: Optional[Callable] = None
+    input_gain: Optional[Callable] = None
+    secondary_model: Optional[Callable] = None
+    input_lower: Optional[Sequence[float]] = None
+    input_upper: Optional[Sequence[float]] = None
+    input_rows: Optional[Callable] = None
+    nominal: Optional[Callable] = None
+    params: dict = field(default_factory=dict)
+    check_params: Optional[Callable] = None
+    state_names: Optional[Sequence[str]] = None
+    input_names: Optional[Sequence[str]] = None
+    barrier_names: Optional[Sequence[str]] = None
+    data_files: Sequence[str] = ()
+    description: str = ""
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name.isidentifier():
+            raise DescriptionError(f"name: got {self.name!r}, expected a Python identifier (letters, digits, _)")
+        for key in ("n", "m"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise DescriptionError(f"{key}: got {v!r}, expected an integer >= 1")
+        if not isinstance(self.config, FilterConfig):
+            raise DescriptionError(f"config: got {type(self.config).__name__}, expected a FilterConfig")
+        if self.input_gain is None and self.n != self.m:
+            raise DescriptionError(f"input_gain: got None with n = {self.n}, m = {self.m}, expected g(t, x, params) "
+                                   "(None means g = I, which needs n == m)")
+        if isinstance(self.barrier_jacobian, str) and self.barrier_jacobian not in ("complex-step", "finite-difference"):
+            raise DescriptionError(f"barrier_jacobian: got {self.barrier_jacobian!r}, expected a callable, "
+                                   "'complex-step' or 'finite-difference'")
+        self.sample_lower = self._vector("sample_lower", self.sample_lower, self.n, finite=True)
+        self.sample_upper = self._vector("sample_upper", self.sample_upper, self.n, finite=True)
+        if np.any(self.sample_lower >= self.sample_upper):
+            i = int(np.argmax(self.sample_lower >= self.sample_upper))
+            raise DescriptionError(f"sample box, component {i + 1}: got lower {self.sample_lower[i]} >= upper "
+                                   f"{self.sample_upper[i]}, expected lower < upper")
+        inf = np.full(self.m, np.inf)
+        self.input_lower = -inf if self.input_lower is None else self._vector("input_lower", self.input_lower, self.m)
+        self.input_upper = inf if self.input_upper is None else self._vector("input_upper", self.input_upper, self.m)
+        if np.any(np.isnan(self.input_lower)) or np.any(np.isnan(self.input_upper)):
+            raise DescriptionError("input_lower, input_upper: got NaN, expected numbers or +-inf")
+        if np.any(self.input_lower > self.input_upper):
+            i = int(np.argmax(self.input_lower > self.input_upper))
+            raise DescriptionError(f"input bounds of u[{i + 1}]: got lower {self.input_lower[i]} > upper "
+                                   f"{self.input_upper[i]}, expected lower <= upper")
+        for key, default in (("params", None),):
+            if not isinstance(self.params, dict):
+                raise DescriptionError(f"params: got {type(self.params).__name__}, expected a dict")
+        for key, value in self.params.items():
+            if not (isinstance(key, str) and key.isidentifier()):
+                raise DescriptionError(f"params: got name {key!r}, expected an identifier")
+            if not isinstance(value, (bool, int, float, str)):
+                raise DescriptionError(f"params['{key}']: got {type(value).__name__}, expected float, int, bool or str")
+        self.state_names = self._names("state_names", self.state_names, "x", self.n)
+        self.input_names = self._names("input_names", self.input_names, "u", self.m)
+        self.r = None  # known after the first barrier evaluation (validate / build)
+
+    @staticmethod
+    def _vector(name, value, size, finite=False):
+        v = np.asarray(value, dtype=float).ravel()
+        if v.shape != (size,):
+            raise DescriptionError(f"{name}: got shape {np.shape(value)}, expected ({size},)")
+        if finite and not np.all(np.isfinite(v)):
+            raise DescriptionError(f"{name}: got {v.tolist()}, expected finite values")
+        return v
+
+    @staticmethod
+    def _names(key, names, prefix, size):
+        names = list(names) if names is not None else [f"{prefix}[{i + 1}]" for i in range(size)]
+        if len(names) != size or len(set(names)) != size or not all(isinstance(s, str) and s for s in names):
+            raise DescriptionError(f"{key}: got {names!r}, expected {size} distinct non-empty strings")
+        return names
+
+    # --- the callbacks, bound to parameter values -------------------------------------
+    def barrier_value(self, x: np.ndarray, params: dict, t: float = 0.0) -> np.ndarray:
+        return np.asarray(self.barrier(t, x, params), dtype=float).ravel()
+
+    def jacobian(self, x: np.ndarray, params: dict, t: float = 0.0) -> np.ndarray:
+        """J_B(x), shape (r, n), by the description's method."""
+        method = self.barrier_jacobian
+        if callable(method):
+            return np.atleast_2d(np.asarray(method(t, x, params), dtype=float))
+        if method == "complex-step":
+            return complex_step_jacobian(lambda z: self.barrier(t, z, params), x)
+        return central_difference_jacobian(lambda z: self.barrier_value(z, params, t), x)
+
+    def known_drift(self, t: float, x: np.ndarray, params: dict) -> np.ndarray:
+        f = np.zeros(self.n) if self.drift is None else np.asarray(self.drift(t, x, params), dtype=float)
+        if self.secondary_model is not None:
+            f = f + np.asarray(self.secondary_model(t, x, params), dtype=float)
+        return f
+
+    def gain(self, t: float, x: np.ndarray, params: dict) -> np.ndarray:
+        if self.input_gain is None:
+            return np.eye(self.n)
+        return np.atleast_2d(np.asarray(self.input_gain(t, x, params), dtype=float))
+
+    def build_filter(self, params: Optional[dict] = None, config: Optional[FilterConfig] = None) -> SafetyFilter:
+        """The safety filter of this system, with ``params`` (defaults where missing)
+        and ``config`` (the description's when None)."""
+        p = self.bound_params(params)
+        r = len(self.barrier_value(self.sample_center, p))
+        barrier = Barrier(self.n, r, lambda x: self.barrier_value(x, p), lambda x: self.jacobian(x, p),
+                          names=self.barrier_names)
+        constraints = _DescribedInputConstraints(self, p) if self.has_input_constraints else None
+        has_f = self.drift is not None or self.secondary_model is not None
+        return SafetyFilter(config or self.config, barrier, self.m,
+                            known_drift=(lambda t, x: self.known_drift(t, x, p)) if has_f else None,
+                            input_gain=(lambda t, x: self.gain(t, x, p)) if self.input_gain is not None else None,
+                            input_constraints=constraints)
+
+    def bound_params(self, params: Optional[dict] = None) -> dict:
+        """The defaults overridden by ``params``; unknown names are an error."""
+        p = dict(self.params)
+        for key, value in (params or {}).items():
+            if key not in p:
+                raise DescriptionError(f"parameter '{key}': got an unknown name, expected one of {sorted(p)}")
+            p[key] = value
+        if self.check_params is not None:
+            self.check_params(p)
+        return p
+
+    @property
+    def sample_center(self) -> np.ndarray:
+        return 0.5 * (self.sample_lower + self.sample_upper)
+
+    @property
+    def has_input_constraints(self) -> bool:
+        return self.input_rows is not None or bool(np.any(np.isfinite(self.input_lower))
+                                                   or np.any(np.isfinite(self.input_upper)))
+
+
+class _DescribedInputConstraints(InputConstraints):
+    """The description's box and rows, with its parameters bound."""
+
+    def __init__(self, system: SystemDescription, params: dict):
+        super().__init__(system.m)
+        self.system, self.params = system, params
+        self._k = 0
+        if system.input_rows is not None:
+            a_u, b_u = system.input_rows(0.0, system.sample_center, params)
+            self._k = np.atleast_2d(a_u).shape[0]
+
+    @property
+    def n_rows(self):
+        return self._k
+
+    def rows(self, x):
+        if self.system.input_rows is None:
+            return np.zeros((0, self.m)), np.zeros(0)
+        a_u, b_u = self.system.input_rows(0.0, x, self.params)
+        return np.atleast_2d(np.asarray(a_u, dtype=float)), np.asarray(b_u, dtype=float).ravel()
+
+    def box(self, x):
+        return self.system.input_lower, self.system.input_upper
+
+
+def complex_step_jacobian(fun: Callable, x: np.ndarray, h: float = 1e-30) -> np.ndarray:
+    """J = Im(fun(x + i h e_j)) / h for each j: no subtractive cancellation."""
+    x = np.asarray(x, dtype=float)
+    cols = []
+    for j in range(x.size):
+        z = x.astype(complex)
+        z[j] += 1j * h
+        cols.append(np.imag(np.asarray(fun(z), dtype=complex).ravel()) / h)
+    return np.stack(cols, axis=1)
+
+
+def central_difference_jacobian(fun: Callable, x: np.ndarray, rel_step: float = FD_STEP) -> np.ndarray:
+    """Central differences with step rel_step * max(1, |x_j|)."""
+    x = np.asarray(x, dtype=float)
+    cols = []
+    for j in range(x.size):
+        h = rel_step * max(1.0, abs(x[j]))
+        e = np.zeros_like(x)
+        e[j] = h
+        cols.append((np.asarray(fun(x + e), dtype=float) - np.asarray(fun(x - e), dtype=float)) / (2.0 * h))
+    return np.stack(cols, axis=1)
+
+
+@dataclass
+class ValidationReport:
+    """What :func:`validate_description` checked and found.
+
+    Attributes
+    ----------
+    r : int
+        Number of barrier components.
+    n_samples : int
+        Safe-set samples used.
+    jacobian_max_error : float
+        Largest |J - J_fd| / max(1, |J_fd|) over the samples.
+    feasibility_margin : float
+        min over samples of the largest uniform margin s with which K_UB(x) is met
+        (s >= 0: feasible); see Remark 7.
+    worst_point : list of float
+        The sample attaining it.
+    """
+
+    r: int
+    n_samples: int
+    jacobian_max_error: float
+    feasibility_margin: float
+    worst_point: list
+
+
+def _fmt(x):
+    return "[" + ", ".join(f"{v:.6g}" for v in np.asarray(x).ravel()) + "]"
+
+
+def sample_safe_set(system: SystemDescription, params: dict, n_samples: int, seed: int = 0) -> np.ndarray:
+    """Uniform samples of the sample box with B(x) <= 0, shape (N, n)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    tries = 0
+    while len(out) < n_samples and tries < 50:
+        tries += 1
+        cand = rng.uniform(system.sample_lower, system.sample_upper, size=(n_samples, system.n))
+        for x in cand:
+            b = system.barrier_value(x, params)
+            if not np.all(np.isfinite(b)):
+                raise DescriptionError(f"barrier at x = {_fmt(x)}: got {_fmt(b)}, expected finite values")
+            if np.all(b <= 0.0):
+                out.append(x)
+                if len(out) == n_samples:
+                    break
+    if not out:
+        raise DescriptionError(f"safe set: got no sampled point with B(x) <= 0 in the box {_fmt(system.sample_lower)} .. "
+                               f"{_fmt(system.sample_upper)}, expected the box to contain S")
+    return np.array(out)
+
+
+def validate_description(system: SystemDescription, params: Optional[dict] = None, n_samples: int = 500,
+                         seed: int = 0, jacobian_rtol: float = 1e-5) -> ValidationReport:
+    """Check a description before any simulation; raise DescriptionError naming the problem.
+
+    Checks: shapes of every callback at the sample box's centre; B finite and
+    differentiable (the Jacobian finite and equal to central differences to
+    ``jacobian_rtol``) on ``n_samples`` points of S; and Remark 7, K_UB(x) =
+    {u in Psi(x) : grad B_i^T (f + g u) + d_bar ||grad B_i|| <= -gamma_i(x)} nonempty at
+    every sample, by a linear program that maximises a uniform margin s <= 1.
+    """
+    from scipy.optimize import linprog
+
+    p = system.bound_params(params)
+    n, m = system.n, system.m
+    x0 = system.sample_center
+    b0 = system.barrier_value(x0, p)
+    r = b0.shape[0]
+    if r < 1:
+        raise DescriptionError(f"barrier: got {r} components, expected at least 1")
+    system.r = r
+    if system.barrier_names is not None and len(system.barrier_names) != r:
+        raise DescriptionError(f"barrier_names: got {len(system.barrier_names)} names, expected {r} (one per B_i)")
+    checks = [("barrier_jacobian", lambda: system.jacobian(x0, p), (r, n)),
+              ("drift + secondary_model", lambda: system.known_drift(0.0, x0, p), (n,)),
+              ("input_gain", lambda: system.gain(0.0, x0, p), (n, m))]
+    if system.nominal is not None:
+        checks.append(("nominal", lambda: np.asarray(system.nominal(0.0, x0, p), dtype=float), (m,)))
+    for name, thunk, shape in checks:
+        try:
+            value = np.asarray(thunk())
+        except (TypeError, ValueError, ArithmeticError) as err:
+            hint = " (complex-step needs a barrier that accepts complex x; pass barrier_jacobian=" \
+                   "'finite-difference' or an analytic Jacobian)" if name == "barrier_jacobian" else ""
+            raise DescriptionError(f"{name} at x = {_fmt(x0)}: raised {type(err).__name__}: {err}{hint}") from None
+        if value.shape != shape:
+            raise DescriptionError(f"{name} at x = {_fmt(x0)}: got shape {value.shape}, expected {shape}")
+    k = 0
+    if system.input_rows is not None:
+        a_u, b_u = system.input_rows(0.0, x0, p)
+        a_u, b_u = np.atleast_2d(np.asarray(a_u, dtype=float)), np.asarray(b_u, dtype=float).ravel()
+        if a_u.shape[1] != m or a_u.shape[0] != b_u.shape[0]:
+            raise DescriptionError(f"input_rows at x = {_fmt(x0)}: got A_u {a_u.shape}, b_u {b_u.shape}, "
+                                   f"expected (k, {m}) and (k,)")
+        k = a_u.shape[0]
+
+    samples = sample_safe_set(system, p, n_samples, seed)
+    cfg = system.config
+    worst_err, worst_margin, worst_x = 0.0, math.inf, samples[0]
+    bounds = [(lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None)
+              for lo, hi in zip(system.input_lower, system.input_upper)] + [(None, 1.0)]
+    for x in samples:
+        jac = system.jacobian(x, p)
+        if not np.all(np.isfinite(jac)):
+            raise DescriptionError(f"barrier Jacobian at x = {_fmt(x)}: got {jac.tolist()}, expected finite values "
+                                   "(B must be differentiable on S)")
+        fd = central_difference_jacobian(lambda z: system.barrier_value(z, p), x)
+        err = float(np.max(np.abs(jac - fd) / np.maximum(1.0, np.abs(fd))))
+        if not err <= jacobian_rtol:
+            raise DescriptionError(f"barrier Jacobian at x = {_fmt(x)}: got {jac.tolist()}, expected the central "
+                                   f"differences {fd.tolist()} (relative error {err:.3g} > {jacobian_rtol:g})")
+        worst_err = max(worst_err, err)
+        b = system.barrier_value(x, p)
+        f = system.known_drift(0.0, x, p)
+        g = system.gain(0.0, x, p)
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(g))):
+            raise DescriptionError(f"drift or input_gain at x = {_fmt(x)}: got non-finite values, expected finite")
+        norms = np.linalg.norm(jac, axis=1)
+        # K_UB rows: (J g) u + s <= -k_b B - J f - d_bar |grad B_i|; maximise s
+        a_ub = np.hstack([jac @ g, np.ones((r, 1))])
+        b_ub = -cfg.k_b * b - jac @ f - cfg.d_bar * norms
+        if k:
+            a_u, b_u = system.input_rows(0.0, x, p)
+            a_ub = np.vstack([a_ub, np.hstack([np.atleast_2d(a_u), np.zeros((k, 1))])])
+            b_ub = np.r_[b_ub, np.asarray(b_u, dtype=float).ravel()]
+        c = np.zeros(m + 1)
+        c[-1] = -1.0
+        res = linprog(c, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
+        margin = -res.fun if res.status == 0 else -math.inf
+        if margin < worst_margin:
+            worst_margin, worst_x = margin, x
+    if worst_margin < 0.0:
+        raise DescriptionError(
+            f"Remark 7 feasibility: K_UB(x) is empty at x = {_fmt(worst_x)} (best uniform margin "
+            f"{worst_margin:.4g}), expected a u in Psi(x) with grad B_i^T (f + g u) + d_bar ||grad B_i|| <= "
+            f"-k_b B_i(x) for every i at every point of S: raise the input limits or k_b, or lower d_bar")
+    return ValidationReport(r=r, n_samples=len(samples), jacobian_max_error=worst_err,
+                            feasibility_margin=float(worst_margin), worst_point=[float(v) for v in worst_x])
+
+
+def load_description(path, resources=None) -> SystemDescription:
+    """Import a description file and call its ``describe(resources)``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.py`` file.
+    resources : Path, optional
+        Folder handed to ``describe`` (where its ``data_files`` are); default: the
+        file's folder.
+    """
+    import hashlib
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(path).resolve()
+    if not path.is_file():
+        raise DescriptionError(f"description file: got {str(path)!r}, expected an existing .py file")
+    # a unique module name per file: several FMUs may load different descriptions in one process
+    name = "rise_cbf_description_" + hashlib.sha1(str(path).encode()).hexdigest()[:12]
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    describe = getattr(module, "describe", None)
+    if not callable(describe):
+        raise DescriptionError(f"description file {path.name}: got no function describe(resources), expected one "
+                               "returning a SystemDescription")
+    system = describe(Path(resources) if resources is not None else path.parent)
+    if not isinstance(system, SystemDescription):
+        raise DescriptionError(f"describe() in {path.name}: got {type(system).__name__}, expected a SystemDescription")
+    return system

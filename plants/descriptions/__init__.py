@@ -1,0 +1,1 @@
+"""System descriptions of the library's scenarios (files ``rise-cbf build --system`` takes)."""

@@ -1,0 +1,79 @@
+"""The interface every plant model of the library implements (pure numpy, no FMI).
+
+A plant is ``xdot = F(t, x, u, params)``; of that, the controller knows only
+``f(t, x) + g(t, x) u`` (its system description) and the rest,
+``d(t, x) = F - f - g u``, is what the observer must identify. The plant reports the
+ground truth ``d_true(t, x)`` as an output so the harness can check identification;
+a controller must never read it.
+
+Every callback follows one signature, python-control's ``(t, x, u, params)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+
+@dataclass
+class PlantModel:
+    """A plant: its true dynamics, the unknown part's ground truth, and its names.
+
+    Attributes
+    ----------
+    name : str
+        Identifier (also the FMU model name): letters, digits, underscores.
+    n, m : int
+        State and input dimensions.
+    dynamics : callable
+        ``dynamics(t, x, u, params) -> (n,)``, the true xdot.
+    disturbance : callable
+        ``disturbance(t, x, u, params) -> (n,)``, the true d = xdot - f - g u seen by
+        the controller's description (ground truth for the identification check).
+    x0 : sequence of float
+        Default initial state.
+    params : dict
+        Default parameter values (floats), exposed as FMU parameters.
+    state_names, input_names : sequence of str, optional
+        Default ``x[1]``.., ``u[1]``..
+    description : str
+    """
+
+    name: str
+    n: int
+    m: int
+    dynamics: Callable
+    disturbance: Callable
+    x0: Sequence[float]
+    params: dict = field(default_factory=dict)
+    state_names: Optional[Sequence[str]] = None
+    input_names: Optional[Sequence[str]] = None
+    description: str = ""
+
+    def __post_init__(self):
+        if not self.name.isidentifier():
+            raise ValueError(f"name: got {self.name!r}, expected a Python identifier")
+        if self.n < 1 or self.m < 1:
+            raise ValueError(f"n, m: got {self.n}, {self.m}, expected >= 1")
+        self.x0 = np.asarray(self.x0, dtype=float)
+        if self.x0.shape != (self.n,) or not np.all(np.isfinite(self.x0)):
+            raise ValueError(f"x0: got {self.x0!r}, expected {self.n} finite values")
+        self.state_names = list(self.state_names or [f"x[{i + 1}]" for i in range(self.n)])
+        self.input_names = list(self.input_names or [f"u[{i + 1}]" for i in range(self.m)])
+        if len(self.state_names) != self.n or len(self.input_names) != self.m:
+            raise ValueError(f"state_names, input_names: got {len(self.state_names)}, {len(self.input_names)} names, "
+                             f"expected {self.n}, {self.m}")
+
+    def rk4_step(self, t: float, x: np.ndarray, u: np.ndarray, h: float, params: dict) -> np.ndarray:
+        """One classical RK4 step with u held."""
+        f = self.dynamics
+        k1 = f(t, x, u, params)
+        k2 = f(t + h / 2, x + h / 2 * k1, u, params)
+        k3 = f(t + h / 2, x + h / 2 * k2, u, params)
+        k4 = f(t + h, x + h * k3, u, params)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    def euler_step(self, t: float, x: np.ndarray, u: np.ndarray, h: float, params: dict) -> np.ndarray:
+        """One explicit Euler step with u held."""
+        return x + h * self.dynamics(t, x, u, params)
