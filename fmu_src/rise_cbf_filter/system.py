@@ -32,6 +32,9 @@ class DescriptionError(ValueError):
     """A system description that cannot work, with what was got and what was expected."""
 
 
+#: Cap on the Remark 7 margin (the LP is unbounded when the inputs are).
+MARGIN_CAP = 1e6
+
 #: Relative step of the central finite differences used to check (and, for
 #: ``jacobian="finite-difference"``, compute) the barrier Jacobian.
 FD_STEP = 1e-6
@@ -284,8 +287,8 @@ class ValidationReport:
     jacobian_max_error : float
         Largest |J - J_fd| / max(1, |J_fd|) over the samples.
     feasibility_margin : float
-        min over samples of the largest uniform margin s with which K_UB(x) is met
-        (s >= 0: feasible); see Remark 7.
+        min over samples of the largest uniform margin s (capped at MARGIN_CAP) with which
+        K_UB(x) is met (s >= 0: feasible; the cap means unbounded); see Remark 7.
     worst_point : list of float
         The sample attaining it.
     """
@@ -331,7 +334,7 @@ def validate_description(system: SystemDescription, params: Optional[dict] = Non
     differentiable (the Jacobian finite and equal to central differences to
     ``jacobian_rtol``) on ``n_samples`` points of S; and Remark 7, K_UB(x) =
     {u in Psi(x) : grad B_i^T (f + g u) + d_bar ||grad B_i|| <= -gamma_i(x)} nonempty at
-    every sample, by a linear program that maximises a uniform margin s <= 1.
+    every sample, by a linear program that maximises a uniform margin s <= MARGIN_CAP.
     """
     from scipy.optimize import linprog
 
@@ -372,7 +375,7 @@ def validate_description(system: SystemDescription, params: Optional[dict] = Non
     cfg = system.config
     worst_err, worst_margin, worst_x = 0.0, math.inf, samples[0]
     bounds = [(lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None)
-              for lo, hi in zip(system.input_lower, system.input_upper)] + [(None, 1.0)]
+              for lo, hi in zip(system.input_lower, system.input_upper)] + [(None, MARGIN_CAP)]
     for x in samples:
         jac = system.jacobian(x, p)
         if not np.all(np.isfinite(jac)):
