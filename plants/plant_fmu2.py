@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import sys
 from typing import ClassVar, Optional
 
 import numpy as np
@@ -39,6 +40,7 @@ from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer, Real, String
 
+from plants.fmu_variables import hold_module_refs
 from plants.plant_model import PlantModel
 
 #: Values of the ``integrator`` parameter.
@@ -209,7 +211,10 @@ class PlantSlave2(Fmi2Slave):
     """FMI 2 co-simulation slave of the :class:`PlantModel` named by ``model_ref``.
 
     Subclasses set ``model_ref = "module.path:ATTRIBUTE"``; everything else comes from
-    the model (see the module docstring for the variables).
+    the model (see the module docstring for the variables). The subclass's module must
+    call :func:`plants.fmu_variables.hold_module_refs` on its ``globals()`` at import
+    (pythonfmu 0.7's loader drops references to the slave module's globals on every
+    instantiation; each instance holds them again for the next one).
     """
 
     #: ``"module.path:ATTRIBUTE"`` of the PlantModel; set by each concrete FMU class.
@@ -218,6 +223,9 @@ class PlantSlave2(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        module = sys.modules.get(type(self).__module__)
+        if module is not None:
+            hold_module_refs(vars(module))
         model = resolve_model(self.model_ref)
         self.model = model
         self.core = core = PlantCore(model)
