@@ -64,7 +64,9 @@ class SystemControllerSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        hold_module_refs(vars(sys.modules[type(self).__module__]))
+        module = sys.modules.get(type(self).__module__)
+        if module is not None:  # a builder may import the script under another name
+            hold_module_refs(vars(module))
         resources = Path(self.resources) if self.resources else Path(__file__).parent
         self._core = ControllerCore(resources)
         system = self._core.system
