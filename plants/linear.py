@@ -1,0 +1,269 @@
+"""Linear plants from a python-control state-space model, and their LQR-filtered descriptions.
+
+A user passes any continuous-time ``control.StateSpace`` (A, B; the state is measured,
+so C and D are not used) and an unknown model error d(t, x, params):
+
+* :func:`make_linear_plant` gives the TRUE plant, xdot = A x + B u + d(t, x), as a
+  :class:`~plants.plant_model.PlantModel` (ground truth d);
+* :func:`make_linear_description` gives what the CONTROLLER knows, f = A x, g = B, an
+  affine barrier B(x) = C_b x - c_b, and a built-in LQR nominal law
+  u_nom = -K (x - x_ref) with K from ``control.lqr(sys, Q, R)``.
+
+Relative degree: the filter needs every barrier row to be relative degree one,
+grad B_i^T g = (C_b B)_i != 0. A position limit x1 <= c on a double integrator or a
+mass-spring-damper (x = (position, velocity), B = (0, 1/m)^T) is relative degree TWO
+(C_b B = 0); :func:`ecbf_position_rows` builds the exponential-CBF style surrogate
+B = x1 + k x2 - c instead (C_b B = k / m != 0): keeping x1 + k x2 <= c means
+x1_dot <= (c - x1) / k, so x1 - c <= (x1(0) - c) exp(-t / k) <= 0 whenever x1(0) <= c, i.e.
+the position limit itself holds for all time, and S intersected with {x1 <= c} is forward
+invariant.
+
+The default scenario (``LINEAR_PLANT``, ``plants/descriptions/linear.py``) is a mass-spring-
+damper (m = 1 kg, k = 1 N/m, c = 0.5 N s/m) with an unmodelled softening of the spring,
+d(x) = (0, eps x1^3 / m), eps = 0.4 N/m^3, and the limit |x1| <= 1 m.
+
+python-control is imported only where it is needed (:func:`make_linear_description`), so
+a plant FMU of ``LINEAR_PLANT`` runs with numpy alone.
+"""
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from plants.plant_model import PlantModel
+
+#: Default plant: a mass-spring-damper, x = (position, velocity), u = force.
+MSD_MASS, MSD_STIFFNESS, MSD_DAMPING = 1.0, 1.0, 0.5
+DEFAULT_A = np.array([[0.0, 1.0], [-MSD_STIFFNESS / MSD_MASS, -MSD_DAMPING / MSD_MASS]])
+DEFAULT_B = np.array([[0.0], [1.0 / MSD_MASS]])
+DEFAULT_A.setflags(write=False)
+DEFAULT_B.setflags(write=False)
+#: Default model-error parameter (softening spring coefficient, N/m^3).
+DEFAULT_ERROR_PARAMS = {"eps": 0.4}
+
+
+def state_space_matrices(sys) -> tuple[np.ndarray, np.ndarray]:
+    """(A (n, n), B (n, m)) of a continuous-time state-space model, checked.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Or any object with ``A`` and ``B`` arrays (and optionally ``dt``, 0 or None for
+        continuous time).
+
+    Raises
+    ------
+    ValueError
+        For a discrete-time model, inconsistent shapes or non-finite entries.
+    """
+    dt = getattr(sys, "dt", 0)
+    if dt not in (0, None):
+        raise ValueError(f"sys.dt: got {dt!r}, expected a continuous-time model (dt = 0)")
+    a, b = np.array(sys.A, dtype=float), np.array(sys.B, dtype=float)
+    if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] < 1:
+        raise ValueError(f"sys.A: got shape {a.shape}, expected (n, n) with n >= 1")
+    if b.ndim != 2 or b.shape[0] != a.shape[0] or b.shape[1] < 1:
+        raise ValueError(f"sys.B: got shape {b.shape}, expected ({a.shape[0]}, m) with m >= 1")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ValueError("sys.A, sys.B: got non-finite entries, expected finite matrices")
+    return a, b
+
+
+def make_linear_plant(sys, model_error: Callable, name: str = "LinearPlant", x0: Optional[Sequence[float]] = None,
+                      params: Optional[dict] = None, state_names: Optional[Sequence[str]] = None,
+                      input_names: Optional[Sequence[str]] = None, description: str = "") -> PlantModel:
+    """The true plant xdot = A x + B u + d(t, x, params).
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Continuous-time model; only A (n, n) and B (n, m) are used (the state is
+        measured). Any object with ``A`` and ``B`` arrays works.
+    model_error : callable
+        ``model_error(t, x, params) -> (n,)``, the unknown model error d (it must not
+        depend on u: the filter's observer identifies a d(x), Sec. II).
+    name : str
+        PlantModel (and FMU) name.
+    x0 : sequence of float, optional
+        Default initial state (zeros when None).
+    params : dict, optional
+        Float parameters of ``model_error``, exposed as FMU parameters.
+    state_names, input_names : sequence of str, optional
+    description : str
+
+    Returns
+    -------
+    PlantModel
+
+    Raises
+    ------
+    ValueError
+        If ``model_error`` is not callable or does not return shape (n,) finite values
+        at x0.
+    """
+    a, b = state_space_matrices(sys)
+    n, m = a.shape[0], b.shape[1]
+    if not callable(model_error):
+        raise ValueError(f"model_error: got {type(model_error).__name__}, expected a callable (t, x, params) -> (n,)")
+    params = {key: float(value) for key, value in (params or {}).items()}
+    x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)
+    d0 = np.asarray(model_error(0.0, x0, params), dtype=float)
+    if d0.shape != (n,) or not np.all(np.isfinite(d0)):
+        raise ValueError(f"model_error at x0 = {x0.tolist()}: got {d0.tolist()} (shape {d0.shape}), "
+                         f"expected {n} finite values")
+    a.setflags(write=False)
+    b.setflags(write=False)
+
+    def disturbance(t, x, u, p):
+        return np.asarray(model_error(t, x, p), dtype=float)
+
+    def dynamics(t, x, u, p):
+        return a @ x + b @ np.asarray(u, dtype=float) + np.asarray(model_error(t, x, p), dtype=float)
+
+    return PlantModel(name=name, n=n, m=m, dynamics=dynamics, disturbance=disturbance, x0=x0, params=params,
+                      state_names=state_names, input_names=input_names,
+                      description=description or f"Linear plant xdot = A x + B u + d(x), n = {n}, m = {m}")
+
+
+def ecbf_position_rows(n: int, position: int, velocity: int, k: float, limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (C_b (2, n), c_b (2,)) of the relative-degree-one surrogate of |x_pos| <= limit.
+
+    B = (x_pos + k x_vel - limit, -x_pos - k x_vel - limit) <= 0 (see the module docstring).
+
+    Parameters
+    ----------
+    n : int
+        State dimension.
+    position, velocity : int
+        0-based indices of the position and of its derivative.
+    k : float
+        Look-ahead time, s (> 0).
+    limit : float
+        Position limit (> 0).
+    """
+    if not (k > 0.0 and np.isfinite(k)):
+        raise ValueError(f"k: got {k!r}, expected a finite look-ahead time > 0")
+    if not (limit > 0.0 and np.isfinite(limit)):
+        raise ValueError(f"limit: got {limit!r}, expected a finite position limit > 0")
+    for key, idx in (("position", position), ("velocity", velocity)):
+        if not 0 <= idx < n:
+            raise ValueError(f"{key}: got index {idx}, expected 0 <= index < {n}")
+    rows = np.zeros((2, n))
+    rows[0, position], rows[0, velocity] = 1.0, k
+    rows[1] = -rows[0]
+    return rows, np.array([limit, limit])
+
+
+def make_linear_description(sys, Q, R, barrier_rows, barrier_offsets, x_ref, d_bar: float, sample_lower,
+                            sample_upper, config=None, input_lower=None, input_upper=None, name: str = "Linear",
+                            state_names=None, input_names=None, barrier_names=None, description: str = ""):
+    """The controller's description of xdot = A x + B u + d(x) with an LQR nominal law.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Continuous-time model (A, B used).
+    Q : array_like (n, n)
+    R : array_like (m, m) or float
+        LQR weights: K = ``control.lqr(sys, Q, R)[0]``, u_nom = clip(-K (x - x_ref),
+        input_lower, input_upper).
+    barrier_rows : array_like (r, n)
+    barrier_offsets : array_like (r,)
+        B(x) = barrier_rows @ x - barrier_offsets; every row must have
+        (barrier_rows @ B)_i != 0 (relative degree one).
+    x_ref : array_like (n,)
+        LQR set point (may lie outside S: the filter keeps the state in S).
+    d_bar : float
+        Bound of ||d(x)|| on S (goes into the config).
+    sample_lower, sample_upper : array_like (n,)
+        Box containing S (or its operating part).
+    config : FilterConfig, optional
+        Gains; ``FilterConfig(d_bar=d_bar)`` when None, else its d_bar is replaced.
+    input_lower, input_upper : array_like (m,), optional
+        Box bounds on u.
+    name, state_names, input_names, barrier_names, description
+        As in :class:`~rise_cbf_filter.system.SystemDescription`.
+
+    Returns
+    -------
+    SystemDescription
+
+    Raises
+    ------
+    rise_cbf_filter.system.DescriptionError
+        If a shape is wrong or a barrier row has relative degree > 1.
+    """
+    import dataclasses
+
+    import control
+
+    from rise_cbf_filter.config import FilterConfig
+    from rise_cbf_filter.system import DescriptionError, SystemDescription
+
+    try:
+        a, b = state_space_matrices(sys)
+    except ValueError as err:
+        raise DescriptionError(str(err)) from None
+    n, m = b.shape
+    q = np.atleast_2d(np.asarray(Q, dtype=float))
+    r_w = np.atleast_2d(np.asarray(R, dtype=float))
+    if q.shape != (n, n) or r_w.shape != (m, m):
+        raise DescriptionError(f"Q, R: got shapes {q.shape}, {r_w.shape}, expected ({n}, {n}) and ({m}, {m})")
+    c_b = np.atleast_2d(np.asarray(barrier_rows, dtype=float))
+    off = np.asarray(barrier_offsets, dtype=float).ravel()
+    if c_b.shape[1] != n or off.shape != (c_b.shape[0],):
+        raise DescriptionError(f"barrier_rows, barrier_offsets: got shapes {c_b.shape}, {off.shape}, "
+                               f"expected (r, {n}) and (r,)")
+    rel = np.abs(c_b @ b).max(axis=1)
+    if np.any(rel <= 1e-12 * np.maximum(1.0, np.abs(c_b).max(axis=1))):
+        i = int(np.argmin(rel))
+        raise DescriptionError(f"barrier row {i + 1}: got grad B^T g = {(c_b @ b)[i].tolist()}, expected a nonzero "
+                               "entry (relative degree one); for a position limit use ecbf_position_rows")
+    x_ref = np.asarray(x_ref, dtype=float).ravel()
+    if x_ref.shape != (n,):
+        raise DescriptionError(f"x_ref: got shape {x_ref.shape}, expected ({n},)")
+    k_lqr = np.atleast_2d(np.asarray(control.lqr(a, b, q, r_w)[0], dtype=float))
+    lo = np.full(m, -np.inf) if input_lower is None else np.asarray(input_lower, dtype=float)
+    hi = np.full(m, np.inf) if input_upper is None else np.asarray(input_upper, dtype=float)
+    cfg = FilterConfig(d_bar=d_bar) if config is None else dataclasses.replace(config, d_bar=d_bar)
+    for arr in (a, b, c_b, off, k_lqr, x_ref):
+        arr.setflags(write=False)
+
+    def barrier(t, x, p):
+        return c_b @ x - off
+
+    def jacobian(t, x, p):
+        return c_b
+
+    def drift(t, x, p):
+        return a @ x
+
+    def gain(t, x, p):
+        return b
+
+    def nominal(t, x, p):
+        return np.clip(-k_lqr @ (np.asarray(x, dtype=float) - x_ref), lo, hi)
+
+    system = SystemDescription(
+        name=name, n=n, m=m, barrier=barrier, barrier_jacobian=jacobian, drift=drift, input_gain=gain, config=cfg,
+        input_lower=input_lower, input_upper=input_upper, nominal=nominal, sample_lower=sample_lower,
+        sample_upper=sample_upper, state_names=state_names, input_names=input_names, barrier_names=barrier_names,
+        description=description or f"Linear system (n = {n}, m = {m}) with an LQR nominal law",
+    )
+    system.lqr_gain = k_lqr  # for reports: the K of u_nom = -K (x - x_ref)
+    return system
+
+
+def softening_spring(t, x, params: dict) -> np.ndarray:
+    """The default model error d(x) = (0, eps x1^3 / m): the true spring force is
+    -k x1 + eps x1^3 (a softening Duffing spring), the model's -k x1."""
+    return np.array([0.0, params["eps"] * x[0] ** 3 / MSD_MASS])
+
+
+LINEAR_PLANT = make_linear_plant(
+    SimpleNamespace(A=DEFAULT_A, B=DEFAULT_B, dt=0), softening_spring, name="LinearPlant", x0=(0.0, 0.0),
+    params=DEFAULT_ERROR_PARAMS, state_names=("x1", "x2"), input_names=("force",),
+    description="Mass-spring-damper xdot = A x + B u + d(x) with a softening spring d = (0, eps x1^3 / m)",
+)
