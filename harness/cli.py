@@ -78,6 +78,116 @@ def cmd_paper(args) -> int:
     return 0 if all(s.get("completed") for s in summaries) else 1
 
 
+def _scenario_names(text, allowed):
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    for name in names:
+        if name not in allowed:
+            raise ValueError(f"got {name!r}, expected one of {', '.join(allowed)}")
+    return names
+
+
+def _matrix_table(summaries) -> str:
+    from .report import verdict_table
+
+    columns = ("label", "safe", "max_barrier", "closest_approach", "mean_du_norm", "identified", "dtilde_floor",
+               "worst_envelope_ratio", "gain_condition_met", "beta_required", "qp_failures")
+    header = ["run", "safe", "max B", "closest", "mean|u-u_nom|", "ident.", "floor", "env.ratio", "(7) met",
+              "beta req", "QP fails"]
+    rows = []
+    for s in summaries:
+        cells = []
+        for key in columns:
+            v = s.get(key)
+            if isinstance(v, bool):
+                cells.append("yes" if v else "NO")
+            elif isinstance(v, float):
+                cells.append(f"{v:.4g}")
+            elif v is None:
+                cells.append("n/a")
+            else:
+                cells.append(str(v))
+        rows.append(cells)
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+    line = lambda cells: "  ".join(c.rjust(w) for c, w in zip(cells, widths))  # noqa: E731
+    out = [line(header), line(["-" * w for w in widths])] + [line(r) for r in rows]
+    out += [f"{s['label']}: stopped: {s['error']}" for s in summaries if s.get("error")]
+    return "\n".join(out)
+
+
+def _run_jobs_and_report(jobs, args, json_name) -> int:
+    import json
+
+    from .scenario_jobs import run_jobs
+
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    summaries = run_jobs(jobs, out, workers=args.workers, show_progress=not args.no_progress)
+    with open(out / json_name, "w") as fh:
+        json.dump(summaries, fh, indent=2)
+        fh.write("\n")
+    print(_matrix_table(summaries))
+    print(f"wrote {out / json_name}, a CSV and two PNG plots per run into {out} ({time.perf_counter() - t0:.0f} s)")
+    return 0 if all(s.get("completed") for s in summaries) else 1
+
+
+def cmd_run(args) -> int:
+    from plants.scenarios import SCENARIOS
+
+    from .scenario_jobs import Job
+    from .scenario_run import RunOptions
+
+    if args.scenario == "paper":
+        print("rise-cbf run: the paper's scenario runs with its tracker FMU: use rise-cbf paper", file=sys.stderr)
+        return 2
+    if args.scenario not in SCENARIOS:
+        print(f"rise-cbf run: scenario: got {args.scenario!r}, expected one of "
+              f"{', '.join(k for k in SCENARIOS if k != 'paper')}", file=sys.stderr)
+        return 2
+    try:
+        overrides = dict(_parse_setting(s) for s in args.set or [])
+        options = RunOptions(fmi=args.fmi, interface=args.interface, mode=args.mode, stop_time=args.stop_time,
+                             step=args.step, me_solver=args.me_solver, controller_parameters=overrides)
+    except ValueError as err:
+        print(f"rise-cbf run: {err}", file=sys.stderr)
+        return 2
+    return _run_jobs_and_report([Job(args.scenario, options)], args, "summary.json")
+
+
+def _parse_setting(text: str):
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise ValueError(f"--set: got {text!r}, expected NAME=VALUE")
+    for convert in (int, float):
+        try:
+            return name, convert(value)
+        except ValueError:
+            pass
+    return name, {"true": True, "false": False}.get(value.lower(), value)
+
+
+def cmd_matrix(args) -> int:
+    from plants.scenarios import SCENARIOS
+
+    from .scenario_jobs import Job
+    from .scenario_run import RunOptions
+
+    allowed = [k for k in SCENARIOS if k != "paper"]
+    try:
+        scenarios = _scenario_names(args.scenarios, allowed) if args.scenarios else allowed
+        modes = _scenario_names(args.modes, ("rise", "robust", "model"))
+        variants = _scenario_names(args.variants, ("fmi2-cs", "fmi3-cs", "fmi3-me"))
+    except ValueError as err:
+        print(f"rise-cbf matrix: {err}", file=sys.stderr)
+        return 2
+    jobs = []
+    for name in scenarios:
+        for mode in modes:
+            for variant in variants:
+                fmi, interface = int(variant[3]), variant[5:]
+                jobs.append(Job(name, RunOptions(fmi=fmi, interface=interface, mode=mode)))
+    return _run_jobs_and_report(jobs, args, "matrix.json")
+
+
 def cmd_train_model(args, rest) -> int:
     from .train_secondary_model import main as train_main
 
@@ -113,6 +223,30 @@ def make_parser() -> argparse.ArgumentParser:
                    help=f"nominal tracker gain K = gain * I in 1/s (default {TRACKER_GAIN:g}; the paper gives no K)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_paper)
+
+    r = sub.add_parser("run", help="co-simulate one scenario of the plant library (FMI 2 or 3, CS or ME plant)")
+    r.add_argument("scenario", help="acc, robot, timevarying, linear or pendulum")
+    r.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version of both FMUs (default 2)")
+    r.add_argument("--interface", choices=("cs", "me"), default="cs",
+                   help="plant interface: co-simulation, or model exchange integrated by the harness (FMI 3)")
+    r.add_argument("--mode", choices=("rise", "robust", "model"), default=None, help="controller mode override")
+    r.add_argument("--me-solver", choices=("rk4", "cvode"), default="rk4", help="model-exchange integrator")
+    r.add_argument("--stop-time", type=_positive_float, default=None, help="horizon override, s")
+    r.add_argument("--step", type=_positive_float, default=None, help="communication step override, s")
+    r.add_argument("--set", action="append", metavar="NAME=VALUE", help="controller parameter override (repeatable)")
+    r.add_argument("--out", default="results", help="output folder (default: ./results)")
+    r.add_argument("--workers", type=int, default=1)
+    r.add_argument("--no-progress", action="store_true")
+    r.set_defaults(func=cmd_run)
+
+    mx = sub.add_parser("matrix", help="every scenario in every mode, FMI version and interface; matrix.json")
+    mx.add_argument("--scenarios", default=None, help="comma-separated subset (default: all but the paper)")
+    mx.add_argument("--modes", default="rise,robust,model")
+    mx.add_argument("--variants", default="fmi2-cs,fmi3-cs,fmi3-me")
+    mx.add_argument("--out", default="matrix", help="output folder (default: ./matrix)")
+    mx.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per core)")
+    mx.add_argument("--no-progress", action="store_true")
+    mx.set_defaults(func=cmd_matrix)
 
     t = sub.add_parser("train-model", add_help=False,
                        help="retrain the secondary model (needs torch==2.13.0: pip install '.[train]'); "

@@ -13,11 +13,14 @@ from .evaluate import disturbance_signals
 from .master import Record
 
 
-def write_csv(record: Record, path: Path, every: int = 1) -> Path:
-    """Trajectories, one row every ``every`` samples, plus ||d_tilde|| and d."""
-    sig = disturbance_signals(record)
+def write_csv(record: Record, path: Path, every: int = 1, signals: dict = None) -> Path:
+    """Trajectories, one row every ``every`` samples, plus ||d_tilde|| and d.
+
+    ``signals`` (d, d_tilde) default to the paper's (:func:`disturbance_signals`)."""
+    sig = signals or disturbance_signals(record)
     rows = slice(0, len(record.t), max(1, int(every)))
-    extra_names = ["d[1]", "d[2]", "d_tilde[1]", "d_tilde[2]", "d_tilde_norm"]
+    n = sig["d"].shape[1]
+    extra_names = [f"d[{i + 1}]" for i in range(n)] + [f"d_tilde[{i + 1}]" for i in range(n)] + ["d_tilde_norm"]
     extra = np.column_stack([sig["d"], sig["d_tilde"], np.linalg.norm(sig["d_tilde"], axis=1)])
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -62,13 +65,14 @@ def plot_trajectory(record: Record, summary: dict, path: Path) -> Path:
     return Path(path)
 
 
-def plot_identification(record: Record, summary: dict, path: Path, max_points: int = 20000) -> Path:
+def plot_identification(record: Record, summary: dict, path: Path, max_points: int = 20000,
+                        signals: dict = None) -> Path:
     """||d_tilde(t)|| against ||d_tilde(0)|| exp(-lambda t), log axis, with the floor."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    sig = disturbance_signals(record)
+    sig = signals or disturbance_signals(record)
     stride = max(1, len(record.t) // max_points)
     t = record.t[::stride]
     norm = np.linalg.norm(sig["d_tilde"], axis=1)
@@ -97,6 +101,36 @@ def plot_identification(record: Record, summary: dict, path: Path, max_points: i
     ax.legend(fontsize=8, loc="upper right")
     ok = "identified" if summary.get("identified") else "NOT identified"
     ax.set_title(f"{summary['case']}: worst envelope ratio {summary['worst_envelope_ratio']:.3g}, {ok}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_scenario(t, x, b, state_names, summary: dict, path: Path, max_points: int = 20000) -> Path:
+    """States and barrier values against time (safe iff every B_i <= 0)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k = slice(None, None, max(1, len(t) // max_points))
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for i, name in enumerate(state_names):
+        axes[0].plot(t[k], x[k, i], lw=1.0, label=name)
+    axes[0].set_ylabel("state")
+    axes[0].legend(fontsize=8, loc="best")
+    for i in range(b.shape[1]):
+        axes[1].plot(t[k], b[k, i], lw=1.0, label=f"B[{i + 1}]")
+    axes[1].axhline(0.0, color="k", lw=1.0)
+    axes[1].set_ylabel("B_i(x(t)) (safe <= 0)")
+    axes[1].set_xlabel("t [s]")
+    axes[1].legend(fontsize=8, loc="best")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    verdict = "safe" if summary.get("safe") else "UNSAFE"
+    fig.suptitle(f"{summary.get('scenario', summary['case'])} ({summary['mode']}, FMI {summary.get('fmi', 2)} "
+                 f"{summary.get('interface', 'cs')}): max B = {summary.get('max_barrier', float('nan')):.4g} ({verdict})",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
