@@ -1,0 +1,98 @@
+"""Every library plant through real FMUs: FMI 2 CS, FMI 3 CS and FMI 3 ME agree, open and
+closed loop; verdicts and negative controls hold through the FMUs; bad couplings are
+refused before any step."""
+import numpy as np
+import pytest
+
+from harness.fmu3_instance import Fmu3Instance
+from harness.fmu_instance import FmuInstance
+from harness.me_component import ModelExchangePlant
+from harness.scenario_run import CouplingError, RunOptions, build_scenario_fmus, run_scenario
+from plants.plant_fmu2 import resolve_model
+from plants.scenarios import SCENARIOS
+
+NAMES = [k for k in SCENARIOS if k != "paper"]
+#: Short horizons for the agreement checks (the constraint is active in each).
+SHORT = {"acc": 20.0, "robot": 4.0, "timevarying": 3.0, "linear": 3.0, "pendulum": 2.0}
+#: Stated tolerances. CS (FMI 2 vs 3) run the same Python code: identical. ME is
+#: integrated by the harness with the same RK4 substeps from the FMU's derivatives:
+#: the same arithmetic up to the order of operations, so 1e-9 relative.
+ME_RTOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    out = tmp_path_factory.mktemp("scenario_fmus")
+    return {(name, fmi): build_scenario_fmus(SCENARIOS[name], out, fmi) for name in NAMES for fmi in (2, 3)}
+
+
+@pytest.fixture(scope="module")
+def runs(fmus):
+    out = {}
+    for name in NAMES:
+        for fmi, iface in ((2, "cs"), (3, "cs"), (3, "me")):
+            out[name, fmi, iface] = run_scenario(SCENARIOS[name], fmus[name, fmi],
+                                                 RunOptions(fmi=fmi, interface=iface, stop_time=SHORT[name]))
+    return out
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_closed_loop_variants_agree(runs, name):
+    (r2, s2), (r3, s3), (rm, sm) = runs[name, 2, "cs"], runs[name, 3, "cs"], runs[name, 3, "me"]
+    assert s2["completed"] and s3["completed"] and sm["completed"], (s2["error"], s3["error"], sm["error"])
+    np.testing.assert_array_equal(r2.data, r3.data)                      # FMI 2 CS == FMI 3 CS
+    np.testing.assert_allclose(rm.data, r2.data, rtol=ME_RTOL, atol=1e-9)  # FMI 3 ME ~ CS
+    for s in (s2, s3, sm):
+        assert s["safe"] and s["qp_failures"] == 0 and s["qp_max_residual"] <= 1e-8
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_open_loop_me_matches_cs(fmus, runs, name):
+    """Replay the closed loop's input into the plants alone: ME and CS states agree."""
+    model = resolve_model(SCENARIOS[name].plant_ref)
+    record = runs[name, 2, "cs"][0]
+    u = np.stack([record.column(f"controller.{v}") for v in model.input_names], axis=1)
+    step = SCENARIOS[name].step
+    params = {f"x0[{i + 1}]": v for i, v in enumerate(SCENARIOS[name].x0 or model.x0)}
+    states = {}
+    plant_fmu = fmus[name, 3]["plant"]
+    for label, make in (("cs", lambda: Fmu3Instance(plant_fmu, "p", dict(params, integrator="rk4", substeps=4))),
+                        ("me", lambda: ModelExchangePlant(plant_fmu, "p", params, solver="rk4", substeps=4))):
+        with make() as p:
+            inp, out = p.real_port(list(model.input_names)), p.real_port(list(model.state_names))
+            rows = []
+            for k in range(len(u)):
+                inp.values[:] = u[k]
+                inp.set()
+                p.do_step(k * step, step)
+                rows.append(out.get().copy())
+        states[label] = np.array(rows)
+    np.testing.assert_allclose(states["me"], states["cs"], rtol=ME_RTOL, atol=1e-9)
+
+
+def test_cvode_model_exchange_close_to_rk4(fmus):
+    name = "robot"
+    _, s_rk4 = run_scenario(SCENARIOS[name], fmus[name, 3], RunOptions(fmi=3, interface="me", stop_time=2.0))
+    _, s_cv = run_scenario(SCENARIOS[name], fmus[name, 3], RunOptions(fmi=3, interface="me", stop_time=2.0,
+                                                                      me_solver="cvode"))
+    assert s_cv["completed"] and s_cv["safe"]
+    assert abs(s_cv["max_barrier"] - s_rk4["max_barrier"]) < 1e-6
+
+
+def test_negative_controls_through_fmus(fmus):
+    robot = SCENARIOS["robot"]
+    _, rise = run_scenario(robot, fmus["robot", 2], RunOptions(fmi=2))
+    _, model_only = run_scenario(robot, fmus["robot", 2], RunOptions(fmi=2, mode="model"))
+    _, robust = run_scenario(robot, fmus["robot", 2], RunOptions(fmi=2, mode="robust"))
+    _, beta0 = run_scenario(robot, fmus["robot", 2], RunOptions(fmi=2, controller_parameters={"beta": 0.0}))
+    assert rise["safe"] and rise["identified"]
+    assert not model_only["safe"] and model_only["max_barrier"] > 0.05
+    assert robust["safe"] and robust["closest_approach"] > 5 * rise["closest_approach"]
+    assert not beta0["identified"]
+
+
+def test_mismatched_coupling_refused_before_simulation(fmus):
+    robot, acc = SCENARIOS["robot"], SCENARIOS["acc"]
+    mixed = {"controller": fmus["robot", 2]["controller"], "plant": fmus["acc", 2]["plant"]}
+    with pytest.raises(CouplingError, match="missing plant output 'p1'"):
+        run_scenario(robot, mixed, RunOptions(fmi=2))
