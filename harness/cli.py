@@ -136,12 +136,9 @@ def cmd_run(args) -> int:
     from .scenario_jobs import Job
     from .scenario_run import RunOptions
 
-    if args.scenario == "paper":
-        print("rise-cbf run: the paper's scenario runs with its tracker FMU: use rise-cbf paper", file=sys.stderr)
-        return 2
     if args.scenario not in SCENARIOS:
-        print(f"rise-cbf run: scenario: got {args.scenario!r}, expected one of "
-              f"{', '.join(k for k in SCENARIOS if k != 'paper')}", file=sys.stderr)
+        print(f"rise-cbf run: scenario: got {args.scenario!r}, expected one of {', '.join(SCENARIOS)}",
+              file=sys.stderr)
         return 2
     try:
         overrides = dict(_parse_setting(s) for s in args.set or [])
@@ -171,7 +168,7 @@ def cmd_matrix(args) -> int:
     from .scenario_jobs import Job
     from .scenario_run import RunOptions
 
-    allowed = [k for k in SCENARIOS if k != "paper"]
+    allowed = list(SCENARIOS)
     try:
         scenarios = _scenario_names(args.scenarios, allowed) if args.scenarios else allowed
         modes = _scenario_names(args.modes, ("rise", "robust", "model"))
@@ -184,7 +181,8 @@ def cmd_matrix(args) -> int:
         for mode in modes:
             for variant in variants:
                 fmi, interface = int(variant[3]), variant[5:]
-                jobs.append(Job(name, RunOptions(fmi=fmi, interface=interface, mode=mode)))
+                stop = args.paper_stop_time if name == "paper" else None
+                jobs.append(Job(name, RunOptions(fmi=fmi, interface=interface, mode=mode, stop_time=stop)))
     return _run_jobs_and_report(jobs, args, "matrix.json")
 
 
@@ -225,7 +223,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_paper)
 
     r = sub.add_parser("run", help="co-simulate one scenario of the plant library (FMI 2 or 3, CS or ME plant)")
-    r.add_argument("scenario", help="acc, robot, timevarying, linear or pendulum")
+    r.add_argument("scenario", help="paper, acc, robot, timevarying, linear or pendulum")
     r.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version of both FMUs (default 2)")
     r.add_argument("--interface", choices=("cs", "me"), default="cs",
                    help="plant interface: co-simulation, or model exchange integrated by the harness (FMI 3)")
@@ -240,7 +238,9 @@ def make_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_run)
 
     mx = sub.add_parser("matrix", help="every scenario in every mode, FMI version and interface; matrix.json")
-    mx.add_argument("--scenarios", default=None, help="comma-separated subset (default: all but the paper)")
+    mx.add_argument("--scenarios", default=None, help="comma-separated subset (default: all)")
+    mx.add_argument("--paper-stop-time", type=_positive_float, default=20.0,
+                    help="horizon of the paper scenario in the matrix (default 20 s; rise-cbf paper runs 50 s)")
     mx.add_argument("--modes", default="rise,robust,model")
     mx.add_argument("--variants", default="fmi2-cs,fmi3-cs,fmi3-me")
     mx.add_argument("--out", default="matrix", help="output folder (default: ./matrix)")

@@ -79,15 +79,21 @@ class RunOptions:
 
 
 def build_scenario_fmus(scenario: Scenario, fmu_dir: Path, fmi: int) -> dict:
-    """Controller and plant FMUs of a scenario for one FMI version (built if missing)."""
+    """Controller and plant FMUs of a scenario for one FMI version (built if missing),
+    and the tracker FMU (FMI 2) when the description has no built-in nominal law."""
     fmu_dir = Path(fmu_dir)
+    extra = {}
+    if load_description(scenario.description).nominal is None:
+        from .build import FMU_SOURCES
+
+        extra["tracker"] = FMU_SOURCES["tracker"].build(fmu_dir)
     system = load_description(scenario.description)
     name = f"{system.name}Controller{'' if fmi == 2 else '_fmi3'}.fmu"
     controller = fmu_dir / name
     if not controller.is_file():
         controller = build_controller_fmu(scenario.description, fmu_dir, fmi_version=fmi, n_samples=100)
     plant = build_plant_fmu(scenario.plant_ref, fmu_dir, fmi_version=fmi)
-    return {"controller": controller, "plant": plant}
+    return {"controller": controller, "plant": plant, **extra}
 
 
 def check_coupling(controller, plant, state_names, input_names) -> None:
@@ -137,6 +143,13 @@ def run_scenario(scenario: Scenario, fmus: dict, options: RunOptions,
                                                                         stop_time=stop)
         instances.append(plant)
         check_coupling(controller, plant, model.state_names, model.input_names)
+        tracker = None
+        if system.nominal is None:  # the paper: u_nom from the spiral tracker FMU (FMI 2 in every variant)
+            if "tracker" not in fmus:
+                raise CouplingError(f"controller '{controller.name}' has u_nom inputs: got no tracker FMU, expected "
+                                    "fmus['tracker'] (the description has no built-in nominal law)")
+            tracker = FmuInstance(Path(fmus["tracker"]), "tracker", stop_time=stop)
+            instances.append(tracker)
         n, r = system.n, len(system.barrier_value(system.sample_center, system.params))
         ctl_reals = (list(model.input_names) + [f"x_hat[{i + 1}]" for i in range(n)]
                      + [f"d_hat[{i + 1}]" for i in range(n)] + [f"f_hat[{i + 1}]" for i in range(n)]
@@ -147,6 +160,11 @@ def run_scenario(scenario: Scenario, fmus: dict, options: RunOptions,
         ]
         connections = [Connection("plant", v, "controller", v) for v in model.state_names]
         connections += [Connection("controller", v, "plant", v) for v in model.input_names]
+        if tracker is not None:
+            nominal = [f"u_nom[{i + 1}]" for i in range(system.m)]
+            components.insert(0, Component(tracker, nominal))
+            connections += [Connection("plant", v, "tracker", v) for v in model.state_names]
+            connections += [Connection("tracker", v, "controller", v) for v in nominal]
         record = CoSimulation(components, connections).run(stop, step, progress=progress)
         record.logs = {inst.name: list(inst.log.lines) for inst in instances}
         gains = {k: controller.get_value(k) for k in GAIN_NAMES}

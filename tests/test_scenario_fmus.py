@@ -11,9 +11,11 @@ from harness.scenario_run import CouplingError, RunOptions, build_scenario_fmus,
 from plants.plant_fmu2 import resolve_model
 from plants.scenarios import SCENARIOS
 
-NAMES = [k for k in SCENARIOS if k != "paper"]
-#: Short horizons for the agreement checks (the constraint is active in each).
-SHORT = {"acc": 20.0, "robot": 4.0, "timevarying": 3.0, "linear": 3.0, "pendulum": 2.0}
+NAMES = list(SCENARIOS)
+#: Short horizons for the agreement checks (the constraint is active in each but the
+#: paper's, whose spiral reaches the boundary only at 10 s: there it checks the coupling
+#: with the tracker FMU).
+SHORT = {"paper": 0.5, "acc": 20.0, "robot": 4.0, "timevarying": 3.0, "linear": 3.0, "pendulum": 2.0}
 #: Stated tolerances. CS (FMI 2 vs 3) run the same Python code: identical. ME is
 #: integrated by the harness with the same RK4 substeps from the FMU's derivatives:
 #: the same arithmetic up to the order of operations, so 1e-9 relative.
@@ -68,6 +70,15 @@ def test_open_loop_me_matches_cs(fmus, runs, name):
                 rows.append(out.get().copy())
         states[label] = np.array(rows)
     np.testing.assert_allclose(states["me"], states["cs"], rtol=ME_RTOL, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_fmu_passes_fmpy_validate(fmus, name):
+    from fmpy.validation import validate_fmu
+
+    for fmi in (2, 3):
+        for role, path in fmus[name, fmi].items():
+            assert validate_fmu(str(path)) == [], (name, fmi, role)
 
 
 def test_cvode_model_exchange_close_to_rk4(fmus):
