@@ -22,10 +22,11 @@ Note that ``<name>.fmu`` is also the file name of a hand-written FMI 2 FMU with 
 same identifier (e.g. ``PaperPlant.fmu`` of :mod:`harness.build`): build into a
 different folder when you need both.
 
-Every FMU carries, as project files, the ``plants`` package and every package of
-this repository that the model's module imports (found by reading the imports of the
-bundled sources, transitively), so it runs in a host that has only numpy (and
-pythonfmu, see :mod:`plants.plant_fmu3`) installed.
+Every FMU carries, as project files, the ``plants`` package, the model's package and
+every package of this repository that their sources import (found by reading the
+imports of the bundled sources, transitively), so the host needs only the
+third-party packages the model uses (numpy for the paper plant) and pythonfmu: the
+FMI 3 slave reuses the FMI-independent core of :mod:`plants.plant_fmu2`.
 """
 from __future__ import annotations
 
@@ -91,8 +92,8 @@ def slave_module_name(model_name: str, fmi_version: int) -> str:
     return f"plant_fmi{fmi_version}_slave_{model_name}"
 
 
-def _local_location(top_level: str, root: Path):
-    """The package folder or module file of ``top_level`` if it lives in this repository, else None."""
+def _location(top_level: str):
+    """The package folder or module file of an importable top-level name, else None."""
     try:
         spec = importlib.util.find_spec(top_level)
     except (ImportError, ValueError):
@@ -105,10 +106,13 @@ def _local_location(top_level: str, root: Path):
         location = Path(spec.origin).resolve()
     else:
         return None
-    inside = root == location or root in location.parents
-    if not inside or "site-packages" in location.parts or "dist-packages" in location.parts:
-        return None
     return location
+
+
+def _in_repository(location: Path, root: Path) -> bool:
+    """Whether a package or module lives under ``root`` (and not in an installed environment)."""
+    inside = root == location or root in location.parents
+    return inside and "site-packages" not in location.parts and "dist-packages" not in location.parts
 
 
 def _imported_top_levels(source_file: Path) -> set:
@@ -127,20 +131,29 @@ def _imported_top_levels(source_file: Path) -> set:
 
 
 def project_files(model_ref: str, root: Path = _REPO_ROOT) -> list:
-    """The repository packages (folders) and modules (files) an FMU of ``model_ref`` needs.
+    """The packages (folders) and modules (files) an FMU of ``model_ref`` carries.
 
-    Starts from ``plants`` and the model's top-level package and adds, transitively,
-    every top-level package or module under ``root`` that a bundled source imports.
+    Always ``plants`` and the model's top-level package (wherever they are installed),
+    plus, transitively, every top-level package or module of this repository (under
+    ``root``, outside any site-packages) that a bundled source imports. When the project
+    is installed rather than run from its source tree, only the first two are bundled
+    and the host's installation provides the rest.
     """
     model_top = str(model_ref).partition(":")[0].split(".")[0]
-    pending = ["plants", model_top]
+    seeds = {"plants", model_top}
+    pending = sorted(seeds)
     found = {}
     while pending:
         name = pending.pop()
         if name in found:
             continue
-        location = _local_location(name, root)
+        location = _location(name)
         if location is None:
+            if name in seeds:
+                raise ValueError(f"model_ref {model_ref!r}: got no importable package {name!r}, "
+                                 f"expected one to bundle")
+            continue
+        if name not in seeds and not _in_repository(location, root):
             continue
         found[name] = location
         sources = location.rglob("*.py") if location.is_dir() else [location]

@@ -8,6 +8,7 @@ instance, the function, the time and the FMU's last log lines.
 """
 from __future__ import annotations
 
+import atexit
 import collections
 import ctypes
 import shutil
@@ -24,6 +25,29 @@ STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
 
 #: Logger callbacks of instantiations that failed, kept alive for the process's lifetime.
 _ORPHANED_CALLBACKS = []
+
+
+def _release_python_state(fmu) -> None:
+    """Call pythonfmu's exported ``finalizePythonInterpreter`` (other FMUs lack it).
+
+    pythonfmu 0.7 keeps a static Python-state object in each library; when a library
+    is still loaded at process exit (an instance kept after a failed initialization,
+    or any library after ``fmi2GetString``, which stops ``dlclose`` from unloading it)
+    the C++ static destructor frees it before the library's destructor function resets
+    it: a use-after-free that corrupted the heap at exit in about one run in six.
+    Releasing it first is clean, and later calls are no-ops. (Found and measured with
+    valgrind while building the FMI 3 plants.)
+    """
+    release = getattr(fmu.dll, "finalizePythonInterpreter", None) if fmu is not None else None
+    if release is not None:
+        release()
+
+
+@atexit.register
+def _release_orphans() -> None:
+    for entry in _ORPHANED_CALLBACKS:
+        if isinstance(entry, tuple):
+            _release_python_state(entry[1])
 
 
 class FmuCallError(RuntimeError):
@@ -102,7 +126,7 @@ class FmuInstance:
         except Exception as err:  # fmpy raises a bare Exception("Failed to instantiate model")
             # pythonfmu may still call the logger of a failed instantiation later: its
             # ctypes thunk must outlive this object, or the interpreter crashes in a GC
-            _ORPHANED_CALLBACKS.append(self._callbacks)
+            _ORPHANED_CALLBACKS.append((self._callbacks, self.fmu))
             raise FmuCallError(name, "fmi2Instantiate", "NULL", None, self.log.lines,
                                detail=f" ({err}); the FMU's own log below gives the cause") from None
         self._instantiated = True
@@ -174,15 +198,20 @@ class FmuInstance:
         return IntegerPort(self, names)
 
     def close(self) -> None:
-        """Terminate and free the instance and remove its extracted files."""
+        """Terminate and free the instance and remove its extracted files (unless a
+        package was imported from them: see :func:`harness.fmu3_instance.remove_extraction`)."""
+        from .fmu3_instance import remove_extraction
+
         if self._instantiated:
             try:
                 self.fmu.terminate()
             except FMICallException:
                 pass
-            self.fmu.freeInstance()
+            self.fmu.fmi2FreeInstance(self.fmu.component)
+            _release_python_state(self.fmu)
+            self.fmu.freeLibrary()
             self._instantiated = False
-        shutil.rmtree(self._unzipdir, ignore_errors=True)
+        remove_extraction(self._unzipdir)
 
     def __enter__(self):
         return self
