@@ -130,14 +130,18 @@ def _imported_top_levels(source_file: Path) -> set:
     return names
 
 
+#: This project's packages: bundled wherever they are installed when a source imports them.
+OWN_PACKAGES = ("plants", "rise_cbf_filter")
+
+
 def project_files(model_ref: str, root: Path = _REPO_ROOT) -> list:
     """The packages (folders) and modules (files) an FMU of ``model_ref`` carries.
 
     Always ``plants`` and the model's top-level package (wherever they are installed),
     plus, transitively, every top-level package or module of this repository (under
     ``root``, outside any site-packages) that a bundled source imports. When the project
-    is installed rather than run from its source tree, only the first two are bundled
-    and the host's installation provides the rest.
+    is installed rather than run from its source tree, only those and this project's own
+    packages (:data:`OWN_PACKAGES`) are bundled and the host's installation provides the rest.
     """
     model_top = str(model_ref).partition(":")[0].split(".")[0]
     seeds = {"plants", model_top}
@@ -153,7 +157,7 @@ def project_files(model_ref: str, root: Path = _REPO_ROOT) -> list:
                 raise ValueError(f"model_ref {model_ref!r}: got no importable package {name!r}, "
                                  f"expected one to bundle")
             continue
-        if name not in seeds and not _in_repository(location, root):
+        if name not in seeds and name not in OWN_PACKAGES and not _in_repository(location, root):
             continue
         found[name] = location
         sources = location.rglob("*.py") if location.is_dir() else [location]
