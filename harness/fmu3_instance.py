@@ -49,7 +49,11 @@ def remove_extraction(unzipdir: str) -> bool:
     """
     root = Path(unzipdir).resolve()
     for module in list(sys.modules.values()):
-        for entry in list(getattr(module, "__path__", None) or ()):
+        try:  # some modules' __path__ is not a list (torch._classes: a namespace object)
+            entries = list(getattr(module, "__path__", None) or ())
+        except TypeError:
+            continue
+        for entry in entries:
             if isinstance(entry, str) and root in Path(entry).resolve().parents:
                 return False
     shutil.rmtree(unzipdir, ignore_errors=True)
