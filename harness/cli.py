@@ -42,7 +42,19 @@ def cmd_build(args) -> int:
         print(f"controller {path}")
         return 0
     for role, path in build_all(Path(args.out)).items():
-        print(f"{role:10s} {path}")
+        print(f"paper {role:10s} {path}")
+    if args.paper_only:
+        return 0
+    from plants.scenarios import SCENARIOS
+
+    from .scenario_run import build_scenario_fmus
+
+    # the library's FMUs in a subfolder: its generic PaperPlant would clash with the paper's
+    library = Path(args.out) / "library"
+    for name, scenario in SCENARIOS.items():
+        for fmi in (2, 3):
+            for role, path in build_scenario_fmus(scenario, library, fmi).items():
+                print(f"{name:11s} fmi{fmi} {role:10s} {path}")
     return 0
 
 
@@ -197,11 +209,13 @@ def make_parser() -> argparse.ArgumentParser:
         "RISE disturbance observer + CBF-QP safety filter as FMUs: build them, reproduce the paper's Sec. V."))
     sub = parser.add_subparsers(dest="command", required=True)
 
-    b = sub.add_parser("build", help="build the paper's FMUs, or a controller FMU from a system description")
+    b = sub.add_parser("build", help="build every FMU (the paper's, and the library's FMI 2 and FMI 3 ones into "
+                                     "OUT/library), or a controller FMU from a system description")
     b.add_argument("--out", default="fmus", help="output folder (default: ./fmus)")
     b.add_argument("--system", default=None, metavar="FILE.py",
                    help="a system description (defines describe(resources)); builds only its <name>Controller.fmu "
                         "after validating it")
+    b.add_argument("--paper-only", action="store_true", help="only the paper's controller, plant and tracker")
     b.add_argument("--samples", type=int, default=300,
                    help="safe-set samples for the validation (Jacobian and Remark 7 checks; default 300)")
     b.set_defaults(func=cmd_build)

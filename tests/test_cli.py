@@ -31,10 +31,20 @@ def test_paper_writes_summary_csv_and_plots(tmp_path, capsys):
     assert header[0] == "time" and "plant.x[1]" in header and "d_tilde_norm" in header
 
 
-def test_build_writes_three_fmus(tmp_path):
-    assert main(["build", "--out", str(tmp_path)]) == 0
+def test_build_writes_the_paper_fmus(tmp_path):
+    assert main(["build", "--out", str(tmp_path), "--paper-only"]) == 0
     assert sorted(p.name for p in tmp_path.glob("*.fmu")) == ["PaperPlant.fmu", "RiseCbfController.fmu",
                                                                "SpiralTracker.fmu"]
+
+
+def test_build_writes_every_fmu(tmp_path, capsys):
+    from plants.scenarios import SCENARIOS
+
+    assert main(["build", "--out", str(tmp_path)]) == 0
+    library = sorted(p.name for p in (tmp_path / "library").glob("*.fmu"))
+    # per scenario: controller and plant in FMI 2 and FMI 3 (+ the paper's tracker)
+    assert len(library) == 4 * len(SCENARIOS) + 1
+    assert "AccController_fmi3.fmu" in library and "AccPlantFmi3.fmu" in library
 
 
 @pytest.mark.parametrize("argv, message", [
