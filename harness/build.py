@@ -25,9 +25,11 @@ class FmuSource:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         # the builder imports the slave and may print; keep the CLI's output clean
+        from .fmu_docs import add_documentation
+
         with contextlib.redirect_stdout(io.StringIO()):
             path = FmuBuilder.build_FMU(self.script, dest=out_dir, project_files=[self.package])
-        return Path(path)
+        return add_documentation(Path(path))
 
 
 _FILTER_DIR = Path(rise_cbf_filter.__file__).resolve().parent

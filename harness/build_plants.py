@@ -217,7 +217,9 @@ def build_plant_fmu(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
                 # pythonfmu3 0.3.4 writes canHandleVariableCommunicationStepSize="false" unless told
                 path = Builder3.build_FMU(script, dest=out_dir, project_files=files,
                                           canHandleVariableCommunicationStepSize=True)
-    return Path(path)
+    from .fmu_docs import add_documentation
+
+    return add_documentation(Path(path))
 
 
 def build_plant_fmus(out_dir, model_refs: Iterable[str], versions: Sequence[int] = (2, 3)) -> dict:

@@ -117,4 +117,6 @@ def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True
             path = Path(FmuBuilder.build_FMU(script, dest=dest, project_files=files))
         if fmi_version == 3:
             path = Path(shutil.move(str(path), str(out_dir / f"{system.name}Controller_fmi3.fmu")))
-    return path
+    from .fmu_docs import add_documentation
+
+    return add_documentation(path)

@@ -76,9 +76,19 @@ def test_open_loop_me_matches_cs(fmus, runs, name):
 def test_every_fmu_passes_fmpy_validate(fmus, name):
     from fmpy.validation import validate_fmu
 
+    import zipfile
+
+    from fmpy import read_model_description
+
     for fmi in (2, 3):
         for role, path in fmus[name, fmi].items():
             assert validate_fmu(str(path)) == [], (name, fmi, role)
+            page = zipfile.ZipFile(path).read("documentation/index.html").decode()
+            md = read_model_description(str(path))
+            for v in md.modelVariables:
+                assert v.description, (path.name, v.name)          # every variable is described
+                if v.causality in ("input", "output", "parameter"):
+                    assert f"<code>{v.name}</code>" in page, (path.name, v.name)
 
 
 def test_cvode_model_exchange_close_to_rk4(fmus):
