@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 import plants
-from plants.plant_fmu2 import resolve_model
+from plants.plant_model import resolve_model
 
 #: FMI versions this module builds.
 FMI_VERSIONS = (2, 3)
@@ -115,7 +115,7 @@ def _in_repository(location: Path, root: Path) -> bool:
     return inside and "site-packages" not in location.parts and "dist-packages" not in location.parts
 
 
-def _imported_top_levels(source_file: Path) -> set:
+def imported_top_levels(source_file: Path) -> set:
     """Top-level names of the absolute imports in one Python file."""
     try:
         tree = ast.parse(source_file.read_text(encoding="utf-8"), filename=str(source_file))
@@ -163,7 +163,7 @@ def project_files(model_ref: str, root: Path = _REPO_ROOT) -> list:
         sources = location.rglob("*.py") if location.is_dir() else [location]
         for source in sources:
             if "__pycache__" not in source.parts:
-                pending.extend(_imported_top_levels(source) - set(found))
+                pending.extend(imported_top_levels(source) - set(found))
     return sorted(found.values())
 
 

@@ -2,22 +2,12 @@
 processes, each writing its CSV and plots; used by ``rise-cbf run`` and ``rise-cbf matrix``."""
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
-import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Optional, Sequence
 
+from .runner import progress_callback, run_in_processes
 from .scenario_run import RunOptions
-
-_PROGRESS = None
-
-
-def _init_worker(progress):
-    global _PROGRESS
-    _PROGRESS = progress
 
 
 @dataclass(frozen=True)
@@ -47,9 +37,9 @@ class Job:
         return int(round((self.options.stop_time or sc.stop_time) / (self.options.step or sc.step)))
 
 
-def run_job_to_files(job: Job, slot: int, fmus: dict, out_dir: str, csv_interval: float) -> dict:
+def run_job_to_files(slot: int, job: Job, fmus: dict, out_dir: str, csv_interval: float) -> dict:
     """Run one job, write ``<label>.csv``, ``<label>_states.png``, ``<label>_dtilde.png``."""
-    from plants.plant_fmu2 import resolve_model
+    from plants.plant_model import resolve_model
     from plants.scenarios import SCENARIOS
     from rise_cbf_filter.system import load_description
 
@@ -58,12 +48,7 @@ def run_job_to_files(job: Job, slot: int, fmus: dict, out_dir: str, csv_interval
 
     scenario = SCENARIOS[job.scenario]
     out = Path(out_dir)
-
-    def progress(k, n):
-        if _PROGRESS is not None:
-            _PROGRESS[slot] = k
-
-    record, summary = run_scenario(scenario, fmus, job.options, progress=progress)
+    record, summary = run_scenario(scenario, fmus, job.options, progress=progress_callback(slot))
     summary["label"] = job.label
     if len(record.t) >= 3:
         system = load_description(scenario.description)
@@ -100,32 +85,14 @@ def run_jobs(jobs: Sequence[Job], out_dir: Path, workers: Optional[int] = None, 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fmus = build_job_fmus(jobs, out_dir / "fmus")
-    workers = max(1, min(len(jobs), workers or os.cpu_count() or 1))
-    ctx = mp.get_context("spawn")
-    progress = ctx.Array("q", len(jobs), lock=False)
-    bar = None
-    if show_progress:
-        from tqdm import tqdm
-        bar = tqdm(total=sum(j.steps() for j in jobs), unit="step", unit_scale=True, desc="co-simulating",
-                   disable=None)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                             initargs=(progress,)) as pool:
-        futures = [pool.submit(run_job_to_files, job, i, fmus[(job.scenario, job.options.fmi)], str(out_dir),
-                               csv_interval) for i, job in enumerate(jobs)]
-        while not all(f.done() for f in futures):
-            time.sleep(0.5)
-            if bar is not None:
-                bar.n = sum(progress[i] for i in range(len(jobs)))
-                bar.refresh()
-        summaries = []
-        for job, f in zip(jobs, futures):
-            try:
-                summaries.append(f.result())
-            except Exception as err:  # one failed run must not sink the matrix; report it
-                summaries.append({"label": job.label, "scenario": job.scenario, "case": job.scenario,
-                                  "mode": job.options.mode, "fmi": job.options.fmi,
-                                  "interface": job.options.interface, "completed": False,
-                                  "error": f"{type(err).__name__}: {err}", "options": asdict(job.options)})
-    if bar is not None:
-        bar.close()
+    outcomes = run_in_processes(run_job_to_files, [(job, fmus[(job.scenario, job.options.fmi)], str(out_dir),
+                                                    csv_interval) for job in jobs],
+                                sum(j.steps() for j in jobs), workers, show_progress)
+    summaries = []
+    for job, (summary, error) in zip(jobs, outcomes):
+        if error is not None:  # one failed run must not sink the matrix; report it
+            summary = {"label": job.label, "scenario": job.scenario, "case": job.scenario, "mode": job.options.mode,
+                       "fmi": job.options.fmi, "interface": job.options.interface, "completed": False,
+                       "error": f"{type(error).__name__}: {error}", "options": asdict(job.options)}
+        summaries.append(summary)
     return summaries

@@ -14,7 +14,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from plants.plant_fmu2 import resolve_model
+from plants.plant_model import resolve_model
 from plants.scenario import Scenario
 from rise_cbf_filter.rates import convergence_rate
 from rise_cbf_filter.system import load_description

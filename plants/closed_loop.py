@@ -8,13 +8,13 @@ integrated by one :meth:`~plants.plant_model.PlantModel.rk4_step`.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
 from plants.plant_model import PlantModel
+from plants.plant_model import resolve_model as resolve_plant  # noqa: F401  (the name its callers use)
 from plants.scenario import Scenario
 from rise_cbf_filter.config import FilterConfig
 from rise_cbf_filter.system import SystemDescription, load_description
@@ -66,23 +66,6 @@ class ClosedLoopRecord:
     def d_tilde(self) -> np.ndarray:
         """d - d_hat, shape (N, n)."""
         return self.d - self.d_hat
-
-
-def resolve_plant(plant_ref: str) -> PlantModel:
-    """The :class:`PlantModel` named by ``"module.path:ATTRIBUTE"``.
-
-    Raises
-    ------
-    ValueError
-        If the reference is malformed or names no PlantModel.
-    """
-    module_name, sep, attribute = str(plant_ref).partition(":")
-    if not sep or not module_name or not attribute.isidentifier():
-        raise ValueError(f"plant_ref: got {plant_ref!r}, expected 'module.path:ATTRIBUTE'")
-    model = getattr(importlib.import_module(module_name), attribute, None)
-    if not isinstance(model, PlantModel):
-        raise ValueError(f"plant_ref: got {plant_ref!r} naming {type(model).__name__}, expected a PlantModel")
-    return model
 
 
 def split_overrides(system: SystemDescription, overrides: Optional[dict]) -> tuple[FilterConfig, dict]:

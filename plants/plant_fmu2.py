@@ -25,12 +25,11 @@ error-status log message ``invalid parameter 'X': got ..., expected ...``; a
 non-finite input fails ``fmi2DoStep`` (pythonfmu reports fmi2Discard) with an
 error-status log message naming the input, and the outputs keep their last values.
 
-The FMI-independent part (:class:`PlantCore`, :func:`resolve_model`) is shared with
+The FMI-independent part (:class:`PlantCore`; :func:`plants.plant_model.resolve_model`) is shared with
 the FMI 3 slave of :mod:`plants.plant_fmu3`.
 """
 from __future__ import annotations
 
-import importlib
 import math
 import sys
 from typing import ClassVar, Optional
@@ -41,7 +40,7 @@ from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer, Real, String
 
 from plants.fmu_variables import hold_module_refs
-from plants.plant_model import PlantModel
+from plants.plant_model import PlantModel, resolve_model  # noqa: F401  (re-exported)
 
 #: Values of the ``integrator`` parameter.
 INTEGRATORS = ("euler", "rk4")
@@ -55,38 +54,6 @@ GROUND_TRUTH_DESCRIPTION = "ground truth of the unknown dynamics d; a controller
 
 #: Variable names the slaves define themselves (a model parameter must not reuse them).
 RESERVED_NAMES = ("x0", "integrator", "substeps", "d_true", "time")
-
-
-def resolve_model(model_ref: str) -> PlantModel:
-    """Import the :class:`PlantModel` named by ``"module.path:ATTRIBUTE"``.
-
-    Parameters
-    ----------
-    model_ref : str
-
-    Returns
-    -------
-    PlantModel
-
-    Raises
-    ------
-    ValueError
-        If the reference is malformed or names no attribute.
-    TypeError
-        If the attribute is not a PlantModel.
-    """
-    module_name, sep, attribute = str(model_ref).partition(":")
-    if not sep or not module_name or not attribute.isidentifier():
-        raise ValueError(f"model_ref: got {model_ref!r}, expected 'module.path:ATTRIBUTE'")
-    module = importlib.import_module(module_name)
-    try:
-        model = getattr(module, attribute)
-    except AttributeError:
-        raise ValueError(f"model_ref: got {model_ref!r}, expected an attribute {attribute!r} "
-                         f"in module {module_name!r}") from None
-    if not isinstance(model, PlantModel):
-        raise TypeError(f"model_ref {model_ref!r}: got a {type(model).__name__}, expected a PlantModel")
-    return model
 
 
 class PlantCore:

@@ -38,7 +38,8 @@ from typing import ClassVar, List
 from pythonfmu3 import (CoSimulation, Fmi3Causality, Fmi3Initial, Fmi3SlaveBase, Fmi3Status, Fmi3Variability,
                         Float64, Int32, ModelExchange, String)
 
-from plants.plant_fmu2 import GROUND_TRUTH_DESCRIPTION, PlantCore, resolve_model
+from plants.plant_fmu2 import GROUND_TRUTH_DESCRIPTION, PlantCore
+from plants.plant_model import resolve_model
 
 
 class PlantSlave3(Fmi3SlaveBase, ModelExchange, CoSimulation):

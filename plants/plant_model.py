@@ -10,6 +10,7 @@ Every callback follows one signature, python-control's ``(t, x, u, params)``.
 """
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
@@ -77,3 +78,35 @@ class PlantModel:
     def euler_step(self, t: float, x: np.ndarray, u: np.ndarray, h: float, params: dict) -> np.ndarray:
         """One explicit Euler step with u held."""
         return x + h * self.dynamics(t, x, u, params)
+
+
+def resolve_model(model_ref: str) -> PlantModel:
+    """Import the :class:`PlantModel` named by ``"module.path:ATTRIBUTE"``.
+
+    Parameters
+    ----------
+    model_ref : str
+
+    Returns
+    -------
+    PlantModel
+
+    Raises
+    ------
+    ValueError
+        If the reference is malformed or names no attribute.
+    TypeError
+        If the attribute is not a PlantModel.
+    """
+    module_name, sep, attribute = str(model_ref).partition(":")
+    if not sep or not module_name or not attribute.isidentifier():
+        raise ValueError(f"model_ref: got {model_ref!r}, expected 'module.path:ATTRIBUTE'")
+    module = importlib.import_module(module_name)
+    try:
+        model = getattr(module, attribute)
+    except AttributeError:
+        raise ValueError(f"model_ref: got {model_ref!r}, expected an attribute {attribute!r} "
+                         f"in module {module_name!r}") from None
+    if not isinstance(model, PlantModel):
+        raise TypeError(f"model_ref {model_ref!r}: got a {type(model).__name__}, expected a PlantModel")
+    return model

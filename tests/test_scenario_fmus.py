@@ -8,7 +8,7 @@ from harness.fmu3_instance import Fmu3Instance
 from harness.fmu_instance import FmuInstance
 from harness.me_component import ModelExchangePlant
 from harness.scenario_run import CouplingError, RunOptions, build_scenario_fmus, run_scenario
-from plants.plant_fmu2 import resolve_model
+from plants.plant_model import resolve_model
 from plants.scenarios import SCENARIOS
 
 NAMES = list(SCENARIOS)

@@ -139,9 +139,8 @@ class SystemDescription:
             i = int(np.argmax(self.input_lower > self.input_upper))
             raise DescriptionError(f"input bounds of u[{i + 1}]: got lower {self.input_lower[i]} > upper "
                                    f"{self.input_upper[i]}, expected lower <= upper")
-        for key, default in (("params", None),):
-            if not isinstance(self.params, dict):
-                raise DescriptionError(f"params: got {type(self.params).__name__}, expected a dict")
+        if not isinstance(self.params, dict):
+            raise DescriptionError(f"params: got {type(self.params).__name__}, expected a dict")
         for key, value in self.params.items():
             if not (isinstance(key, str) and key.isidentifier()):
                 raise DescriptionError(f"params: got name {key!r}, expected an identifier")

@@ -29,27 +29,15 @@ parameter, the value and the allowed range.
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from rise_cbf_filter.controller_core import DESCRIPTION_FILE, ConfigError, ControllerCore, DescriptionError  # noqa: F401
+from rise_cbf_filter.controller_core import ConfigError, ControllerCore, DescriptionError
+from rise_cbf_filter.pythonfmu_guard import hold_refs_of_class_module
 
-#: pythonfmu 0.7's C++ loader drops one reference to the slave module's globals dict and
-#: to every value in it on each instantiation (measured with sys.getrefcount). A module
-#: whose dict or values reach zero is freed while sys.modules still holds it: the next
-#: instance then fails ("module has no attribute ...") or a later GC crashes. Holding
-#: one extra reference to each, at import and again at every instantiation, keeps the
-#: counts from falling; the cost is one small tuple per instance.
-_MODULE_REFS = []
-
-
-def hold_module_refs(module_globals: dict) -> None:
-    """Compensate pythonfmu's lost references for the next instantiation (see above)."""
-    _MODULE_REFS.append((module_globals, tuple(module_globals.values())))
 
 
 _KINDS = {"real": Real, "integer": Integer, "boolean": Boolean, "string": String}
@@ -64,9 +52,7 @@ class SystemControllerSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        module = sys.modules.get(type(self).__module__)
-        if module is not None:  # a builder may import the script under another name
-            hold_module_refs(vars(module))
+        hold_refs_of_class_module(type(self))
         resources = Path(self.resources) if self.resources else Path(__file__).parent
         self._core = ControllerCore(resources)
         system = self._core.system

@@ -10,22 +10,14 @@ bases.
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from pythonfmu3 import Boolean, CoSimulation, Fmi3Causality, Fmi3Initial, Fmi3SlaveBase, Fmi3Status, \
     Fmi3Variability, Float64, Int32, String
 
 from rise_cbf_filter.controller_core import ConfigError, ControllerCore, DescriptionError
+from rise_cbf_filter.pythonfmu_guard import hold_refs_of_class_module
 
-#: The same guard as the FMI 2 facade's (pythonfmu's loaders drop references to the
-#: slave module's globals on instantiation); harmless where they do not.
-_MODULE_REFS = []
-
-
-def hold_module_refs(module_globals: dict) -> None:
-    """Hold one reference to the module dict and its values for the next instantiation."""
-    _MODULE_REFS.append((module_globals, tuple(module_globals.values())))
 
 
 _KINDS = {"real": Float64, "integer": Int32, "boolean": Boolean, "string": String}
@@ -38,9 +30,7 @@ class SystemControllerSlave3(Fmi3SlaveBase, CoSimulation):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        module = sys.modules.get(type(self).__module__)
-        if module is not None:  # a builder may import the script under another name
-            hold_module_refs(vars(module))
+        hold_refs_of_class_module(type(self))
         resources = Path(self.resources) if self.resources else Path(__file__).parent
         self._core = ControllerCore(resources)
         system = self._core.system
