@@ -34,5 +34,7 @@ def describe(resources):
         sample_lower=[h_min], sample_upper=[h_max],
         state_names=["level"], input_names=["pump"],
         barrier_names=["level below h_max", "level above h_min"],
+        units={"level": "m", "pump": "m/s", "h_max": "m", "h_min": "m", "h_set": "m", "B[1]": "m", "B[2]": "m"},
+        ranges={"h_max": "> 0", "h_min": ">= 0"},   # optional: units and allowed ranges, in the FMU's model description
         description="Tank level kept in [h_min, h_max] by a pump, outflow unknown",
     )

@@ -27,6 +27,11 @@ every package of this repository that their sources import (found by reading the
 imports of the bundled sources, transitively), so the host needs only the
 third-party packages the model uses (numpy for the paper plant) and pythonfmu: the
 FMI 3 slave reuses the FMI-independent core of :mod:`plants.plant_fmu2`.
+
+After the build, the model's units and parameter ranges
+(:func:`plants.plant_fmu2.variable_annotations`) are written into the model
+description (:func:`harness.fmu_units.annotate_fmu`) and the documentation page is
+added (:func:`harness.fmu_docs.add_documentation`).
 """
 from __future__ import annotations
 
@@ -130,8 +135,9 @@ def imported_top_levels(source_file: Path) -> set:
     return names
 
 
-#: This project's packages: bundled wherever they are installed when a source imports them.
-OWN_PACKAGES = ("plants", "rise_cbf_filter")
+#: This project's packages (and top-level modules): bundled wherever they are installed when a
+#: source imports them.
+OWN_PACKAGES = ("plants", "rise_cbf_filter", "fmi_units")
 
 
 def project_files(model_ref: str, root: Path = _REPO_ROOT) -> list:
@@ -217,9 +223,13 @@ def build_plant_fmu(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
                 # pythonfmu3 0.3.4 writes canHandleVariableCommunicationStepSize="false" unless told
                 path = Builder3.build_FMU(script, dest=out_dir, project_files=files,
                                           canHandleVariableCommunicationStepSize=True)
-    from .fmu_docs import add_documentation
+    from plants.plant_fmu2 import variable_annotations
 
-    return add_documentation(Path(path))
+    from .fmu_docs import add_documentation
+    from .fmu_units import annotate_fmu
+
+    units, ranges = variable_annotations(model, fmi_version)
+    return add_documentation(annotate_fmu(Path(path), units, ranges))
 
 
 def build_plant_fmus(out_dir, model_refs: Iterable[str], versions: Sequence[int] = (2, 3)) -> dict:

@@ -7,11 +7,14 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import fmi_units
 import rise_cbf_filter
 from rise_cbf_filter.system import DescriptionError, ValidationReport, load_description, validate_description
 from rise_cbf_filter.controller_core import DESCRIPTION_FILE
 
 _FILTER_DIR = Path(rise_cbf_filter.__file__).resolve().parent
+#: The dependency-free units module that rise_cbf_filter.system imports (a top-level module).
+_UNITS_MODULE = Path(fmi_units.__file__).resolve()
 
 #: Packages of this project a description may import besides rise_cbf_filter (always
 #: bundled); each is bundled when the description file imports it.
@@ -77,6 +80,10 @@ def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True
     fmi_version : int
         2 (pythonfmu, co-simulation) or 3 (pythonfmu3, co-simulation; file name
         ``<name>Controller_fmi3.fmu``, same model identifier).
+
+    The description's units and ranges, and the derived ones
+    (:func:`harness.fmu_units.controller_annotations`), are written into the model
+    description, and ``documentation/index.html`` is added.
     """
     if fmi_version == 2:
         from pythonfmu.builder import FmuBuilder
@@ -101,7 +108,7 @@ def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True
         bundled = tmp / "bundle"
         bundled.mkdir()
         shutil.copy2(description, bundled / DESCRIPTION_FILE)
-        files = [_FILTER_DIR, bundled / DESCRIPTION_FILE, *imported_packages(description)]
+        files = [_FILTER_DIR, _UNITS_MODULE, bundled / DESCRIPTION_FILE, *imported_packages(description)]
         for name in system.data_files:
             src = description.parent / name
             if not src.is_file():
@@ -115,5 +122,7 @@ def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True
         if fmi_version == 3:
             path = Path(shutil.move(str(path), str(out_dir / f"{system.name}Controller_fmi3.fmu")))
     from .fmu_docs import add_documentation
+    from .fmu_units import annotate_fmu, controller_annotations
 
-    return add_documentation(path)
+    units, ranges = controller_annotations(system, fmi_version)
+    return add_documentation(annotate_fmu(path, units, ranges))

@@ -1,4 +1,4 @@
-"""Command line: ``rise-cbf build | paper | train-model``."""
+"""Command line: ``rise-cbf build | paper | run | matrix | ssp | train-model``."""
 from __future__ import annotations
 
 import argparse
@@ -9,7 +9,9 @@ from pathlib import Path
 
 from plants.paper_system import TRACKER_GAIN
 
+from .engines import TOOLS
 from .paper_cases import PAPER_CASES, PAPER_STEP, PAPER_STOP_TIME
+from .system_structure import COUPLINGS
 
 
 def _positive_float(text: str) -> float:
@@ -64,8 +66,11 @@ def cmd_paper(args) -> int:
     from .report import verdict_table, write_summary
     from .runner import run_cases
 
+    from .engines import resolve_coupling
+
     try:
         cases = parse_cases(args.cases)
+        resolve_coupling(args.tool, args.coupling)
     except ValueError as err:
         print(f"rise-cbf paper: {err}", file=sys.stderr)
         return 2
@@ -79,15 +84,17 @@ def cmd_paper(args) -> int:
     t0 = time.perf_counter()
     fmus = build_all(out / "fmus")
     print(f"built {len(fmus)} FMUs into {out / 'fmus'}; running {', '.join(c.name for c in cases)} "
-          f"for {args.stop_time:g} s at h = {args.step:g} s ({int(round(n))} steps each)")
+          f"for {args.stop_time:g} s at h = {args.step:g} s ({int(round(n))} steps each) with {args.tool} "
+          f"({resolve_coupling(args.tool, args.coupling)} coupling); SSP systems in {out / 'ssp'}")
     summaries = run_cases(cases, fmus, args.stop_time, args.step, out, workers=args.workers,
                           csv_interval=args.csv_interval, tolerance=args.tolerance,
-                          show_progress=not args.no_progress, tracker_gain=args.tracker_gain)
+                          show_progress=not args.no_progress, tracker_gain=args.tracker_gain,
+                          tool=args.tool, coupling=args.coupling)
     write_summary(summaries, out / "summary.json")
     print(verdict_table(summaries))
     print(f"wrote {out / 'summary.json'}, one CSV and two PNG plots per case into {out} "
           f"({time.perf_counter() - t0:.0f} s)")
-    return 0 if all(s.get("completed") for s in summaries) else 1
+    return _exit_code(summaries)
 
 
 def _scenario_names(text, allowed):
@@ -101,9 +108,9 @@ def _scenario_names(text, allowed):
 def _matrix_table(summaries) -> str:
     from .report import verdict_table
 
-    columns = ("label", "safe", "max_barrier", "closest_approach", "mean_du_norm", "identified", "dtilde_floor",
+    columns = ("label", "tool", "safe", "max_barrier", "closest_approach", "mean_du_norm", "identified", "dtilde_floor",
                "worst_envelope_ratio", "gain_condition_met", "beta_required", "qp_failures")
-    header = ["run", "safe", "max B", "closest", "mean|u-u_nom|", "ident.", "floor", "env.ratio", "(7) met",
+    header = ["run", "tool", "safe", "max B", "closest", "mean|u-u_nom|", "ident.", "floor", "env.ratio", "(7) met",
               "beta req", "QP fails"]
     rows = []
     for s in summaries:
@@ -123,22 +130,34 @@ def _matrix_table(summaries) -> str:
     line = lambda cells: "  ".join(c.rjust(w) for c, w in zip(cells, widths))  # noqa: E731
     out = [line(header), line(["-" * w for w in widths])] + [line(r) for r in rows]
     out += [f"{s['label']}: stopped: {s['error']}" for s in summaries if s.get("error")]
+    out += [f"{s['label']}: against {s['engine_reference']['label']} ({s['engine_reference']['coupling']}): verdicts "
+            f"{'agree' if s['verdicts_agree'] else 'DIFFER'}, largest gap in plant outputs and B "
+            f"{s.get('engine_gap', float('nan')):.3g}" for s in summaries if s.get("engine_reference")]
     return "\n".join(out)
 
 
-def _run_jobs_and_report(jobs, args, json_name) -> int:
+def _run_jobs_and_report(jobs, args, json_name, keep_ssp: bool) -> int:
     import json
 
     from .scenario_jobs import run_jobs
 
     out = Path(args.out)
     t0 = time.perf_counter()
-    summaries = run_jobs(jobs, out, workers=args.workers, show_progress=not args.no_progress)
+    summaries = run_jobs(jobs, out, workers=args.workers, show_progress=not args.no_progress, keep_ssp=keep_ssp)
     with open(out / json_name, "w") as fh:
         json.dump(summaries, fh, indent=2)
         fh.write("\n")
     print(_matrix_table(summaries))
     print(f"wrote {out / json_name}, a CSV and two PNG plots per run into {out} ({time.perf_counter() - t0:.0f} s)")
+    return _exit_code(summaries)
+
+
+def _exit_code(summaries) -> int:
+    """0 all completed, 130 interrupted by the user (what a shell reports for SIGINT), 1 otherwise."""
+    from .runner import was_interrupted
+
+    if was_interrupted(summaries):
+        return 130
     return 0 if all(s.get("completed") for s in summaries) else 1
 
 
@@ -155,11 +174,12 @@ def cmd_run(args) -> int:
     try:
         overrides = dict(_parse_setting(s) for s in args.set or [])
         options = RunOptions(fmi=args.fmi, interface=args.interface, mode=args.mode, stop_time=args.stop_time,
-                             step=args.step, me_solver=args.me_solver, controller_parameters=overrides)
+                             step=args.step, me_solver=args.me_solver, controller_parameters=overrides,
+                             tool=args.tool, coupling=args.coupling)
     except ValueError as err:
         print(f"rise-cbf run: {err}", file=sys.stderr)
         return 2
-    return _run_jobs_and_report([Job(args.scenario, options)], args, "summary.json")
+    return _run_jobs_and_report([Job(args.scenario, options)], args, "summary.json", keep_ssp=True)
 
 
 def _parse_setting(text: str):
@@ -185,23 +205,70 @@ def cmd_matrix(args) -> int:
         scenarios = _scenario_names(args.scenarios, allowed) if args.scenarios else allowed
         modes = _scenario_names(args.modes, ("rise", "robust", "model"))
         variants = _scenario_names(args.variants, ("fmi2-cs", "fmi3-cs", "fmi3-me"))
+        tools = _scenario_names(args.tools, TOOLS)
+        if "libcosim" in tools and "fmi2-cs" not in variants:
+            raise ValueError(f"--tools libcosim: got --variants {args.variants}, expected fmi2-cs among them "
+                             "(libcosim loads FMI 1/2 co-simulation FMUs only)")
     except ValueError as err:
         print(f"rise-cbf matrix: {err}", file=sys.stderr)
         return 2
+    if "libcosim" in tools and len(variants) > 1:
+        print("rise-cbf matrix: libcosim runs the fmi2-cs variant only (it loads FMI 1/2 co-simulation FMUs); "
+              "fmpy runs every variant")
     jobs = []
     for name in scenarios:
         for mode in modes:
             for variant in variants:
                 fmi, interface = int(variant[3]), variant[5:]
                 stop = args.paper_stop_time if name == "paper" else None
-                jobs.append(Job(name, RunOptions(fmi=fmi, interface=interface, mode=mode, stop_time=stop)))
-    return _run_jobs_and_report(jobs, args, "matrix.json")
+                for tool in tools:
+                    if tool == "libcosim" and variant != "fmi2-cs":
+                        continue
+                    jobs.append(Job(name, RunOptions(fmi=fmi, interface=interface, mode=mode, stop_time=stop,
+                                                     tool=tool, coupling=args.coupling if tool == "fmpy" else None)))
+    return _run_jobs_and_report(jobs, args, "matrix.json", keep_ssp=args.keep_ssp)
+
+
+def cmd_ssp(args) -> int:
+    from .engines import run_ssp
+    from .engine_libcosim import LibcosimError
+    from .report import write_record_csv
+    from .ssp_reader import SspError
+
+    out = Path(args.out)
+    try:
+        record, system = run_ssp(Path(args.file), args.tool, args.coupling, stop_time=args.stop_time)
+    except (SspError, LibcosimError, ValueError) as err:
+        print(f"rise-cbf ssp: {args.file}: {err}", file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = write_record_csv(record, out / f"{system.spec.name}.csv")
+    steps = len(record.t)
+    print(f"{system.spec.name}: {len(system.spec.components)} components, {len(system.spec.connections)} connections, "
+          f"{steps} steps of {system.spec.step:g} s with {args.tool} in {record.wall_s:.2f} s "
+          f"({1e6 * record.wall_s / max(1, steps):.0f} us/step); wrote {csv_path}")
+    if not record.completed:
+        print(f"rise-cbf ssp: stopped early: {record.error}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def cmd_train_model(args, rest) -> int:
     from .train_secondary_model import main as train_main
 
     return int(train_main(rest) or 0)
+
+
+def _add_engine_arguments(parser, matrix: bool = False) -> None:
+    if matrix:
+        parser.add_argument("--tools", default="fmpy", help="comma-separated engines: fmpy, libcosim (default fmpy); "
+                                                           "libcosim runs the fmi2-cs variant only")
+    else:
+        parser.add_argument("--tool", choices=TOOLS, default="fmpy",
+                            help="co-simulation engine: fmpy (our master) or libcosim (OSP; FMI 2 co-simulation only)")
+    parser.add_argument("--coupling", choices=COUPLINGS, default=None,
+                        help="how values pass between FMUs within a step, for fmpy: gauss-seidel (default: the paper's "
+                             "loop) or jacobi (libcosim's semantics, one-step delay); libcosim is always jacobi")
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -234,6 +301,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--tracker-gain", type=_positive_float, default=TRACKER_GAIN,
                    help=f"nominal tracker gain K = gain * I in 1/s (default {TRACKER_GAIN:g}; the paper gives no K)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_engine_arguments(p)
     p.set_defaults(func=cmd_paper)
 
     r = sub.add_parser("run", help="co-simulate one scenario of the plant library (FMI 2 or 3, CS or ME plant)")
@@ -249,6 +317,7 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="results", help="output folder (default: ./results)")
     r.add_argument("--workers", type=int, default=1)
     r.add_argument("--no-progress", action="store_true")
+    _add_engine_arguments(r)
     r.set_defaults(func=cmd_run)
 
     mx = sub.add_parser("matrix", help="every scenario in every mode, FMI version and interface; matrix.json")
@@ -260,7 +329,25 @@ def make_parser() -> argparse.ArgumentParser:
     mx.add_argument("--out", default="matrix", help="output folder (default: ./matrix)")
     mx.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per core)")
     mx.add_argument("--no-progress", action="store_true")
+    mx.add_argument("--keep-ssp", action="store_true", help="keep every run's .ssp system in OUT/ssp (1.5-2.5 MB each)")
+    _add_engine_arguments(mx, matrix=True)
     mx.set_defaults(func=cmd_matrix)
+
+    sp = sub.add_parser("ssp", help="run any SSP system (.ssp archive or folder) with fmpy or libcosim; "
+                                    "writes every output to OUT/<system>.csv")
+    sp.add_argument("file", help="the .ssp archive, or a folder holding SystemStructure.ssd")
+    sp.add_argument("--stop-time", type=_positive_float, default=None, help="override of the SSD's stop time, s")
+    sp.add_argument("--out", default="results", help="output folder (default: ./results)")
+    _add_engine_arguments(sp)
+    sp.set_defaults(func=cmd_ssp)
+
+    from .cross_check import add_parser as add_cross_check_parser
+
+    add_cross_check_parser(sub)  # rise-cbf cross-check (arguments and main in harness/cross_check.py)
+
+    from .sweep import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)  # rise-cbf sweep (arguments and main in harness/sweep.py)
 
     t = sub.add_parser("train-model", add_help=False,
                        help="retrain the secondary model (needs torch==2.13.0: pip install '.[train]'); "

@@ -27,11 +27,12 @@ from pathlib import Path
 from typing import Mapping, Optional, Sequence
 
 import numpy as np
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3Int32, fmi3ValueReference
 
-from .fmu_instance import STATUS_NAMES, FmuCallError, FmuLog
+from .archive import extract_fmu
+from .fmu_instance import STATUS_NAMES, FmuCallError, FmuLog, instantiation_error
 
 #: FMI 3 instances that failed with error or fatal (or failed to initialise), kept alive
 #: for the process's lifetime together with their log callbacks (see the module docstring).
@@ -90,6 +91,36 @@ class Fmu3Access:
             self._mark_failed(err.status)
             raise FmuCallError(self.name, function, STATUS_NAMES[err.status], time, self.log.lines) from None
 
+    def _call_checked(self, function: str, thunk, time: Optional[float] = None):
+        """:meth:`_call`, and raise FmuCallError if the FMU logged an error or fatal
+        message during the call although it returned OK (pythonfmu3's setters can only
+        return OK or, by raising, fatal: a refused set shows in the log)."""
+        before = self.log.counts["error"] + self.log.counts["fatal"]
+        result = self._call(function, thunk, time)
+        if self.log.counts["error"] + self.log.counts["fatal"] > before:
+            raise FmuCallError(self.name, function, "ok, but the FMU logged an error", time, self.log.lines)
+        return result
+
+    def get_state(self):
+        """fmi3GetFMUState: an opaque state to pass to :meth:`set_state` (free it with :meth:`free_state`)."""
+        return self._call("fmi3GetFMUState", self.fmu.getFMUState)
+
+    def set_state(self, state) -> None:
+        """fmi3SetFMUState."""
+        self._call_checked("fmi3SetFMUState", lambda: self.fmu.setFMUState(state))
+
+    def free_state(self, state) -> None:
+        """fmi3FreeFMUState."""
+        self._call("fmi3FreeFMUState", lambda: self.fmu.freeFMUState(state))
+
+    def serialize_state(self, state) -> bytes:
+        """fmi3SerializeFMUState: the state as bytes (for another instance, process or file)."""
+        return self._call("fmi3SerializeFMUState", lambda: self.fmu.serializeFMUState(state))
+
+    def deserialize_state(self, data: bytes):
+        """fmi3DeserializeFMUState: a state (for :meth:`set_state`) from :meth:`serialize_state`'s bytes."""
+        return self._call("fmi3DeserializeFMUState", lambda: self.fmu.deserializeFMUState(data))
+
     def _check(self, function: str, status: int, time: Optional[float] = None) -> int:
         """Raise FmuCallError for a raw call's status worse than warning."""
         if status > 1:
@@ -107,7 +138,13 @@ class Fmu3Access:
             raise KeyError(f"FMU '{self.name}' has no variable '{name}'; it has: {known}") from None
 
     def set_start(self, name: str, value) -> None:
-        """Set one parameter or start value, converted to the variable's type."""
+        """Set one parameter or start value, converted to the variable's type.
+
+        Raises
+        ------
+        FmuCallError
+            The call failed, or the FMU logged an error during it (a refused value).
+        """
         var = self.variable(name)
         vr = [var.valueReference]
         kind = "Int64" if var.type == "Enumeration" else var.type
@@ -122,7 +159,7 @@ class Fmu3Access:
         else:
             raise TypeError(f"FMU '{self.name}': variable '{name}' is {var.type}, expected a "
                             f"Float, Int, Boolean, Enumeration or String variable")
-        self._call(f"fmi3Set{kind} '{name}'", lambda: getattr(self.fmu, f"set{kind}")(vr, values))
+        self._call_checked(f"fmi3Set{kind} '{name}'", lambda: getattr(self.fmu, f"set{kind}")(vr, values))
 
     def get_value(self, name: str):
         """Read one variable (slow path, for parameters and checks)."""
@@ -183,22 +220,18 @@ class Fmu3Instance(Fmu3Access):
         self.log = FmuLog()
         self._poisoned = False
         self._instantiated = False
-        self._unzipdir = extract(str(self.path))
+        self._experiment = (start_time, stop_time, dict(parameters or {}))
+        self._unzipdir = extract_fmu(self.path)
         self.fmu = FMU3Slave(guid=self.description.guid, unzipDirectory=self._unzipdir,
                              modelIdentifier=self.description.coSimulation.modelIdentifier, instanceName=name)
         try:
             self.fmu.instantiate(loggingOn=True, logMessage=self._log_message)
         except Exception as err:  # fmpy raises a bare Exception("Failed to instantiate FMU")
             ORPHANED_INSTANCES.append(self.fmu)  # its logger thunk must outlive any late call
-            raise FmuCallError(name, "fmi3InstantiateCoSimulation", "NULL", None, self.log.lines,
-                               detail=f" ({err}); the FMU's own log below gives the cause") from None
+            raise instantiation_error(name, "fmi3InstantiateCoSimulation", err, self.log.lines, self._unzipdir) from None
         self._instantiated = True
         try:
-            self._call("fmi3EnterInitializationMode",
-                       lambda: self.fmu.enterInitializationMode(startTime=start_time, stopTime=stop_time))
-            for key, value in (parameters or {}).items():
-                self.set_start(key, value)
-            self._call("fmi3ExitInitializationMode", self.fmu.exitInitializationMode)
+            self._initialize(start_time, stop_time, parameters)
         except BaseException:
             if self._poisoned:  # the FMU's Python code raised: never touch the instance again
                 self._orphan()
@@ -213,6 +246,20 @@ class Fmu3Instance(Fmu3Access):
         self._last_successful_time = fmi3Float64()
         self._step_refs = (ctypes.byref(self._event_handling_needed), ctypes.byref(self._terminate_simulation),
                            ctypes.byref(self._early_return), ctypes.byref(self._last_successful_time))
+
+    def _initialize(self, start_time, stop_time, parameters) -> None:
+        self._call("fmi3EnterInitializationMode",
+                   lambda: self.fmu.enterInitializationMode(startTime=start_time, stopTime=stop_time))
+        for key, value in (parameters or {}).items():
+            self.set_start(key, value)
+        self._call("fmi3ExitInitializationMode", self.fmu.exitInitializationMode)
+
+    def reset(self, parameters: Optional[Mapping] = None) -> None:
+        """fmi3Reset, then initialise again: same start and stop time, and ``parameters``
+        (the ones given at construction when None)."""
+        start_time, stop_time, original = self._experiment
+        self._call("fmi3Reset", self.fmu.reset)
+        self._initialize(start_time, stop_time, original if parameters is None else parameters)
 
     def _orphan(self) -> None:
         ORPHANED_INSTANCES.append(self)

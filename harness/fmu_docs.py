@@ -1,14 +1,18 @@
 """Add ``documentation/index.html`` to a built FMU, generated from its model description.
 
 The page says what the FMU does (its description attribute), how to use it (FMI
-version, interfaces), and lists every variable: inputs, outputs, parameters with their
-start values and descriptions (where the allowed range of a parameter is stated).
+version, interfaces), and lists every variable: inputs, outputs and parameters with
+their type, unit, start value, allowed range and description. The allowed range of a
+parameter is the phrase ``allowed: ...`` that :func:`harness.fmu_units.annotate_fmu`
+ends its description with (it states open bounds such as ``> 1`` too), else the range
+its ``min`` / ``max`` attributes give.
 """
 from __future__ import annotations
 
 import html
 import zipfile
 from pathlib import Path
+from typing import Mapping
 
 from fmpy import read_model_description
 
@@ -23,6 +27,32 @@ _NOTES = (
 )
 
 
+def allowed_range(variable) -> str:
+    """The allowed range of a model variable, in words, from its model description ("" if none).
+
+    Parameters
+    ----------
+    variable : fmpy.model_description.ModelVariable
+
+    Returns
+    -------
+    str
+        The text after ``allowed: `` in its description (up to a ``;``), else
+        ``>= min and <= max`` from its attributes, else ``""``.
+    """
+    from .fmu_units import RANGE_PREFIX
+
+    description = variable.description or ""
+    if RANGE_PREFIX in description:
+        return description.rsplit(RANGE_PREFIX, 1)[1].split(";")[0].strip()
+    parts = []
+    if variable.min is not None:
+        parts.append(f">= {variable.min}")
+    if variable.max is not None:
+        parts.append(f"<= {variable.max}")
+    return " and ".join(parts)
+
+
 def documentation_html(fmu_path: Path) -> str:
     """The documentation page of one FMU."""
     md = read_model_description(str(fmu_path), validate=False)
@@ -34,12 +64,25 @@ def documentation_html(fmu_path: Path) -> str:
         variables = [v for v in md.modelVariables if v.causality == causality]
         if not variables:
             continue
-        rows.append(f"<h2>{heading}</h2>\n<table>\n<tr><th>name</th><th>type</th><th>start</th>"
-                    "<th>description (allowed range)</th></tr>")
+        ranged = causality == "parameter"
+        rows.append(f"<h2>{heading}</h2>\n<table>\n<tr><th>name</th><th>type</th><th>unit</th><th>start</th>"
+                    + ("<th>allowed range</th>" if ranged else "") + "<th>description</th></tr>")
         for v in variables:
             start = "" if v.start is None else html.escape(str(v.start))
+            unit = html.escape(v.unit or "")
+            allowed = f"<td>{html.escape(allowed_range(v))}</td>" if ranged else ""
             rows.append(f"<tr><td><code>{html.escape(v.name)}</code></td><td>{html.escape(v.type)}</td>"
-                        f"<td>{start}</td><td>{html.escape(v.description or '')}</td></tr>")
+                        f"<td>{unit}</td><td>{start}</td>{allowed}<td>{html.escape(v.description or '')}</td></tr>")
+        rows.append("</table>")
+    if md.unitDefinitions:
+        rows.append("<h2>Units</h2>\n<p>SI base-unit exponents of each unit (the model description's "
+                    "<code>UnitDefinitions</code>); an empty unit cell above means dimensionless or not "
+                    "stated.</p>\n<table>\n<tr><th>unit</th><th>base units</th></tr>")
+        for u in md.unitDefinitions:
+            base = u.baseUnit
+            parts = [f"{b}^{getattr(base, b)}" for b in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+                     if base is not None and getattr(base, b)]
+            rows.append(f"<tr><td>{html.escape(u.name)}</td><td>{html.escape(' '.join(parts) or '1')}</td></tr>")
         rows.append("</table>")
     notes = "\n".join(f"<p>{n}</p>" for n in _NOTES)
     return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{title}</title>\n"
@@ -50,19 +93,34 @@ def documentation_html(fmu_path: Path) -> str:
             f"{html.escape(md.generationTool or 'rise-cbf')}.</p>\n{notes}\n" + "\n".join(rows) + "\n</body></html>\n")
 
 
+def replace_members(fmu_path: Path, members: Mapping[str, object]) -> Path:
+    """Write members into the FMU's zip, replacing members of the same names.
+
+    Parameters
+    ----------
+    fmu_path : Path
+    members : mapping
+        ``{name in the zip: bytes or str}``.
+
+    Returns
+    -------
+    Path
+        ``fmu_path``. The other members are copied unchanged (with their compression);
+        the new file replaces the old one only once it is complete.
+    """
+    fmu_path = Path(fmu_path)
+    tmp = fmu_path.with_name(fmu_path.name + ".tmp")
+    with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            if item.filename not in members:
+                dst.writestr(item, src.read(item.filename))
+        for name, data in members.items():
+            dst.writestr(name, data)
+    tmp.replace(fmu_path)
+    return fmu_path
+
+
 def add_documentation(fmu_path: Path) -> Path:
     """Write ``documentation/index.html`` into the FMU (replacing an earlier one)."""
     fmu_path = Path(fmu_path)
-    page = documentation_html(fmu_path)
-    with zipfile.ZipFile(fmu_path) as zf:
-        names = zf.namelist()
-    if "documentation/index.html" in names:
-        tmp = fmu_path.with_suffix(".tmp")
-        with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
-            for item in src.infolist():
-                if item.filename != "documentation/index.html":
-                    dst.writestr(item, src.read(item.filename))
-        tmp.replace(fmu_path)
-    with zipfile.ZipFile(fmu_path, "a", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("documentation/index.html", page)
-    return fmu_path
+    return replace_members(fmu_path, {"documentation/index.html": documentation_html(fmu_path)})

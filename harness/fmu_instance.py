@@ -11,20 +11,41 @@ from __future__ import annotations
 import atexit
 import collections
 import ctypes
+import itertools
 import shutil
 from pathlib import Path
 from typing import Mapping, Optional, Sequence
 
 import numpy as np
-from fmpy import calloc, extract, free, read_model_description
+from fmpy import calloc, free, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
     fmi2CallbackFreeMemoryTYPE, fmi2Integer, fmi2Real, fmi2ValueReference
+
+from .archive import extract_fmu
 
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
 
 #: Logger callbacks of instantiations that failed, kept alive for the process's lifetime.
 _ORPHANED_CALLBACKS = []
+
+#: The FmuLog of every FMI 2 instance, by the componentEnvironment it was instantiated with.
+#: fmpy's logger proxy (``fmpy.logging.addLoggerProxy``, which formats the variadic C
+#: messages) keeps one static logger for the whole process: with several instances, every
+#: instance's messages went to the logger of the last one instantiated. All instances
+#: therefore share one logger, :data:`_LOG_ROUTER`, which hands each message to the log
+#: of the instance whose componentEnvironment it carries.
+_LOGS_BY_ENVIRONMENT = {}
+_ENVIRONMENT_IDS = itertools.count(1)
+
+
+def _route_log(environment, instance_name, status, category, message) -> None:
+    log = _LOGS_BY_ENVIRONMENT.get(environment or 0)
+    if log is not None:
+        log(environment, instance_name, status, category, message)
+
+
+_LOG_ROUTER = fmi2CallbackLoggerTYPE(_route_log)
 
 
 def _release_python_state(fmu) -> None:
@@ -71,6 +92,21 @@ class FmuCallError(RuntimeError):
         super().__init__(f"FMU '{instance}': {function} returned {status}{when}{detail}\n  last log lines:\n{lines}")
 
 
+def instantiation_error(instance: str, function: str, err: Exception, log: Sequence[str],
+                        unzipdir: str) -> FmuCallError:
+    """The error for an instantiation that returned NULL: the FMU's log and, for a
+    Python-backed FMU, the full traceback of its import (the real cause: a missing
+    dependency, a syntax error), which the FMU itself logs only as a one-line repr."""
+    from .fmu_diagnosis import import_traceback
+
+    trace = import_traceback(Path(unzipdir))
+    detail = f" ({err}); the FMU's own log below gives the cause"
+    if trace:
+        detail += ".\n  Importing the FMU's Python code (resources/) fails with:\n" + "\n".join(
+            f"    {line}" for line in trace.splitlines())
+    return FmuCallError(instance, function, "NULL", None, log, detail=detail)
+
+
 class FmuLog:
     """Collects an instance's log messages: counts by status and the last ``keep`` lines."""
 
@@ -107,10 +143,14 @@ class FmuInstance:
             raise FileNotFoundError(f"FMU '{name}': no such file {self.path}")
         self.description = read_model_description(str(self.path), validate=False)
         self.variables = {v.name: v for v in self.description.modelVariables}
-        self._unzipdir = extract(str(self.path))
+        self._experiment = (start_time, stop_time, dict(parameters or {}))
+        self._unzipdir = extract_fmu(self.path)
         self.log = FmuLog()
+        self._environment = next(_ENVIRONMENT_IDS)
+        _LOGS_BY_ENVIRONMENT[self._environment] = self.log
         self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self.log)
+        self._callbacks.logger = _LOG_ROUTER
+        self._callbacks.componentEnvironment = self._environment
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         try:  # formats the variadic C log messages before they reach Python
@@ -127,15 +167,10 @@ class FmuInstance:
             # pythonfmu may still call the logger of a failed instantiation later: its
             # ctypes thunk must outlive this object, or the interpreter crashes in a GC
             _ORPHANED_CALLBACKS.append((self._callbacks, self.fmu))
-            raise FmuCallError(name, "fmi2Instantiate", "NULL", None, self.log.lines,
-                               detail=f" ({err}); the FMU's own log below gives the cause") from None
+            raise instantiation_error(name, "fmi2Instantiate", err, self.log.lines, self._unzipdir) from None
         self._instantiated = True
         try:
-            self._call("fmi2SetupExperiment", lambda: self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time))
-            self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
-            for key, value in (parameters or {}).items():
-                self.set_start(key, value)
-            self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
+            self._initialize(start_time, stop_time, parameters)
         except BaseException:
             # a pythonfmu FMU whose initialization raised is left in a state where freeing
             # it (or unloading its library) crashes the interpreter at a later garbage
@@ -146,11 +181,55 @@ class FmuInstance:
         self._do_step = self.fmu.dll.fmi2DoStep
         self._component = self.fmu.component
 
+    def _initialize(self, start_time, stop_time, parameters) -> None:
+        self._call("fmi2SetupExperiment", lambda: self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time))
+        self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
+        for key, value in (parameters or {}).items():
+            self.set_start(key, value)
+        self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
+
     def _call(self, function: str, thunk, time: Optional[float] = None):
         try:
             return thunk()
         except FMICallException as err:
             raise FmuCallError(self.name, function, STATUS_NAMES[err.status], time, self.log.lines) from None
+
+    def _call_checked(self, function: str, thunk, time: Optional[float] = None):
+        """:meth:`_call`, and raise FmuCallError if the FMU logged an error or fatal
+        message during the call although it returned OK (pythonfmu's setters can only
+        return OK or, by raising, fatal: a refused set shows in the log)."""
+        before = self.log.counts["error"] + self.log.counts["fatal"]
+        result = self._call(function, thunk, time)
+        if self.log.counts["error"] + self.log.counts["fatal"] > before:
+            raise FmuCallError(self.name, function, "ok, but the FMU logged an error", time, self.log.lines)
+        return result
+
+    def reset(self, parameters: Optional[Mapping] = None) -> None:
+        """fmi2Reset, then initialise again: same start and stop time, and ``parameters``
+        (the ones given at construction when None)."""
+        start_time, stop_time, original = self._experiment
+        self._call("fmi2Reset", self.fmu.reset)
+        self._initialize(start_time, stop_time, original if parameters is None else parameters)
+
+    def get_state(self):
+        """fmi2GetFMUstate: an opaque state to pass to :meth:`set_state` (free it with :meth:`free_state`)."""
+        return self._call("fmi2GetFMUstate", self.fmu.getFMUstate)
+
+    def set_state(self, state) -> None:
+        """fmi2SetFMUstate."""
+        self._call_checked("fmi2SetFMUstate", lambda: self.fmu.setFMUstate(state))
+
+    def free_state(self, state) -> None:
+        """fmi2FreeFMUstate."""
+        self._call("fmi2FreeFMUstate", lambda: self.fmu.freeFMUstate(state))
+
+    def serialize_state(self, state) -> bytes:
+        """fmi2SerializeFMUstate: the state as bytes (for another instance, process or file)."""
+        return self._call("fmi2SerializeFMUstate", lambda: self.fmu.serializeFMUstate(state))
+
+    def deserialize_state(self, data: bytes):
+        """fmi2DeSerializeFMUstate: a state (for :meth:`set_state`) from :meth:`serialize_state`'s bytes."""
+        return self._call("fmi2DeSerializeFMUstate", lambda: self.fmu.deSerializeFMUstate(data))
 
     def variable(self, name: str):
         """The model variable called ``name``, with a clear error for a wrong name."""
@@ -161,7 +240,13 @@ class FmuInstance:
             raise KeyError(f"FMU '{self.name}' has no variable '{name}'; it has: {known}") from None
 
     def set_start(self, name: str, value) -> None:
-        """Set one parameter or start value, converted to the variable's type."""
+        """Set one parameter or start value, converted to the variable's type.
+
+        Raises
+        ------
+        FmuCallError
+            The call failed, or the FMU logged an error during it (a refused value).
+        """
         var = self.variable(name)
         vr = [var.valueReference]
         setters = {
@@ -171,7 +256,7 @@ class FmuInstance:
             "Boolean": lambda: self.fmu.setBoolean(vr, [bool(value)]),
             "String": lambda: self.fmu.setString(vr, [str(value)]),
         }
-        self._call(f"fmi2Set{var.type} '{name}'", setters[var.type])
+        self._call_checked(f"fmi2Set{var.type} '{name}'", setters[var.type])
 
     def get_value(self, name: str):
         """Read one variable (slow path, for parameters and checks)."""
@@ -211,6 +296,7 @@ class FmuInstance:
             _release_python_state(self.fmu)
             self.fmu.freeLibrary()
             self._instantiated = False
+            _LOGS_BY_ENVIRONMENT.pop(self._environment, None)
         remove_extraction(self._unzipdir)
 
     def __enter__(self):

@@ -4,7 +4,7 @@ Semantics, per communication step k (t_k = t0 + k h):
 
 1. The components are stepped in the given order. Each one's inputs are set from the
    current output values (so a component sees the outputs its predecessors computed
-   in this same step), then ``doStep(t_k, h)`` is called.
+   in this same step), then ``doStep(t_k, t_{k+1} - t_k)`` is called (see :func:`time_grid`).
 2. *Sampled* components (controllers: outputs computed from the inputs at t_k and held
    over [t_k, t_k + h)) have their outputs read right after their ``doStep``.
 3. Row k of the record is taken: every output at t_k.
@@ -14,6 +14,15 @@ Semantics, per communication step k (t_k = t0 + k h):
 With the order tracker -> controller -> plant this is exactly the paper's Euler loop:
 u_k = kappa*(x_k), x_{k+1} = x_k + h (f_k(x_k) + u_k). Putting the plant first would
 feed it u_{k-1}: a one-step delay (what a Jacobi master does).
+
+``coupling="jacobi"`` is the other common semantics, and the one of libcosim's
+fixed-step algorithm: every component's inputs are set from the outputs of the previous
+step, then all components step, then all outputs are read (row k still records the
+sampled components' outputs of step k and the plants' outputs at t_k). The plant then
+applies u_{k-1} over step k and the controller sees u_nom_{k-1}: a delay of one step h
+on every connection out of a sampled component. Before the first step both read every
+output once after initialization (what libcosim transfers after
+``fmi2ExitInitializationMode``).
 """
 from __future__ import annotations
 
@@ -24,6 +33,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from .fmu_instance import FmuCallError, FmuInstance
+from .system_structure import COUPLINGS
 
 
 @dataclass
@@ -96,6 +106,21 @@ class Record:
         return np.stack([self.column(f"{prefix}[{i + 1}]") for i in range(count)], axis=1)
 
 
+def time_grid(start_time: float, step: float, n: int) -> np.ndarray:
+    """The n + 1 communication points t_0 .. t_n.
+
+    When start and step are whole numbers of nanoseconds the points are computed as
+    libcosim does (integer ns, then t = ns / 1e9) and the step passed to ``doStep`` is
+    t_{k+1} - t_k: both engines then hand the FMUs bit-identical times. Otherwise
+    t_k = start + k step.
+    """
+    start_ns, step_ns = int(round(start_time * 1e9)), int(round(step * 1e9))
+    exact = step_ns > 0 and start_ns / 1e9 == start_time and step_ns / 1e9 == step
+    if exact:
+        return (start_ns + step_ns * np.arange(n + 1, dtype=np.int64)) / 1e9
+    return start_time + step * np.arange(n + 1)
+
+
 class CoSimulation:
     """Couple components with connections and step them at a fixed step.
 
@@ -104,9 +129,16 @@ class CoSimulation:
     components : sequence of Component
         In calling order.
     connections : sequence of Connection
+    coupling : str
+        'gauss-seidel' (default: each component sees its predecessors' outputs of the
+        same step) or 'jacobi' (every component sees the previous step's outputs).
     """
 
-    def __init__(self, components: Sequence[Component], connections: Sequence[Connection]):
+    def __init__(self, components: Sequence[Component], connections: Sequence[Connection],
+                 coupling: str = "gauss-seidel"):
+        if coupling not in COUPLINGS:
+            raise ValueError(f"coupling: got {coupling!r}, expected one of {', '.join(COUPLINGS)}")
+        self.coupling = coupling
         self.components = list(components)
         names = [c.instance.name for c in self.components]
         if len(set(names)) != len(names):
@@ -156,7 +188,9 @@ class CoSimulation:
         if n < 1 or abs(n * step - (stop_time - start_time)) > 1e-9 * max(1.0, stop_time):
             raise ValueError(f"stop_time - start_time = {stop_time - start_time!r} is not a positive multiple of step = {step!r}")
         data = np.empty((n, len(self.columns)))
-        t_grid = start_time + step * np.arange(n)
+        t_grid = time_grid(start_time, step, n)
+        h_grid = np.diff(t_grid)
+        t_grid = t_grid[:n]
         comps = list(zip(self.components, self._in_ports, self._in_index, self._out_ports, self._int_ports))
         values = self.values
         n_real = self.n_real
@@ -166,29 +200,40 @@ class CoSimulation:
             if ip is not None:
                 int_slices.append((ip, col, col + len(c.integer_outputs)))
                 col += len(c.integer_outputs)
-        for c, _, _, out, _ in comps:  # initial outputs of the plants (x(t0))
-            if c.integrating:
-                out.get(start_time)
+        jacobi = self.coupling == "jacobi"
         wall0 = time.perf_counter()
         k = 0
         error = None
         try:
+            for c, _, _, out, _ in comps:  # every output after initialization (x(t0) of the plants)
+                out.get(start_time)
             for k in range(n):
-                t = float(t_grid[k])
-                for c, inp, idx, out, _ in comps:
-                    if inp is not None:
-                        np.take(values, idx, out=inp.values)
-                        inp.set(t)
-                    c.instance.do_step(t, step)
-                    if not c.integrating:
-                        out.get(t)
+                t, h = float(t_grid[k]), float(h_grid[k])
+                if jacobi:  # all inputs from the previous step's outputs, then all steps
+                    for c, inp, idx, out, _ in comps:
+                        if inp is not None:
+                            np.take(values, idx, out=inp.values)
+                            inp.set(t)
+                    for c, inp, idx, out, _ in comps:
+                        c.instance.do_step(t, h)
+                    for c, inp, idx, out, _ in comps:
+                        if not c.integrating:
+                            out.get(t)
+                else:
+                    for c, inp, idx, out, _ in comps:
+                        if inp is not None:
+                            np.take(values, idx, out=inp.values)
+                            inp.set(t)
+                        c.instance.do_step(t, h)
+                        if not c.integrating:
+                            out.get(t)
                 row = data[k]
                 row[:n_real] = values
                 for ip, a, b in int_slices:
                     row[a:b] = ip.get(t)
                 for c, _, _, out, _ in comps:
                     if c.integrating:
-                        out.get(t + step)
+                        out.get(t + h)
                 if progress is not None and k % progress_every == 0:
                     progress(k, n)
             k = n
@@ -197,7 +242,7 @@ class CoSimulation:
         except KeyboardInterrupt:
             error = f"interrupted by the user at t = {t_grid[k]:.6g}"
         wall = time.perf_counter() - wall0
-        if progress is not None:
+        if progress is not None and error is None:
             progress(k, n)
         warnings = {c.instance.name: c.instance.log.counts.get("warning", 0) for c in self.components}
         return Record(t=t_grid[:k], columns=list(self.columns), data=data[:k], completed=error is None,

@@ -40,12 +40,13 @@ from pathlib import Path
 from typing import Mapping, Optional
 
 import numpy as np
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, fmi3Boolean, fmi3Float64
 
+from .archive import extract_fmu
 from .fmu3_instance import ORPHANED_INSTANCES, Fmu3Access, remove_extraction
-from .fmu_instance import FmuCallError, FmuLog
+from .fmu_instance import FmuCallError, FmuLog, instantiation_error
 
 #: Values of the ``solver`` argument.
 SOLVERS = ("rk4", "cvode")
@@ -139,15 +140,14 @@ class ModelExchangePlant(Fmu3Access):
         self._poisoned = False
         self._instantiated = False
         self._cvode = None
-        self._unzipdir = extract(str(self.path))
+        self._unzipdir = extract_fmu(self.path)
         self.fmu = FMU3Model(guid=self.description.guid, unzipDirectory=self._unzipdir,
                              modelIdentifier=self.description.modelExchange.modelIdentifier, instanceName=name)
         try:
             self.fmu.instantiate(loggingOn=True, logMessage=self._log_message)
         except Exception as err:  # fmpy raises a bare Exception("Failed to instantiate FMU")
             ORPHANED_INSTANCES.append(self.fmu)
-            raise FmuCallError(name, "fmi3InstantiateModelExchange", "NULL", None, self.log.lines,
-                               detail=f" ({err}); the FMU's own log below gives the cause") from None
+            raise instantiation_error(name, "fmi3InstantiateModelExchange", err, self.log.lines, self._unzipdir) from None
         self._instantiated = True
         try:
             self._initialize(parameters, start_time, stop_time)

@@ -1,8 +1,10 @@
 """The four closed loops of Sec. V, as co-simulations of the three FMUs.
 
 Data flow: plant x_k -> tracker (u_nom_k) -> controller (u_k) -> plant (x_{k+1}).
-The components are stepped in the order tracker, controller, plant, so the loop is the
-paper's Euler loop with no extra delay (see :mod:`harness.master`).
+Each case is written as an SSP system (:func:`paper_system`) and run from that file by
+either engine. With fmpy's Gauss-Seidel coupling the components step in the order
+tracker, controller, plant, so the loop is the paper's Euler loop with no extra delay;
+libcosim (Jacobi) delays every sampled output by one step (see :mod:`harness.master`).
 """
 from __future__ import annotations
 
@@ -10,8 +12,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
-from .fmu_instance import FmuInstance
-from .master import Component, Connection, CoSimulation, Record
+from .engines import run_spec
+from .master import Record
+from .system_structure import ComponentSpec, ConnectionSpec, SystemSpec
 
 #: The paper's step and a horizon long enough for the spiral to saturate (r = 5 at 50 s).
 PAPER_STEP = 1e-4
@@ -81,10 +84,27 @@ def controller_parameter_values(case: PaperCase) -> dict:
     return values
 
 
+def paper_system(case: PaperCase, fmus: dict, stop_time: float = PAPER_STOP_TIME, step: float = PAPER_STEP,
+                 plant_parameters: Optional[dict] = None, tracker_parameters: Optional[dict] = None) -> SystemSpec:
+    """The three FMUs of one case coupled as in Sec. V, as a system (written to SSP by the caller)."""
+    components = (
+        ComponentSpec("tracker", Path(fmus["tracker"]), dict(tracker_parameters or {})),
+        ComponentSpec("controller", Path(fmus["controller"]), case.parameters()),
+        ComponentSpec("plant", Path(fmus["plant"]), dict(plant_parameters or {}), integrating=True),
+    )
+    connections = [ConnectionSpec("plant", v, "tracker", v) for v in STATE_NAMES]
+    connections += [ConnectionSpec("plant", v, "controller", v) for v in STATE_NAMES]
+    connections += [ConnectionSpec("tracker", f"u_nom[{i}]", "controller", f"u_nom[{i}]") for i in (1, 2)]
+    connections += [ConnectionSpec("controller", f"u[{i}]", "plant", f"u[{i}]") for i in (1, 2)]
+    return SystemSpec(f"paper-{case.name}", components, tuple(connections), stop_time=stop_time, step=step,
+                      description=f"Sec. V closed loop, case {case.name}: {case.description}")
+
+
 def run_paper_case(case: PaperCase, fmus: dict, stop_time: float = PAPER_STOP_TIME, step: float = PAPER_STEP,
                    plant_parameters: Optional[dict] = None, tracker_parameters: Optional[dict] = None,
-                   progress: Optional[Callable[[int, int], None]] = None) -> Record:
-    """Instantiate the three FMUs, couple them and run one case.
+                   progress: Optional[Callable[[int, int], None]] = None, tool: str = "fmpy",
+                   coupling: Optional[str] = None, ssp_path: Optional[Path] = None) -> Record:
+    """Write the case's system as SSP, read it back and run it with ``tool``.
 
     Parameters
     ----------
@@ -96,28 +116,12 @@ def run_paper_case(case: PaperCase, fmus: dict, stop_time: float = PAPER_STOP_TI
         E.g. {"x0[1]": 0.2, "integrator": "rk4"}, {"gain": 5.0}.
     progress : callable, optional
         ``progress(k, n)`` every few thousand steps.
+    tool : str
+        'fmpy' or 'libcosim'.
+    coupling : str, optional
+        'gauss-seidel' (fmpy's default: the paper's loop) or 'jacobi' (libcosim's only).
+    ssp_path : Path, optional
+        Where to keep the ``.ssp`` (a temporary file when None).
     """
-    instances = []
-    try:
-        plant = FmuInstance(Path(fmus["plant"]), "plant", plant_parameters, stop_time=stop_time)
-        instances.append(plant)
-        tracker = FmuInstance(Path(fmus["tracker"]), "tracker", tracker_parameters, stop_time=stop_time)
-        instances.append(tracker)
-        controller = FmuInstance(Path(fmus["controller"]), "controller", case.parameters(), stop_time=stop_time)
-        instances.append(controller)
-        # calling order = data flow within a step: u_k = kappa*(x_k) reaches the plant in step k
-        components = [
-            Component(tracker, ("u_nom[1]", "u_nom[2]", "xd[1]", "xd[2]")),
-            Component(controller, CONTROLLER_REALS, CONTROLLER_INTEGERS),
-            Component(plant, STATE_NAMES + ("f_true[1]", "f_true[2]"), integrating=True),
-        ]
-        connections = [Connection("plant", v, "tracker", v) for v in STATE_NAMES]
-        connections += [Connection("plant", v, "controller", v) for v in STATE_NAMES]
-        connections += [Connection("tracker", f"u_nom[{i}]", "controller", f"u_nom[{i}]") for i in (1, 2)]
-        connections += [Connection("controller", f"u[{i}]", "plant", f"u[{i}]") for i in (1, 2)]
-        record = CoSimulation(components, connections).run(stop_time, step, progress=progress)
-        record.logs = {inst.name: list(inst.log.lines) for inst in instances}  # before close() drops them
-        return record
-    finally:
-        for inst in instances:
-            inst.close()
+    spec = paper_system(case, fmus, stop_time, step, plant_parameters, tracker_parameters)
+    return run_spec(spec, tool, coupling, progress, ssp_path)[0]

@@ -13,21 +13,27 @@ from .evaluate import disturbance_signals
 from .master import Record
 
 
+def write_record_csv(record: Record, path: Path, every: int = 1, extra_names=(), extra=None) -> Path:
+    """Every recorded column, one row every ``every`` samples, plus optional derived columns."""
+    rows = slice(0, len(record.t), max(1, int(every)))
+    extra = np.zeros((len(record.t), 0)) if extra is None else extra
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["time"] + list(record.columns) + list(extra_names))
+        for k in range(len(record.t))[rows]:
+            w.writerow([f"{record.t[k]:.6g}"] + [f"{v:.10g}" for v in record.data[k]] + [f"{v:.10g}" for v in extra[k]])
+    return Path(path)
+
+
 def write_csv(record: Record, path: Path, every: int = 1, signals: dict = None) -> Path:
     """Trajectories, one row every ``every`` samples, plus ||d_tilde|| and d.
 
     ``signals`` (d, d_tilde) default to the paper's (:func:`disturbance_signals`)."""
     sig = signals or disturbance_signals(record)
-    rows = slice(0, len(record.t), max(1, int(every)))
     n = sig["d"].shape[1]
     extra_names = [f"d[{i + 1}]" for i in range(n)] + [f"d_tilde[{i + 1}]" for i in range(n)] + ["d_tilde_norm"]
     extra = np.column_stack([sig["d"], sig["d_tilde"], np.linalg.norm(sig["d_tilde"], axis=1)])
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["time"] + list(record.columns) + extra_names)
-        for k in range(len(record.t))[rows]:
-            w.writerow([f"{record.t[k]:.6g}"] + [f"{v:.10g}" for v in record.data[k]] + [f"{v:.10g}" for v in extra[k]])
-    return Path(path)
+    return write_record_csv(record, path, every, extra_names, extra)
 
 
 def _square(ax, c: float = 1.0):

@@ -6,7 +6,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Optional, Sequence
 
-from .runner import progress_callback, run_in_processes
+import numpy as np
+
+from .runner import RunNotStarted, progress_callback, run_in_processes
 from .scenario_run import RunOptions
 
 
@@ -28,7 +30,9 @@ class Job:
         o = self.options
         mode = o.mode or "default"
         solver = f"-{o.me_solver}" if o.interface == "me" else ""
-        return f"{self.scenario}_{mode}_fmi{o.fmi}_{o.interface}{solver}"
+        engine = "" if o.tool == "fmpy" else f"_{o.tool}"
+        engine += "_jacobi" if (o.tool == "fmpy" and o.coupling == "jacobi") else ""
+        return f"{self.scenario}_{mode}_fmi{o.fmi}_{o.interface}{solver}{engine}"
 
     def steps(self) -> int:
         from plants.scenarios import SCENARIOS
@@ -37,8 +41,9 @@ class Job:
         return int(round((self.options.stop_time or sc.stop_time) / (self.options.step or sc.step)))
 
 
-def run_job_to_files(slot: int, job: Job, fmus: dict, out_dir: str, csv_interval: float) -> dict:
-    """Run one job, write ``<label>.csv``, ``<label>_states.png``, ``<label>_dtilde.png``."""
+def run_job_to_files(slot: int, job: Job, fmus: dict, out_dir: str, csv_interval: float, keep_ssp: bool) -> dict:
+    """Run one job from its SSP (kept as ``ssp/<label>.ssp`` when ``keep_ssp``), write
+    ``<label>.csv``, ``<label>_states.png``, ``<label>_dtilde.png``."""
     from plants.plant_model import resolve_model
     from plants.scenarios import SCENARIOS
     from rise_cbf_filter.system import load_description
@@ -48,8 +53,11 @@ def run_job_to_files(slot: int, job: Job, fmus: dict, out_dir: str, csv_interval
 
     scenario = SCENARIOS[job.scenario]
     out = Path(out_dir)
-    record, summary = run_scenario(scenario, fmus, job.options, progress=progress_callback(slot))
+    ssp = out / "ssp" / f"{job.label}.ssp" if keep_ssp else None
+    record, summary = run_scenario(scenario, fmus, job.options, progress=progress_callback(slot), ssp_path=ssp)
     summary["label"] = job.label
+    if ssp is not None:
+        summary["ssp"] = str(ssp.relative_to(out))
     if len(record.t) >= 3:
         system = load_description(scenario.description)
         model = resolve_model(scenario.plant_ref)
@@ -80,19 +88,59 @@ def build_job_fmus(jobs: Sequence[Job], fmu_dir: Path) -> dict:
 
 
 def run_jobs(jobs: Sequence[Job], out_dir: Path, workers: Optional[int] = None, csv_interval: float = 0.01,
-             show_progress: bool = True) -> list:
+             show_progress: bool = True, keep_ssp: bool = False) -> list:
     """Build the FMUs once, then run every job in up to ``workers`` processes (spawned)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fmus = build_job_fmus(jobs, out_dir / "fmus")
     outcomes = run_in_processes(run_job_to_files, [(job, fmus[(job.scenario, job.options.fmi)], str(out_dir),
-                                                    csv_interval) for job in jobs],
+                                                    csv_interval, keep_ssp) for job in jobs],
                                 sum(j.steps() for j in jobs), workers, show_progress)
     summaries = []
     for job, (summary, error) in zip(jobs, outcomes):
         if error is not None:  # one failed run must not sink the matrix; report it
             summary = {"label": job.label, "scenario": job.scenario, "case": job.scenario, "mode": job.options.mode,
-                       "fmi": job.options.fmi, "interface": job.options.interface, "completed": False,
-                       "error": f"{type(error).__name__}: {error}", "options": asdict(job.options)}
+                       "fmi": job.options.fmi, "interface": job.options.interface, "tool": job.options.tool,
+                       "completed": False,
+                       "error": str(error) if isinstance(error, RunNotStarted) else f"{type(error).__name__}: {error}",
+                       "options": asdict(job.options)}
         summaries.append(summary)
+    compare_engines(summaries, out_dir)
     return summaries
+
+
+#: Verdicts that must agree between the engines for the same scenario and mode.
+AGREEING_VERDICTS = ("completed", "safe", "identified", "gain_condition_met", "qp_failures")
+
+
+def _csv_columns(path: Path) -> tuple:
+    import csv
+
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def compare_engines(summaries: list, out_dir: Path) -> None:
+    """For every libcosim row, the fmpy row of the same scenario, mode and fmi2-cs: add
+    ``engine_reference`` (its label and coupling), ``engine_gap`` (largest difference of
+    any plant output or barrier over the CSV rows, written with 10 significant digits)
+    and ``verdicts_agree``."""
+    fmpy_rows = {(s.get("scenario"), s.get("mode"), s.get("coupling")): s for s in summaries
+                 if s.get("tool") == "fmpy" and s.get("fmi") == 2 and s.get("interface") == "cs"}
+    for s in summaries:
+        if s.get("tool") != "libcosim":
+            continue
+        ref = fmpy_rows.get((s.get("scenario"), s.get("mode"), "jacobi")) or \
+            fmpy_rows.get((s.get("scenario"), s.get("mode"), "gauss-seidel"))
+        if ref is None:
+            continue
+        s["engine_reference"] = {"label": ref["label"], "coupling": ref["coupling"]}
+        s["verdicts_agree"] = all(s.get(k) == ref.get(k) for k in AGREEING_VERDICTS)
+        if s.get("csv") and ref.get("csv"):
+            names, a = _csv_columns(Path(out_dir) / s["csv"])
+            names_ref, b = _csv_columns(Path(out_dir) / ref["csv"])
+            cols = [i for i, n in enumerate(names) if n.startswith("plant.") or n.startswith("controller.B[")]
+            rows = min(len(a), len(b))
+            if names == names_ref and rows:
+                s["engine_gap"] = float(np.max(np.abs(a[:rows, cols] - b[:rows, cols])))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Callable, Optional
 
 import numpy as np
@@ -19,18 +20,17 @@ from plants.scenario import Scenario
 from rise_cbf_filter.rates import convergence_rate
 from rise_cbf_filter.system import load_description
 
+from fmpy import read_model_description
+
 from .build_plants import build_plant_fmu
 from .build_system import build_controller_fmu
-from .fmu3_instance import Fmu3Instance
-from .fmu_instance import FmuInstance
-from .master import Component, Connection, CoSimulation, Record
-from .me_component import ModelExchangePlant
+from .engines import TOOLS, resolve_coupling, run_spec
+from .master import Record
+from .system_structure import ComponentSpec, ConnectionSpec, SystemSpec
 from .verdicts import as_dict, gain_verdict, identification_verdict, qp_health, safety_verdict
 
 FMI_VERSIONS = (2, 3)
 INTERFACES = ("cs", "me")
-CONTROLLER_SCALARS = ("d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack")
-CONTROLLER_INTEGERS = ("qp_status", "n_active")
 GAIN_NAMES = ("alpha", "k_d", "beta", "d_bar", "d_ub_floor", "k_b", "mode", "bound_form")
 
 
@@ -58,6 +58,10 @@ class RunOptions:
         RK4 substeps per communication step (plant CS 'rk4' integrator and ME 'rk4').
     controller_parameters : dict, optional
         Further controller overrides (e.g. {"beta": 0.0}).
+    tool : str
+        'fmpy' or 'libcosim' (FMI 2 co-simulation only).
+    coupling : str, optional
+        'gauss-seidel' or 'jacobi'; each tool's default when None (see :mod:`harness.engines`).
     """
 
     fmi: int = 2
@@ -68,8 +72,16 @@ class RunOptions:
     me_solver: str = "rk4"
     substeps: int = 4
     controller_parameters: Optional[dict] = None
+    tool: str = "fmpy"
+    coupling: Optional[str] = None
 
     def __post_init__(self):
+        if self.tool not in TOOLS:
+            raise ValueError(f"tool: got {self.tool!r}, expected one of {', '.join(TOOLS)}")
+        if self.tool == "libcosim" and (self.fmi != 2 or self.interface != "cs"):
+            raise ValueError(f"tool libcosim: got fmi {self.fmi} interface {self.interface!r}, expected fmi 2 "
+                             "interface 'cs' (libcosim loads FMI 1/2 co-simulation FMUs only)")
+        resolve_coupling(self.tool, self.coupling)
         if self.fmi not in FMI_VERSIONS:
             raise ValueError(f"fmi: got {self.fmi!r}, expected 2 or 3")
         if self.interface not in INTERFACES:
@@ -98,7 +110,11 @@ def build_scenario_fmus(scenario: Scenario, fmu_dir: Path, fmi: int) -> dict:
 
 def check_coupling(controller, plant, state_names, input_names) -> None:
     """Every state the controller reads must be a plant output, and every input the
-    plant reads a controller output; raise CouplingError naming what is missing."""
+    plant reads a controller output; raise CouplingError naming what is missing.
+
+    ``controller`` and ``plant`` have ``.name`` and ``.variables`` (a name -> variable
+    mapping): FMU instances, or :func:`fmu_variables` of an FMU file.
+    """
     missing = []
     for name in state_names:
         if name not in plant.variables:
@@ -115,65 +131,70 @@ def check_coupling(controller, plant, state_names, input_names) -> None:
                             + "; ".join(missing))
 
 
-def run_scenario(scenario: Scenario, fmus: dict, options: RunOptions,
-                 progress: Optional[Callable[[int, int], None]] = None) -> tuple:
-    """Co-simulate one scenario; returns (Record, summary dict)."""
+def fmu_variables(path: Path, name: str) -> SimpleNamespace:
+    """``.name`` and ``.variables`` of an FMU file, for :func:`check_coupling`."""
+    md = read_model_description(str(path), validate=False)
+    return SimpleNamespace(name=name, variables={v.name: v for v in md.modelVariables})
+
+
+def scenario_system(scenario: Scenario, fmus: dict, options: RunOptions) -> SystemSpec:
+    """The scenario's closed loop as a system: controller (sampled) then plant
+    (integrating), and the tracker first when the description has no nominal law.
+
+    Raises
+    ------
+    CouplingError
+        The FMUs do not fit (checked on their model descriptions before anything runs).
+    """
     system = load_description(scenario.description)
     model = resolve_model(scenario.plant_ref)
-    stop = options.stop_time or scenario.stop_time
-    step = options.step or scenario.step
     ctl_params = dict(scenario.controller_parameters)
     ctl_params.update(options.controller_parameters or {})
     if options.mode:
         ctl_params["mode"] = options.mode
     plant_params = dict(scenario.plant_parameters)
     if scenario.x0 is not None:
-        plant_params.update({f"x0[{i + 1}]": v for i, v in enumerate(scenario.x0)})
-    instances = []
-    try:
-        ctl_cls = FmuInstance if options.fmi == 2 else Fmu3Instance
-        controller = ctl_cls(Path(fmus["controller"]), "controller", ctl_params, stop_time=stop)
-        instances.append(controller)
-        if options.interface == "me":
-            plant = ModelExchangePlant(Path(fmus["plant"]), "plant", plant_params, stop_time=stop,
-                                       solver=options.me_solver, substeps=options.substeps)
-        else:
-            cs_params = dict(plant_params, integrator="rk4", substeps=options.substeps)
-            plant = (FmuInstance if options.fmi == 2 else Fmu3Instance)(Path(fmus["plant"]), "plant", cs_params,
-                                                                        stop_time=stop)
-        instances.append(plant)
-        check_coupling(controller, plant, model.state_names, model.input_names)
-        tracker = None
-        if system.nominal is None:  # the paper: u_nom from the spiral tracker FMU (FMI 2 in every variant)
-            if "tracker" not in fmus:
-                raise CouplingError(f"controller '{controller.name}' has u_nom inputs: got no tracker FMU, expected "
-                                    "fmus['tracker'] (the description has no built-in nominal law)")
-            tracker = FmuInstance(Path(fmus["tracker"]), "tracker", stop_time=stop)
-            instances.append(tracker)
-        n, r = system.n, len(system.barrier_value(system.sample_center, system.params))
-        ctl_reals = (list(model.input_names) + [f"x_hat[{i + 1}]" for i in range(n)]
-                     + [f"d_hat[{i + 1}]" for i in range(n)] + [f"f_hat[{i + 1}]" for i in range(n)]
-                     + [f"B[{i + 1}]" for i in range(r)] + list(CONTROLLER_SCALARS))
-        components = [
-            Component(controller, ctl_reals, CONTROLLER_INTEGERS),
-            Component(plant, list(model.state_names) + [f"d_true[{i + 1}]" for i in range(n)], integrating=True),
-        ]
-        connections = [Connection("plant", v, "controller", v) for v in model.state_names]
-        connections += [Connection("controller", v, "plant", v) for v in model.input_names]
-        if tracker is not None:
-            nominal = [f"u_nom[{i + 1}]" for i in range(system.m)]
-            components.insert(0, Component(tracker, nominal))
-            connections += [Connection("plant", v, "tracker", v) for v in model.state_names]
-            connections += [Connection("tracker", v, "controller", v) for v in nominal]
-        record = CoSimulation(components, connections).run(stop, step, progress=progress)
-        record.logs = {inst.name: list(inst.log.lines) for inst in instances}
-        gains = {k: controller.get_value(k) for k in GAIN_NAMES}
-    finally:
-        for inst in instances:
-            inst.close()
-    summary = evaluate_scenario(scenario, system, model, record, gains, step, stop)
+        plant_params.update({f"x0[{i + 1}]": float(v) for i, v in enumerate(scenario.x0)})
+    if options.interface == "cs":
+        plant_params.update(integrator="rk4", substeps=options.substeps)
+    check_coupling(fmu_variables(fmus["controller"], "controller"), fmu_variables(fmus["plant"], "plant"),
+                   model.state_names, model.input_names)
+    components = [
+        ComponentSpec("controller", Path(fmus["controller"]), ctl_params),
+        ComponentSpec("plant", Path(fmus["plant"]), plant_params, integrating=True, interface=options.interface,
+                      me_solver=options.me_solver, substeps=options.substeps),
+    ]
+    connections = [ConnectionSpec("plant", v, "controller", v) for v in model.state_names]
+    connections += [ConnectionSpec("controller", v, "plant", v) for v in model.input_names]
+    if system.nominal is None:  # the paper: u_nom from the spiral tracker FMU (FMI 2 in every variant)
+        if "tracker" not in fmus:
+            raise CouplingError("controller 'controller' has u_nom inputs: got no tracker FMU, expected "
+                                "fmus['tracker'] (the description has no built-in nominal law)")
+        nominal = [f"u_nom[{i + 1}]" for i in range(system.m)]
+        components.insert(0, ComponentSpec("tracker", Path(fmus["tracker"])))
+        connections += [ConnectionSpec("plant", v, "tracker", v) for v in model.state_names]
+        connections += [ConnectionSpec("tracker", v, "controller", v) for v in nominal]
+    stop = options.stop_time or scenario.stop_time
+    step = options.step or scenario.step
+    return SystemSpec(f"{scenario.name}-{ctl_params.get('mode', 'default')}-fmi{options.fmi}-{options.interface}",
+                      tuple(components), tuple(connections), stop_time=stop, step=step,
+                      description=f"rise-cbf scenario {scenario.name}")
+
+
+def run_scenario(scenario: Scenario, fmus: dict, options: RunOptions,
+                 progress: Optional[Callable[[int, int], None]] = None, ssp_path: Optional[Path] = None) -> tuple:
+    """Write the scenario's system as SSP, run it from that file with ``options.tool``;
+    returns (Record, summary dict)."""
+    system = load_description(scenario.description)
+    model = resolve_model(scenario.plant_ref)
+    spec = scenario_system(scenario, fmus, options)
+    record, loaded = run_spec(spec, options.tool, options.coupling, progress, ssp_path)
+    values = loaded.parameter_values("controller")
+    gains = {k: values[k] for k in GAIN_NAMES}
+    summary = evaluate_scenario(scenario, system, model, record, gains, spec.step, spec.stop_time)
     summary.update(scenario=scenario.name, fmi=options.fmi, interface=options.interface,
-                   me_solver=options.me_solver if options.interface == "me" else None)
+                   me_solver=options.me_solver if options.interface == "me" else None, tool=options.tool,
+                   coupling=resolve_coupling(options.tool, options.coupling))
     return record, summary
 
 

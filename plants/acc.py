@@ -25,6 +25,9 @@ from plants.plant_model import PlantModel
 
 #: Default plant parameters (Ames et al., 2014).
 ACC_PARAMS = {"mass": 1650.0, "f0": 0.1, "f1": 5.0, "f2": 0.25, "v_lead": 14.0}
+#: Units of the states, the input and the parameters.
+ACC_UNITS = {"v": "m/s", "z": "m", "accel": "m/s2", "mass": "kg", "f0": "N", "f1": "N.s/m", "f2": "N.s2/m2",
+             "v_lead": "m/s"}
 
 
 def rolling_resistance(v, params: dict):
@@ -43,7 +46,8 @@ def _disturbance(t, x, u, params):
 
 ACC_PLANT = PlantModel(
     name="AccPlant", n=2, m=1, dynamics=_dynamics, disturbance=_disturbance, x0=(10.0, 80.0),
-    params=dict(ACC_PARAMS), state_names=("v", "z"), input_names=("accel",),
+    params=dict(ACC_PARAMS), state_names=("v", "z"), input_names=("accel",), units=dict(ACC_UNITS),
+    ranges={"mass": "> 0"},
     description="Adaptive cruise control (Ames et al. 2014): v_dot = u - F_r(v)/m, z_dot = v_lead - v; "
                 "ground truth d = (-F_r(v)/m, 0)",
 )

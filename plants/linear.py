@@ -42,6 +42,8 @@ DEFAULT_A.setflags(write=False)
 DEFAULT_B.setflags(write=False)
 #: Default model-error parameter (softening spring coefficient, N/m^3).
 DEFAULT_ERROR_PARAMS = {"eps": 0.4}
+#: Units of the default plant: x1 position (m), x2 velocity (m/s), force (N), eps (N/m^3).
+DEFAULT_UNITS = {"x1": "m", "x2": "m/s", "force": "N", "eps": "N/m3"}
 
 
 def state_space_matrices(sys) -> tuple[np.ndarray, np.ndarray]:
@@ -73,7 +75,8 @@ def state_space_matrices(sys) -> tuple[np.ndarray, np.ndarray]:
 
 def make_linear_plant(sys, model_error: Callable, name: str = "LinearPlant", x0: Optional[Sequence[float]] = None,
                       params: Optional[dict] = None, state_names: Optional[Sequence[str]] = None,
-                      input_names: Optional[Sequence[str]] = None, description: str = "") -> PlantModel:
+                      input_names: Optional[Sequence[str]] = None, description: str = "",
+                      units: Optional[dict] = None, ranges: Optional[dict] = None) -> PlantModel:
     """The true plant xdot = A x + B u + d(t, x, params).
 
     Parameters
@@ -92,6 +95,9 @@ def make_linear_plant(sys, model_error: Callable, name: str = "LinearPlant", x0:
         Float parameters of ``model_error``, exposed as FMU parameters.
     state_names, input_names : sequence of str, optional
     description : str
+    units, ranges : dict, optional
+        Units of the states, inputs and parameters, and allowed ranges of the
+        parameters, as in :class:`~plants.plant_model.PlantModel`.
 
     Returns
     -------
@@ -123,7 +129,7 @@ def make_linear_plant(sys, model_error: Callable, name: str = "LinearPlant", x0:
         return a @ x + b @ np.asarray(u, dtype=float) + np.asarray(model_error(t, x, p), dtype=float)
 
     return PlantModel(name=name, n=n, m=m, dynamics=dynamics, disturbance=disturbance, x0=x0, params=params,
-                      state_names=state_names, input_names=input_names,
+                      state_names=state_names, input_names=input_names, units=units or {}, ranges=ranges or {},
                       description=description or f"Linear plant xdot = A x + B u + d(x), n = {n}, m = {m}")
 
 
@@ -158,7 +164,8 @@ def ecbf_position_rows(n: int, position: int, velocity: int, k: float, limit: fl
 
 def make_linear_description(sys, Q, R, barrier_rows, barrier_offsets, x_ref, d_bar: float, sample_lower,
                             sample_upper, config=None, input_lower=None, input_upper=None, name: str = "Linear",
-                            state_names=None, input_names=None, barrier_names=None, description: str = ""):
+                            state_names=None, input_names=None, barrier_names=None, description: str = "",
+                            units=None):
     """The controller's description of xdot = A x + B u + d(x) with an LQR nominal law.
 
     Parameters
@@ -183,8 +190,9 @@ def make_linear_description(sys, Q, R, barrier_rows, barrier_offsets, x_ref, d_b
         Gains; ``FilterConfig(d_bar=d_bar)`` when None, else its d_bar is replaced.
     input_lower, input_upper : array_like (m,), optional
         Box bounds on u.
-    name, state_names, input_names, barrier_names, description
-        As in :class:`~rise_cbf_filter.system.SystemDescription`.
+    name, state_names, input_names, barrier_names, description, units
+        As in :class:`~rise_cbf_filter.system.SystemDescription` (``units`` may name the
+        states, the inputs and the barrier components ``B[i]``).
 
     Returns
     -------
@@ -250,7 +258,7 @@ def make_linear_description(sys, Q, R, barrier_rows, barrier_offsets, x_ref, d_b
         name=name, n=n, m=m, barrier=barrier, barrier_jacobian=jacobian, drift=drift, input_gain=gain, config=cfg,
         input_lower=input_lower, input_upper=input_upper, nominal=nominal, sample_lower=sample_lower,
         sample_upper=sample_upper, state_names=state_names, input_names=input_names, barrier_names=barrier_names,
-        description=description or f"Linear system (n = {n}, m = {m}) with an LQR nominal law",
+        units=units or {}, description=description or f"Linear system (n = {n}, m = {m}) with an LQR nominal law",
     )
     system.lqr_gain = k_lqr  # for reports: the K of u_nom = -K (x - x_ref)
     return system
@@ -264,6 +272,6 @@ def softening_spring(t, x, params: dict) -> np.ndarray:
 
 LINEAR_PLANT = make_linear_plant(
     SimpleNamespace(A=DEFAULT_A, B=DEFAULT_B, dt=0), softening_spring, name="LinearPlant", x0=(0.0, 0.0),
-    params=DEFAULT_ERROR_PARAMS, state_names=("x1", "x2"), input_names=("force",),
+    params=DEFAULT_ERROR_PARAMS, state_names=("x1", "x2"), input_names=("force",), units=DEFAULT_UNITS,
     description="Mass-spring-damper xdot = A x + B u + d(x) with a softening spring d = (0, eps x1^3 / m)",
 )

@@ -22,6 +22,11 @@ from plants.plant_model import PlantModel
 #: Coulomb torque tau_c (N m), smoothing speed w_s (rad/s).
 PENDULUM_PARAMS = {"mass": 1.0, "length": 1.0, "gravity": 9.81, "damping": 0.2, "coulomb": 0.3,
                    "smoothing": 0.5}
+#: Units of the states, the input and the parameters (b omega is a torque: b in N m s / rad).
+PENDULUM_UNITS = {"theta": "rad", "omega": "rad/s", "torque": "N.m", "mass": "kg", "length": "m",
+                  "gravity": "m/s2", "damping": "N.m.s/rad", "coulomb": "N.m", "smoothing": "rad/s"}
+#: Hard ranges: the dynamics divide by m l^2 and by w_s.
+PENDULUM_RANGES = {"mass": "> 0", "length": "> 0", "smoothing": "> 0"}
 
 
 def friction_torque(omega, params: dict):
@@ -43,6 +48,7 @@ def _dynamics(t, x, u, params):
 PENDULUM_PLANT = PlantModel(
     name="PendulumPlant", n=2, m=1, dynamics=_dynamics, disturbance=_disturbance, x0=(0.0, 0.0),
     params=dict(PENDULUM_PARAMS), state_names=("theta", "omega"), input_names=("torque",),
+    units=dict(PENDULUM_UNITS), ranges=dict(PENDULUM_RANGES),
     description="Pendulum with unknown damping and tanh Coulomb friction; ground truth "
                 "d = (0, -(b omega + tau_c tanh(omega / w_s)) / (m l^2))",
 )

@@ -20,7 +20,8 @@ Variables (``n`` states, ``m`` inputs, names from the model):
   steps) and Integer ``substeps`` (default 10).
 
 Outputs after ``doStep(t, h)`` are the values at t + h; the inputs are held over the
-step (zero-order hold). A bad parameter fails ``fmi2ExitInitializationMode`` with an
+step (zero-order hold). A bad parameter (not finite, or outside its range in
+``model.ranges``) fails ``fmi2ExitInitializationMode`` with an
 error-status log message ``invalid parameter 'X': got ..., expected ...``; a
 non-finite input fails ``fmi2DoStep`` (pythonfmu reports fmi2Discard) with an
 error-status log message naming the input, and the outputs keep their last values.
@@ -54,6 +55,48 @@ GROUND_TRUTH_DESCRIPTION = "ground truth of the unknown dynamics d; a controller
 
 #: Variable names the slaves define themselves (a model parameter must not reuse them).
 RESERVED_NAMES = ("x0", "integrator", "substeps", "d_true", "time")
+
+
+#: Allowed range of the ``substeps`` parameter (both FMI versions).
+SUBSTEPS_RANGE = ">= 1"
+
+
+def variable_annotations(model: PlantModel, fmi_version: int) -> tuple:
+    """Units and allowed ranges of the variables of a plant FMU, by variable name.
+
+    The model's own ``units`` (states, inputs, parameters) plus the derived ones:
+    ``x0[i]`` has the unit of state i, ``d_true[i]`` (and, in FMI 3, ``der(<state>)``)
+    the unit of state i per second, and the FMI 3 independent variable ``time`` is in
+    s. Ranges: the model's ``ranges`` and ``substeps >= 1``.
+
+    Parameters
+    ----------
+    model : PlantModel
+    fmi_version : int
+        2 or 3 (3 adds ``time`` and ``der(...)``).
+
+    Returns
+    -------
+    (dict, dict)
+        ``{variable name: unit}`` and ``{variable name: fmi_units.Interval}``.
+    """
+    from fmi_units import Interval, per_second
+
+    if fmi_version not in (2, 3):
+        raise ValueError(f"fmi_version: got {fmi_version!r}, expected 2 or 3")
+    units = dict(model.units)
+    for i, state in enumerate(model.state_names):
+        unit = model.units.get(state)
+        if unit is not None:
+            units[f"x0[{i + 1}]"] = unit
+            units[f"d_true[{i + 1}]"] = per_second(unit)
+            if fmi_version == 3:
+                units[f"der({state})"] = per_second(unit)
+    if fmi_version == 3:
+        units["time"] = "s"
+    ranges = dict(model.ranges)
+    ranges["substeps"] = Interval.parse(SUBSTEPS_RANGE)
+    return units, ranges
 
 
 class PlantCore:
@@ -136,6 +179,9 @@ class PlantCore:
         for name, value in self.params.items():
             if not math.isfinite(value):
                 return f"invalid parameter '{name}': got {value!r}, expected a finite number"
+            interval = self.model.ranges.get(name)
+            if interval is not None and not interval.contains(value):
+                return f"invalid parameter '{name}': got {value!r}, expected {name} {interval.text()}"
         return None
 
     def input_error(self, t: float) -> Optional[str]:

@@ -16,6 +16,8 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from fmi_units import check_annotations
+
 
 @dataclass
 class PlantModel:
@@ -39,6 +41,15 @@ class PlantModel:
     state_names, input_names : sequence of str, optional
         Default ``x[1]``.., ``u[1]``..
     description : str
+    units : dict, optional
+        ``{state, input or parameter name: unit}`` in FMI's syntax (``"m/s2"``, ``"N.m"``;
+        see :mod:`fmi_units`); names left out have no unit (dimensionless or
+        unknown). The FMUs carry them, and the derived units of ``x0[i]`` (the state's)
+        and ``d_true[i]`` (the state's per second), in their model descriptions.
+    ranges : dict, optional
+        ``{parameter name: range}``, a :class:`~fmi_units.Interval` or its
+        text (``"> 0"``, ``">= 0 and <= 1"``): the FMUs refuse a value outside it when
+        initialization ends and state it in their model descriptions.
     """
 
     name: str
@@ -51,6 +62,8 @@ class PlantModel:
     state_names: Optional[Sequence[str]] = None
     input_names: Optional[Sequence[str]] = None
     description: str = ""
+    units: dict = field(default_factory=dict)
+    ranges: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not self.name.isidentifier():
@@ -65,6 +78,9 @@ class PlantModel:
         if len(self.state_names) != self.n or len(self.input_names) != self.m:
             raise ValueError(f"state_names, input_names: got {len(self.state_names)}, {len(self.input_names)} names, "
                              f"expected {self.n}, {self.m}")
+        names = set(self.state_names) | set(self.input_names) | set(self.params)
+        self.units, self.ranges = check_annotations(self.units, self.ranges, names, dict(self.params),
+                                                    f"PlantModel {self.name!r}")
 
     def rk4_step(self, t: float, x: np.ndarray, u: np.ndarray, h: float, params: dict) -> np.ndarray:
         """One classical RK4 step with u held."""

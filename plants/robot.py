@@ -16,6 +16,8 @@ from plants.plant_model import PlantModel
 
 #: Default wind amplitudes, m/s.
 ROBOT_PARAMS = {"wind_1": 0.3, "wind_2": 0.2}
+#: Units of the states, the inputs and the parameters.
+ROBOT_UNITS = {"p1": "m", "p2": "m", "v1": "m/s", "v2": "m/s", "wind_1": "m/s", "wind_2": "m/s"}
 
 
 def wind(p, params: dict) -> np.ndarray:
@@ -33,7 +35,7 @@ def _disturbance(t, x, u, params):
 
 ROBOT_PLANT = PlantModel(
     name="RobotPlant", n=2, m=2, dynamics=_dynamics, disturbance=_disturbance, x0=(-3.0, 1.5),
-    params=dict(ROBOT_PARAMS), state_names=("p1", "p2"), input_names=("v1", "v2"),
+    params=dict(ROBOT_PARAMS), state_names=("p1", "p2"), input_names=("v1", "v2"), units=dict(ROBOT_UNITS),
     description="Planar single integrator p_dot = u + w(p) in the wind w = (a1 sin p2, a2 cos p1); "
                 "ground truth d = w(p)",
 )

@@ -19,6 +19,8 @@ from plants.plant_model import PlantModel
 
 #: Default amplitude (m/s) and angular frequency (rad/s) of the disturbance.
 TIMEVARYING_PARAMS = {"amplitude": 0.5, "omega": 1.0}
+#: Units: p in m (the amplitude is a speed, m/s), tau in s, u in m/s.
+TIMEVARYING_UNITS = {"p": "m", "tau": "s", "u": "m/s", "amplitude": "m/s", "omega": "rad/s"}
 
 
 def _disturbance(t, x, u, params):
@@ -31,6 +33,6 @@ def _dynamics(t, x, u, params):
 
 TIMEVARYING_PLANT = PlantModel(
     name="TimeVaryingPlant", n=2, m=1, dynamics=_dynamics, disturbance=_disturbance, x0=(0.0, 0.0),
-    params=dict(TIMEVARYING_PARAMS), state_names=("p", "tau"), input_names=("u",),
+    params=dict(TIMEVARYING_PARAMS), state_names=("p", "tau"), input_names=("u",), units=dict(TIMEVARYING_UNITS),
     description="p_dot = u + a sin(omega tau), tau_dot = 1 (time as a state); ground truth d = (a sin(omega tau), 0)",
 )

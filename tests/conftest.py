@@ -10,3 +10,14 @@ from harness.build import build_all
 def fmus(tmp_path_factory):
     """{role: path} of freshly built controller, plant and tracker FMUs."""
     return build_all(tmp_path_factory.mktemp("fmus"))
+
+
+@pytest.fixture(scope="session")
+def scenario_fmus(tmp_path_factory):
+    """{(scenario name, FMI version): {role: path}} of every library scenario's FMUs (controller,
+    plant and, for the paper, the tracker), FMI 2 and FMI 3, built once per session."""
+    from harness.scenario_run import build_scenario_fmus
+    from plants.scenarios import SCENARIOS
+
+    out = tmp_path_factory.mktemp("scenario_fmus")
+    return {(name, fmi): build_scenario_fmus(SCENARIOS[name], out, fmi) for name in SCENARIOS for fmi in (2, 3)}

@@ -7,7 +7,7 @@ import pytest
 from harness.fmu3_instance import Fmu3Instance
 from harness.fmu_instance import FmuInstance
 from harness.me_component import ModelExchangePlant
-from harness.scenario_run import CouplingError, RunOptions, build_scenario_fmus, run_scenario
+from harness.scenario_run import CouplingError, RunOptions, run_scenario
 from plants.plant_model import resolve_model
 from plants.scenarios import SCENARIOS
 
@@ -23,9 +23,9 @@ ME_RTOL = 1e-9
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    out = tmp_path_factory.mktemp("scenario_fmus")
-    return {(name, fmi): build_scenario_fmus(SCENARIOS[name], out, fmi) for name in NAMES for fmi in (2, 3)}
+def fmus(scenario_fmus):
+    """The scenarios' FMUs, built once per session (tests/conftest.py)."""
+    return scenario_fmus
 
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,9 @@ from .rates import convergence_rate, required_beta, gain_condition_met, estimate
 from .bounds import disturbance_bound, chi
 from .barrier import Barrier, BoxBarrier, LinearGamma
 from .input_constraints import InputConstraints, BoxInputConstraints, LinearInputConstraints
-from .qp import QPStatus, QPResult, SafetyQP, QPFailedError
-from .safety_filter import SafetyFilter, NonFiniteInputError
+from .qp import QPStatus, QPResult, SafetyQP, QPFailedError, QPDataError
+from .safety_filter import SafetyFilter, NonFiniteInputError, InputRangeError, StepTimingError, \
+    ComputedValueError, StepRefusedError, Fault
 from .secondary_model import MlpModel
 from .paper_filter import build_paper_filter
 
@@ -23,6 +24,7 @@ __all__ = [
     "convergence_rate", "required_beta", "gain_condition_met", "estimate_derivative_bounds",
     "disturbance_bound", "chi", "Barrier", "BoxBarrier", "LinearGamma",
     "InputConstraints", "BoxInputConstraints", "LinearInputConstraints",
-    "QPStatus", "QPResult", "SafetyQP", "QPFailedError", "SafetyFilter", "NonFiniteInputError",
+    "QPStatus", "QPResult", "SafetyQP", "QPFailedError", "QPDataError", "SafetyFilter", "NonFiniteInputError",
+    "InputRangeError", "StepTimingError", "ComputedValueError", "StepRefusedError", "Fault",
     "MlpModel", "build_paper_filter",
 ]

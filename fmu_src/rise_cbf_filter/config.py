@@ -6,6 +6,7 @@ the range it expects, so an FMU can forward the message to its FMI log unchanged
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, fields
 from enum import Enum
 
@@ -58,6 +59,10 @@ def _parse_enum(enum_cls, name: str, value):
         raise ConfigError(name, value, f"one of {allowed}") from None
 
 
+#: Gains a running filter may change (FMU variability "tunable"); all others are fixed.
+TUNABLE = ("beta", "d_bar", "d_ub_floor", "k_b")
+
+
 @dataclass(frozen=True)
 class FilterConfig:
     """Gains and bounds of the RISE observer and CBF-QP, with the paper's values.
@@ -82,6 +87,17 @@ class FilterConfig:
         'floored' (Sec. V) or 'theorem' (Sec. III-B).
     residual_tol : float
         Largest constraint violation accepted from the QP solver; in (0, 1e-6].
+    qp_max_iter : int
+        OSQP iteration budget of one solve, >= 1 (the slack-relaxed QP of a failed
+        step gets 5 times it). A budget too small to converge makes steps
+        ``INACCURATE`` or ``FAILED``, never silently optimal.
+
+    Notes
+    -----
+    :data:`TUNABLE` lists the gains a running filter may change
+    (:meth:`rise_cbf_filter.safety_filter.SafetyFilter.set_gains`); the others fix the
+    observer's dynamics (alpha, k_d set lambda and so the envelope d_UB(t)), the QP's
+    structure or its solver, and are fixed once the filter is built.
     """
 
     alpha: float = 8.0
@@ -93,10 +109,11 @@ class FilterConfig:
     mode: Mode = Mode.RISE
     bound_form: BoundForm = BoundForm.FLOORED
     residual_tol: float = 1e-8
+    qp_max_iter: int = 20000
 
     def __post_init__(self):
         for f in fields(self):
-            if f.name in ("mode", "bound_form"):
+            if f.name in ("mode", "bound_form", "qp_max_iter"):
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -118,6 +135,12 @@ class FilterConfig:
             raise ConfigError("k_b", self.k_b, "k_b > 0")
         if not 0.0 < self.residual_tol <= 1e-6:
             raise ConfigError("residual_tol", self.residual_tol, "0 < residual_tol <= 1e-6")
+        n = self.qp_max_iter
+        if isinstance(n, float) and n.is_integer():
+            n = int(n)
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
+            raise ConfigError("qp_max_iter", self.qp_max_iter, "an integer qp_max_iter >= 1")
+        object.__setattr__(self, "qp_max_iter", int(n))
 
     @property
     def uses_observer(self) -> bool:

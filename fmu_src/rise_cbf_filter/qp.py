@@ -19,13 +19,36 @@ Failure policy (documented for the FMU too):
   slack-relaxed QP ``min ||u - u_nom||^2 + rho ||s||^2, A_bar u - s <= b_bar, s >= 0`` (rho = 1e3)
   with the input constraints kept hard; ``slack`` is max_i s_i > 0 (how far the barrier
   rows are violated).
-* ``INACCURATE``: OSQP stopped without a solution meeting ``residual_tol``; u is the
-  relaxed QP's solution, as above.
-* ``FAILED``: the relaxed QP failed too; u is the previous u (held). Raised as
-  :class:`QPFailedError` when ``raise_on_failure`` is set.
+* ``INACCURATE``: OSQP stopped without converging (or with a solution violating a row
+  by more than ``residual_tol``). If its last iterate meets every row to
+  ``residual_tol``, that iterate is returned (safe, perhaps not optimal; slack 0);
+  otherwise u is the relaxed QP's solution, as above.
+* ``FAILED``: the relaxed QP failed too (or the input bounds contradict each
+  other, lower > upper); u is the previous u (held; 0 before the first solve). Raised
+  as :class:`QPFailedError` when ``raise_on_failure`` is set.
+
+Data the solver cannot be trusted with raise :class:`QPDataError` before OSQP is
+called (nothing is changed): a NaN or infinite entry in A_bar, b_bar, A_u or u_nom,
+a NaN bound, or a finite entry larger in magnitude than ``QP_DATA_LIMIT`` (1e20:
+OSQP treats 1e30 as infinity, rejects some data beyond it with nothing but a line on
+stdout, and its cost scaling breaks down for |q| ~ 1e50).
+
+Reproducibility: every solve depends only on the data, on the previous solution (the
+explicit warm start) and on the ADMM step rho, all three held in :meth:`get_state`.
+OSQP recomputes its Ruiz scaling on every matrix update from the stored data, which
+still carries the previous step's q (the cost scaling uses ||q||) and the previous
+scaling's rounding; :meth:`solve` therefore writes q = 0 and P, A exactly before the
+scaling is recomputed, and only then the new q, l, u, so that the scaling is a
+function of the current data alone. rho adapts by iteration count (every
+``adaptive_rho_interval`` = 50 iterations, never by time). After a solve that did not
+succeed, the warm start is zero and rho back at its setup value (an infeasible QP
+leaves a dual of ~1e9 and rho ~1e6 behind, which made every later solve run into
+max_iter). A restored state hence reproduces the following solves bit for bit, also
+in a fresh instance.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -37,8 +60,18 @@ import scipy.sparse as sp
 #: (polishing prints to stdout even with verbose=False, see the module docstring).
 OSQP_SETTINGS = dict(
     verbose=False, eps_abs=1e-10, eps_rel=1e-10, eps_prim_inf=1e-9, eps_dual_inf=1e-9,
-    polishing=False, max_iter=20000, warm_starting=True,
+    polishing=False, max_iter=20000, warm_starting=True, adaptive_rho_interval=50,
 )
+
+#: Iteration budget of the QP by default (the relaxed QP gets RELAXED_ITER_FACTOR times it).
+DEFAULT_MAX_ITER = 20000
+RELAXED_ITER_FACTOR = 5
+
+#: Largest magnitude of a finite QP entry handed to OSQP (see the module docstring).
+QP_DATA_LIMIT = 1e20
+
+#: OSQP's ADMM step at setup (its default); the relaxed QP starts every solve from it.
+RHO_SETUP = 0.1
 
 #: Penalty on the squared slack of the relaxed QP. Larger values make the ADMM iteration
 #: crawl on this degenerate problem (1e4: ~40,000 iterations); 1e3 converges in a few
@@ -64,6 +97,22 @@ class QPStatus(IntEnum):
 
 class QPFailedError(RuntimeError):
     """The QP and its relaxation both failed (only with ``raise_on_failure``)."""
+
+
+class QPDataError(ValueError):
+    """QP data that OSQP cannot be trusted with: non-finite, or beyond ``QP_DATA_LIMIT``.
+
+    Attributes
+    ----------
+    what : str
+        Which entry, e.g. ``b_bar[2]`` (barrier row 2) or ``A_bar[1, 2]``.
+    value : float
+    """
+
+    def __init__(self, what: str, value: float, limit: float = QP_DATA_LIMIT):
+        self.what, self.value = what, value
+        expected = f"|{what}| <= {limit:g}" if math.isfinite(value) else "a finite number"
+        super().__init__(f"QP data '{what}': got {value!r}, expected {expected}")
 
 
 @dataclass
@@ -93,6 +142,18 @@ class QPResult:
     solver_status: str
 
 
+def _compiled(solver: osqp.OSQP):
+    """The compiled OSQPSolver inside an ``osqp.OSQP`` (osqp 1.x), checked for what we call."""
+    ext = getattr(solver, "_solver", None)
+    needed = ("update_data_vec", "update_data_mat", "warm_start", "solve", "update_rho", "get_settings", "info",
+              "solution")
+    missing = [name for name in needed if not hasattr(ext, name)]
+    if missing:
+        raise RuntimeError(f"osqp {osqp.__version__}: its OSQP object has no compiled solver with {missing} "
+                           "(expected osqp 1.x, as pyproject.toml requires)")
+    return ext
+
+
 def _dense_csc(rows: int, cols: int) -> sp.csc_matrix:
     """A csc matrix with every entry structurally nonzero (so Ax updates keep the pattern)."""
     data = np.ones(rows * cols)
@@ -118,43 +179,79 @@ class SafetyQP:
         Largest accepted constraint violation.
     raise_on_failure : bool
         Raise :class:`QPFailedError` instead of returning ``FAILED``.
+    active_tol : float
+        A row counts as active within this distance of its bound.
+    max_iter : int
+        OSQP iteration budget of one solve (the relaxed QP gets
+        ``RELAXED_ITER_FACTOR`` times it).
     """
 
     def __init__(self, m: int, r: int, k: int = 0, box: bool = False, residual_tol: float = 1e-8,
-                 raise_on_failure: bool = False, active_tol: float = 1e-7):
+                 raise_on_failure: bool = False, active_tol: float = 1e-7, max_iter: int = DEFAULT_MAX_ITER):
         self.m, self.r, self.k, self.box = int(m), int(r), int(k), bool(box)
         self.residual_tol = float(residual_tol)
         self.active_tol = float(active_tol)
         self.raise_on_failure = bool(raise_on_failure)
+        if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+            raise ValueError(f"max_iter: got {max_iter!r}, expected an integer >= 1")
+        self.max_iter = int(max_iter)
         nb = self.m if self.box else 0
         self.n_rows = self.r + self.k + nb
         self._a = np.zeros((self.n_rows, self.m))
         if self.box:
             self._a[self.r + self.k:] = np.eye(self.m)
+        self._a_flat = self._a.reshape(-1)          # a view: data checks without a copy
         self._upper = np.full(self.n_rows, np.inf)
+        self._b_bar_view = self._upper[:self.r]
         self._lower = np.full(self.n_rows, -np.inf)
         self._q = np.zeros(self.m)
+        self._q_zero = np.zeros(self.m)
+        self._p_diag = np.full(self.m, 2.0)
         self._u_prev = np.zeros(self.m)
+        # the warm start of the next solve: the previous solution (primal, dual)
+        self._ws_x = np.zeros(self.m)
+        self._ws_y = np.zeros(self.n_rows)
 
         self._solver = osqp.OSQP()
         self._solver.setup(sp.csc_matrix(2.0 * np.eye(self.m)), self._q, _dense_csc(self.n_rows, self.m),
-                           self._lower, np.zeros(self.n_rows), **OSQP_SETTINGS)
+                           self._lower, np.zeros(self.n_rows), **dict(OSQP_SETTINGS, max_iter=self.max_iter))
         # relaxed QP in (u, s): rows [A_bar -I; A_u 0; I 0 (box); 0 I (s >= 0)]
         self._ar = np.zeros((self.n_rows + self.r, self.m + self.r))
         self._ar[:self.r, self.m:] = -np.eye(self.r)
         self._ar[self.n_rows:, self.m:] = np.eye(self.r)
         self._ar_pattern = _dense_csc(*self._ar.shape)
-        p_relaxed = sp.diags(np.r_[np.full(self.m, 2.0), np.full(self.r, 2.0 * SLACK_PENALTY)]).tocsc()
+        self._pr_diag = np.r_[np.full(self.m, 2.0), np.full(self.r, 2.0 * SLACK_PENALTY)]
+        p_relaxed = sp.diags(self._pr_diag).tocsc()
         self._qr = np.zeros(self.m + self.r)
+        self._qr_zero = np.zeros(self.m + self.r)
+        self._zr_x = np.zeros(self.m + self.r)
+        self._zr_y = np.zeros(self.n_rows + self.r)
         self._lr = np.r_[self._lower, np.zeros(self.r)]
         self._ur = np.r_[np.zeros(self.n_rows), np.full(self.r, np.inf)]
         self._relaxed = osqp.OSQP()
-        self._relaxed.setup(p_relaxed, self._qr, self._ar_pattern, self._lr, self._ur, **RELAXED_SETTINGS)
+        self._relaxed.setup(p_relaxed, self._qr, self._ar_pattern, self._lr, self._ur,
+                            **dict(RELAXED_SETTINGS, max_iter=RELAXED_ITER_FACTOR * self.max_iter))
+        # the compiled solvers, driven directly (the Python wrapper's update/solve cost ~15 us more)
+        self._ext, self._ext_relaxed = _compiled(self._solver), _compiled(self._relaxed)
+        self._infinity = float(self._solver.constant("OSQP_INFTY"))
+        self._lo_buf, self._up_buf = np.zeros(self.n_rows), np.zeros(self.n_rows)
+        self._lr_buf, self._ur_buf = np.zeros(self.n_rows + self.r), np.zeros(self.n_rows + self.r)
+        self._rho_setup = self.rho
+
+    # --- OSQP's hidden state ------------------------------------------------------------
+    @property
+    def rho(self) -> float:
+        """OSQP's current ADMM step rho of the main QP (adapted during solves)."""
+        return float(self._ext.get_settings().rho)
 
     def reset(self) -> None:
-        """Forget the held input (warm starts are harmless and kept)."""
+        """Back to the state after construction: no held input, no warm start, rho at setup."""
         self._u_prev[:] = 0.0
+        self._ws_x[:] = 0.0
+        self._ws_y[:] = 0.0
+        self._ext.update_rho(self._rho_setup)
 
+    # --- solving ------------------------------------------------------------------------
     def solve(self, u_nom: np.ndarray, a_bar: np.ndarray, b_bar: np.ndarray,
               a_u: np.ndarray | None = None, b_u: np.ndarray | None = None,
               lower: np.ndarray | None = None, upper: np.ndarray | None = None) -> QPResult:
@@ -174,6 +271,13 @@ class SafetyQP:
         Returns
         -------
         QPResult
+
+        Raises
+        ------
+        QPDataError
+            A non-finite entry, or a finite one beyond ``QP_DATA_LIMIT`` (nothing is changed).
+        QPFailedError
+            Only with ``raise_on_failure``, when the result would be ``FAILED``.
         """
         r, k = self.r, self.k
         a, up, lo = self._a, self._upper, self._lower
@@ -185,6 +289,9 @@ class SafetyQP:
         if self.box:
             lo[r + k:] = lower
             up[r + k:] = upper
+        self._check_data(u_nom)
+        if self.box and not np.all(lo[r + k:] <= up[r + k:]):
+            return self._failed(u_nom, "inconsistent input bounds (lower > upper)")
         if self._violation(u_nom) == 0.0:
             # the unconstrained minimiser is feasible: it is the exact optimum
             u = np.array(u_nom, dtype=float)
@@ -192,26 +299,98 @@ class SafetyQP:
             return QPResult(u=u, status=QPStatus.OPTIMAL, residual=0.0, n_active=self._n_active(u),
                             slack=0.0, solver_status="nominal feasible")
         np.multiply(u_nom, -2.0, out=self._q)
-        self._solver.update(q=self._q, l=lo, u=up, Ax=a.ravel(order="F"))
-        res = self._solver.solve(raise_error=False)
-        solver_status = res.info.status
+        status_val, solver_status, x, y = self._run(
+            self._ext, self._q_zero, self._p_diag, a.ravel(order="F"), self._q, lo, up, self._ws_x, self._ws_y,
+            self._lo_buf, self._up_buf, self._infinity)
+        if status_val == _SOLVED:
+            self._ws_x[:] = x
+            self._ws_y[:] = y
+        else:
+            # an unsolved iterate (an infeasibility certificate's dual ~1e9, a rho adapted
+            # to 1e6) would slow every following solve down to max_iter: start afresh
+            self._ws_x[:] = 0.0
+            self._ws_y[:] = 0.0
+            self._ext.update_rho(self._rho_setup)
         status = QPStatus.OPTIMAL
         slack = 0.0
-        u = res.x
-        residual = self._violation(u) if res.info.status_val == _SOLVED else np.inf
-        if not residual <= self.residual_tol:
-            status = QPStatus.INFEASIBLE if res.info.status_val in _INFEASIBLE else QPStatus.INACCURATE
+        u = x
+        infeasible = status_val in _INFEASIBLE
+        residual = self._violation(u) if not infeasible else np.inf
+        if status_val != _SOLVED and residual <= self.residual_tol:
+            # not converged, but the last iterate meets every row: safe, perhaps not optimal
+            status = QPStatus.INACCURATE
+        elif not residual <= self.residual_tol:
+            status = QPStatus.INFEASIBLE if infeasible else QPStatus.INACCURATE
             u, slack = self._solve_relaxed(u_nom)
             if u is None:
-                status = QPStatus.FAILED
-                if self.raise_on_failure:
-                    raise QPFailedError(f"QP and its relaxation failed (OSQP: {solver_status})")
-                u = self._u_prev.copy()
+                return self._failed(u_nom, solver_status)
             residual = self._violation(u)
         u = np.array(u, dtype=float)
         self._u_prev[:] = u
         return QPResult(u=u, status=status, residual=float(residual), n_active=self._n_active(u),
                         slack=float(slack), solver_status=solver_status)
+
+    @staticmethod
+    def _run(ext, q_zero, p_diag, a_values, q, lower, upper, ws_x, ws_y, lo_buf, up_buf, infinity):
+        """One OSQP solve whose outcome depends only on the arguments (module docstring).
+
+        q = 0 before the matrix update makes the recomputed cost scaling independent of
+        the previous q; P and A are written exactly (not unscaled and rescaled); the
+        bounds are clipped to OSQP's infinity, as its Python wrapper does.
+
+        Returns
+        -------
+        (int, str, ndarray, ndarray)
+            OSQP's status value and text, the primal (n_u,) and dual (rows,) solution.
+        """
+        ext.update_data_vec(q_zero, None, None)
+        ext.update_data_mat(p_diag, None, a_values, None)
+        np.maximum(lower, -infinity, out=lo_buf)
+        np.minimum(upper, infinity, out=up_buf)
+        ext.update_data_vec(q, lo_buf, up_buf)
+        ext.warm_start(ws_x, ws_y)
+        ext.solve()
+        info, solution = ext.info, ext.solution
+        return info.status_val, info.status, solution.x, solution.y
+
+    def _failed(self, u_nom, solver_status: str) -> QPResult:
+        if self.raise_on_failure:
+            raise QPFailedError(f"QP and its relaxation failed (OSQP: {solver_status})")
+        u = self._u_prev.copy()
+        return QPResult(u=u, status=QPStatus.FAILED, residual=float(self._violation(u)),
+                        n_active=self._n_active(u), slack=self._barrier_violation(u), solver_status=solver_status)
+
+    def _check_data(self, u_nom: np.ndarray) -> None:
+        """Raise QPDataError unless ||A||_F, ||b_bar|| and ||2 u_nom|| are <= QP_DATA_LIMIT
+        and no bound is NaN (three dot products when all is well)."""
+        lim, r, k = QP_DATA_LIMIT, self.r, self.k
+        sa = float(np.vdot(self._a_flat, self._a_flat))  # vdot: inf on overflow, no RuntimeWarning
+        sb = float(np.vdot(self._b_bar_view, self._b_bar_view))
+        su = 4.0 * float(np.vdot(u_nom, u_nom))
+        if sa <= lim * lim and sb <= lim * lim and su <= lim * lim:
+            if not (self.box or k) or not (np.any(np.isnan(self._upper[r:])) or np.any(np.isnan(self._lower[r:]))):
+                return
+        for i in range(self.n_rows):
+            for j in range(self.m):
+                v = float(self._a[i, j])
+                if not abs(v) <= lim:
+                    raise QPDataError(f"A_bar[{i + 1}, {j + 1}]" if i < r else f"A_u[{i - r + 1}, {j + 1}]", v)
+        for i in range(r):
+            v = float(self._upper[i])
+            if not abs(v) <= lim:
+                raise QPDataError(f"b_bar[{i + 1}]", v)
+        for j in range(self.m):
+            v = float(u_nom[j])
+            if not abs(v) <= 0.5 * lim:
+                raise QPDataError(f"u_nom[{j + 1}]", v, 0.5 * lim)
+        for i in range(r, self.n_rows):
+            for name, v in (("upper", self._upper[i]), ("lower", self._lower[i])):
+                if math.isnan(v):
+                    raise QPDataError(f"b_u[{i - r + 1}]" if i < r + k else f"{name}[{i - r - k + 1}]", float(v))
+        # every entry in range, but a norm is not (the limit is on norms)
+        for what, s2 in (("||A_bar||", sa), ("||b_bar||", sb), ("||2 u_nom||", su)):
+            if not s2 <= lim * lim:
+                raise QPDataError(what, float(np.sqrt(s2)))
 
     def _solve_relaxed(self, u_nom):
         m, r, n = self.m, self.r, self.n_rows
@@ -220,31 +399,66 @@ class SafetyQP:
         self._qr[:m] = -2.0 * u_nom
         self._lr[:n] = self._lower
         self._ur[:n] = self._upper
-        self._relaxed.update(q=self._qr, l=self._lr, u=self._ur, Ax=ar.ravel(order="F"))
-        res = self._relaxed.solve(raise_error=False)
-        if res.info.status_val != _SOLVED or not np.all(np.isfinite(res.x)):
+        # history-free: rho back to its setup value, cold start
+        self._ext_relaxed.update_rho(RHO_SETUP)
+        status_val, _, z, _ = self._run(self._ext_relaxed, self._qr_zero, self._pr_diag, ar.ravel(order="F"),
+                                        self._qr, self._lr, self._ur, self._zr_x, self._zr_y, self._lr_buf,
+                                        self._ur_buf, self._infinity)
+        if status_val != _SOLVED or not np.all(np.isfinite(z)):
             return None, np.inf
-        z = res.x
         viol = ar @ z
         tol = self.residual_tol
         if np.any(viol[r:n] - self._ur[r:n] > tol) or np.any(self._lr[r:n] - viol[r:n] > tol):
             return None, np.inf
-        return z[:m].copy(), float(max(0.0, np.max(self._a[:r] @ z[:m] - self._upper[:r])))
+        u = z[:m].copy()
+        return u, self._barrier_violation(u)
+
+    def _barrier_violation(self, u: np.ndarray) -> float:
+        """max(0, max_i (A_bar u - b_bar)_i): how far u violates the barrier rows (the slack)."""
+        v = float(np.max(self._a[:self.r] @ u - self._upper[:self.r]))
+        return max(v, 0.0) if v == v else np.inf
 
     def _violation(self, u: np.ndarray) -> float:
-        if u is None or not np.all(np.isfinite(u)):
-            return np.inf
+        """max over all rows of the violation of u; inf if any row gives NaN (a non-finite u)."""
         au = self._a @ u
-        return float(max(0.0, np.max(au - self._upper), np.max(self._lower - au)))
+        above = float(np.max(au - self._upper))
+        below = float(np.max(self._lower - au))
+        if above != above or below != below:  # NaN: numpy's max propagates it, Python's max would drop it
+            return np.inf
+        return max(above, below, 0.0)
 
     def _n_active(self, u: np.ndarray) -> int:
         au = self._a @ u
         return int(np.count_nonzero(np.abs(au - self._upper) <= self.active_tol)
                    + np.count_nonzero(np.abs(au - self._lower) <= self.active_tol))
 
+    # --- state --------------------------------------------------------------------------
     def get_state(self) -> dict:
-        """Held input (OSQP's warm start is not part of the observable state)."""
-        return {"u_prev": self._u_prev.tolist()}
+        """Everything the next solves depend on, as plain lists and floats (JSON).
+
+        Returns
+        -------
+        dict
+            ``u_prev`` (m,): the held input; ``warm_x`` (m,), ``warm_y`` (rows,): the
+            previous solution, the next warm start; ``rho``: OSQP's current ADMM step.
+        """
+        return {"u_prev": self._u_prev.tolist(), "warm_x": self._ws_x.tolist(), "warm_y": self._ws_y.tolist(),
+                "rho": self.rho}
 
     def set_state(self, state: dict) -> None:
-        self._u_prev[:] = state["u_prev"]
+        """Restore a state produced by :meth:`get_state` (of a QP of the same shape).
+
+        Raises
+        ------
+        ValueError
+            A state of another shape (the message says which entry and both shapes).
+        """
+        for key, buf in (("u_prev", self._u_prev), ("warm_x", self._ws_x), ("warm_y", self._ws_y)):
+            value = np.asarray(state[key], dtype=float)
+            if value.shape != buf.shape:
+                raise ValueError(f"QP state '{key}': got shape {value.shape}, expected {buf.shape}")
+            buf[:] = value
+        rho = float(state["rho"])
+        if not (math.isfinite(rho) and rho > 0.0):
+            raise ValueError(f"QP state 'rho': got {rho!r}, expected a finite rho > 0")
+        self._ext.update_rho(rho)

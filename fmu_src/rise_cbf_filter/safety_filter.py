@@ -1,23 +1,92 @@
 """One step of the adaptive safety filter: RISE observer + bound chi + CBF-QP (14).
 
 Pure numpy and OSQP; the controller FMU is a thin facade over :class:`SafetyFilter`.
+
+What a step refuses (it raises a :class:`StepRefusedError` and changes nothing, so
+the same step may be retried; the FMU turns it into a failed ``doStep`` and a
+``fault`` code, :class:`Fault`):
+
+* an input that is NaN or infinite (:class:`NonFiniteInputError`) or whose magnitude
+  exceeds ``INPUT_LIMIT`` = 1e100 (:class:`InputRangeError`): no physical state is
+  that large, and beyond it squares and gain products overflow;
+* a step size that is not a finite h > 0, or a sample time t that does not continue
+  the previous step (t = t_prev + h_prev, to 1e-3 h_prev) (:class:`StepTimingError`);
+  a step size that changes from one step to the next is fine: the observer integrates
+  with the h given;
+* a computed value that is NaN, infinite or beyond what the QP solver can be trusted
+  with (the drift, input gain, barrier or its Jacobian of the description, chi, the
+  observer's estimate, or an observer update that would overflow)
+  (:class:`ComputedValueError`, naming the quantity and the state).
+
+A QP that is infeasible or not solved to tolerance is not refused: it is reported
+(:class:`~rise_cbf_filter.qp.QPStatus`, ``slack``) with the policy of
+:mod:`rise_cbf_filter.qp`.
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
+from enum import IntEnum
 from typing import Callable, Optional
 
 import numpy as np
 
 from .barrier import Barrier, LinearGamma
 from .bounds import chi, disturbance_bound
-from .config import FilterConfig, Mode
+from .config import TUNABLE, ConfigError, FilterConfig, Mode
 from .input_constraints import InputConstraints
 from .observer import RiseObserver
-from .qp import QPStatus, SafetyQP
+from .qp import QPDataError, QPStatus, SafetyQP
+
+#: Largest accepted magnitude of an input (state or nominal control).
+INPUT_LIMIT = 1e100
+
+#: Relative tolerance (of the previous step size) of the check t = t_prev + h_prev.
+TIME_TOLERANCE = 1e-3
+
+#: Version of the :meth:`SafetyFilter.get_state` layout.
+STATE_VERSION = 1
 
 
-class NonFiniteInputError(ValueError):
+class Fault(IntEnum):
+    """Why a step was refused or failed (the controller FMU's ``fault`` output)."""
+
+    #: the step was taken normally (the QP status may still be non-optimal)
+    NONE = 0
+    #: an input was NaN or infinite
+    INPUT_NON_FINITE = 1
+    #: an input's magnitude exceeded INPUT_LIMIT
+    INPUT_OUT_OF_RANGE = 2
+    #: a parameter set after initialization was refused (fixed, or a bad value)
+    PARAMETER_REFUSED = 3
+    #: the QP and its relaxation failed: the previous u is held
+    QP_FAILED = 4
+    #: the step size or the sample time was refused
+    STEP_TIMING = 5
+    #: a computed value was NaN, infinite or out of the solver's range
+    COMPUTED_VALUE = 6
+    #: the system description (or the filter) raised an exception
+    EXCEPTION = 7
+
+
+class StepRefusedError(ValueError):
+    """A step that was not taken (nothing was changed).
+
+    Attributes
+    ----------
+    fault : Fault
+    t : float
+    """
+
+    fault = Fault.EXCEPTION
+
+    def __init__(self, message: str, t: float):
+        self.t = t
+        super().__init__(message)
+
+
+class NonFiniteInputError(StepRefusedError):
     """An input (state or nominal control) is NaN or infinite.
 
     Attributes
@@ -27,9 +96,68 @@ class NonFiniteInputError(ValueError):
     value : float
     """
 
+    fault = Fault.INPUT_NON_FINITE
+
     def __init__(self, name: str, value: float, t: float):
-        self.name, self.value, self.t = name, value, t
-        super().__init__(f"input '{name}' is {value!r} at t = {t:.6g}: expected a finite number")
+        self.name, self.value = name, value
+        super().__init__(f"input '{name}' is {value!r} at t = {t:.6g}: expected a finite number", t)
+
+
+class InputRangeError(StepRefusedError):
+    """An input's magnitude exceeds :data:`INPUT_LIMIT`.
+
+    Attributes
+    ----------
+    name : str
+    value : float
+    """
+
+    fault = Fault.INPUT_OUT_OF_RANGE
+
+    def __init__(self, name: str, value: float, t: float):
+        self.name, self.value = name, value
+        super().__init__(f"input '{name}' is {value!r} at t = {t:.6g}: expected |{name}| <= {INPUT_LIMIT:g}", t)
+
+
+class StepTimingError(StepRefusedError):
+    """A step size that is not a finite h > 0, or a t that does not continue the last step."""
+
+    fault = Fault.STEP_TIMING
+
+
+class ComputedValueError(StepRefusedError):
+    """A value computed from the inputs is NaN, infinite or too large for the QP solver.
+
+    Attributes
+    ----------
+    what : str
+        The quantity, e.g. ``f(t, x)[2]`` (the description's known drift).
+    value : float
+    """
+
+    fault = Fault.COMPUTED_VALUE
+
+    def __init__(self, what: str, value: float, t: float, x: np.ndarray, detail: str = ""):
+        self.what, self.value = what, value
+        expected = "a finite number" if not math.isfinite(value) else "a value the QP solver can handle"
+        super().__init__(f"t = {t:.6g}: {what} = {value!r} at x = {np.asarray(x).tolist()}: expected "
+                         f"{expected}{detail}", t)
+
+
+def _norm(v: np.ndarray) -> float:
+    """||v||, without overflow for entries beyond 1e154."""
+    s = float(np.vdot(v, v))  # vdot: no overflow warning, inf instead
+    return math.sqrt(s) if s < math.inf else math.hypot(*v.tolist())
+
+
+def _first_bad(v, limit: float = math.inf):
+    """(index tuple, value) of the first entry that is not finite or exceeds limit, or None."""
+    a = np.asarray(v, dtype=float)
+    bad = ~(np.abs(a) <= limit)
+    if not np.any(bad):
+        return None
+    idx = tuple(int(i) for i in np.argwhere(bad)[0])
+    return idx, float(a[idx])
 
 
 @dataclass
@@ -99,36 +227,112 @@ class SafetyFilter:
         self.input_constraints = input_constraints
         has_box = input_constraints is not None and np.any(np.isfinite(np.r_[input_constraints.box(np.zeros(self.n))]))
         k = input_constraints.n_rows if input_constraints is not None else 0
-        self.qp = SafetyQP(self.m, barrier.r, k=k, box=bool(has_box), residual_tol=config.residual_tol)
+        self.qp = SafetyQP(self.m, barrier.r, k=k, box=bool(has_box), residual_tol=config.residual_tol,
+                           max_iter=config.qp_max_iter)
         self.gamma = LinearGamma(config.k_b)
         self.observer = RiseObserver(self.n, config.alpha, config.k_d, config.beta)
         self._zeros_n = np.zeros(self.n)
         self._t0 = None
+        self._t_next = None
+        self._h_prev = None
 
     def reset(self) -> None:
         """Back to the state before the first step (x_hat is set from the next x)."""
         self.observer.started = False
         self.qp.reset()
         self._t0 = None
+        self._t_next = None
+        self._h_prev = None
 
-    def _check_finite(self, t: float, name: str, v: np.ndarray) -> None:
-        if not np.all(np.isfinite(v)):
-            i = int(np.argmin(np.isfinite(v)))
-            raise NonFiniteInputError(f"{name}[{i + 1}]", float(v[i]), t)
+    # --- gains ----------------------------------------------------------------------
+    def set_gains(self, **changes) -> FilterConfig:
+        """Change tunable gains of a running filter (``config.TUNABLE``: beta, d_bar,
+        d_ub_floor, k_b); they act from the next step on.
 
+        Parameters
+        ----------
+        **changes : float
+            New values by name.
+
+        Returns
+        -------
+        FilterConfig
+            The new configuration.
+
+        Raises
+        ------
+        ConfigError
+            A name that is not tunable, or a value out of range (the message names the
+            parameter, the value and the range); nothing is changed then.
+        """
+        for name, value in changes.items():
+            if name not in TUNABLE:
+                raise ConfigError(name, value, f"one of the tunable gains {', '.join(TUNABLE)} (the others are fixed "
+                                               "once the filter is built)")
+        cfg = dataclasses.replace(self.config, **changes)  # validates
+        self.config = cfg
+        self.observer.beta = cfg.beta
+        self.gamma.k_b = cfg.k_b
+        return cfg
+
+    # --- checks ---------------------------------------------------------------------
+    @staticmethod
+    def check_input(t: float, name: str, v: np.ndarray) -> None:
+        """Raise NonFiniteInputError / InputRangeError unless every |v_i| <= INPUT_LIMIT.
+
+        One dot product when all is well (NaN, inf and overflow all fail ``<=``; np.vdot
+        overflows to inf without a RuntimeWarning).
+        """
+        if float(np.vdot(v, v)) <= INPUT_LIMIT * INPUT_LIMIT:
+            return
+        for i in range(v.shape[0]):
+            value = float(v[i])
+            if not math.isfinite(value):
+                raise NonFiniteInputError(f"{name}[{i + 1}]", value, t)
+            if abs(value) > INPUT_LIMIT:
+                raise InputRangeError(f"{name}[{i + 1}]", value, t)
+        i = int(np.argmax(np.abs(v)))
+        raise InputRangeError(f"{name}[{i + 1}]", float(v[i]), t)  # ||v|| > limit, every entry below it
+
+    def _check_timing(self, t: float, h: float) -> None:
+        if not (h > 0.0 and math.isfinite(h)):
+            raise StepTimingError(f"step size: got {h!r} at t = {t!r}, expected a finite h > 0", t)
+        if not math.isfinite(t):
+            raise StepTimingError(f"sample time: got t = {t!r}, expected a finite number", t)
+        expected = self._t_next
+        if expected is not None and not abs(t - expected) <= TIME_TOLERANCE * self._h_prev:
+            raise StepTimingError(
+                f"sample time: got t = {t!r}, expected t = {expected!r} (the previous step ended there; a step "
+                f"must start where the last one ended, to {TIME_TOLERANCE:g} h: reset the filter, or restore a "
+                "saved state, to jump in time)", t)
+
+    def _diagnose(self, t, x, err, f, g, b, jac, chi_values, d_hat) -> ComputedValueError:
+        """Name the quantity behind bad QP data (called only when the data check failed)."""
+        for what, value in (("B(x)", b), ("dB/dx(x)", jac), ("f(t, x), the known drift", f),
+                            ("g(t, x), the input gain", g), ("d_hat, the observer's estimate", d_hat),
+                            ("chi", chi_values)):
+            bad = _first_bad(value)
+            if bad is not None:
+                idx = "[" + ", ".join(str(i + 1) for i in bad[0]) + "]" if bad[0] else ""
+                return ComputedValueError(f"{what}{idx}", bad[1], t, x)
+        return ComputedValueError(f"QP data {err.what}", err.value, t, x,
+                                  detail=f" ({err}: inputs this far out of the region the description is meant "
+                                         "for)")
+
+    # --- the step -------------------------------------------------------------------
     def step(self, t: float, x: np.ndarray, u_nom: np.ndarray, h: float) -> FilterStep:
         """Compute the safe input at sample time t and advance the observer to t + h.
 
         Parameters
         ----------
         t : float
-            Sample time.
+            Sample time; after the first step, where the previous step ended.
         x : ndarray, shape (n,)
             Measured state x(t).
         u_nom : ndarray, shape (m,)
             Nominal input kappa_nom(t).
         h : float
-            Sample length (> 0).
+            Sample length (> 0; it may change from step to step).
 
         Returns
         -------
@@ -136,28 +340,30 @@ class SafetyFilter:
 
         Raises
         ------
-        NonFiniteInputError
-            If x or u_nom has a NaN or infinite entry.
+        StepRefusedError
+            :class:`NonFiniteInputError`, :class:`InputRangeError`,
+            :class:`StepTimingError` or :class:`ComputedValueError` (see the module
+            docstring); the filter is then as before the call.
         """
         x = np.asarray(x, dtype=float)
         u_nom = np.asarray(u_nom, dtype=float)
-        self._check_finite(t, "x", x)
-        self._check_finite(t, "u_nom", u_nom)
-        if not (h > 0.0 and np.isfinite(h)):
-            raise ValueError(f"step size: got {h!r}, expected a finite h > 0")
+        self.check_input(t, "x", x)
+        self.check_input(t, "u_nom", u_nom)
+        self._check_timing(t, h)
         cfg = self.config
-        if self._t0 is None:
-            self._t0 = t
+        t0 = t if self._t0 is None else self._t0
         f = self.known_drift(t, x) if self.known_drift is not None else self._zeros_n
         g = self.input_gain(t, x) if self.input_gain is not None else self._g_identity
         b = self.barrier.value(x)
         jac = self.barrier.jacobian(x)
 
+        obs = self.observer
+        started = obs.started
         if cfg.mode is Mode.RISE:
-            if not self.observer.started:
-                self.observer.start(x)
-            d_hat = self.observer.estimate(x)
-            d_ub = disturbance_bound(t - self._t0, cfg.d_bar, cfg.rate, cfg.bound_form, cfg.d_ub_floor)
+            if not started:
+                obs.start(x)
+            d_hat = obs.estimate(x)
+            d_ub = disturbance_bound(t - t0, cfg.d_bar, cfg.rate, cfg.bound_form, cfg.d_ub_floor)
             chi_values = chi(jac, d_hat, d_ub, cfg.d_bar)
         elif cfg.mode is Mode.ROBUST:
             d_hat = self._zeros_n
@@ -171,31 +377,76 @@ class SafetyFilter:
         a_bar = jac @ g
         b_bar = -self.gamma(b) - jac @ f - chi_values
         ic = self.input_constraints
-        if ic is not None:
-            a_u, b_u = ic.rows(x)
-            lower, upper = ic.box(x)
-            res = self.qp.solve(u_nom, a_bar, b_bar, a_u, b_u, lower, upper)
-        else:
-            res = self.qp.solve(u_nom, a_bar, b_bar)
+        try:
+            if ic is not None:
+                a_u, b_u = ic.rows(x)
+                lower, upper = ic.box(x)
+                res = self.qp.solve(u_nom, a_bar, b_bar, a_u, b_u, lower, upper)
+            else:
+                res = self.qp.solve(u_nom, a_bar, b_bar)
+        except QPDataError as err:
+            obs.started = started
+            raise self._diagnose(t, x, err, f, g, b, jac, chi_values, d_hat) from None
         u = res.u
         if cfg.mode is Mode.RISE:
-            x_hat = self.observer.x_hat.copy()
-            x_tilde_norm = float(np.sqrt(self.observer.x_tilde @ self.observer.x_tilde))
+            x_hat = obs.x_hat.copy()
+            x_tilde_norm = _norm(obs.x_tilde)
             d_hat = d_hat.copy()
-            self.observer.advance(f + g @ u, h)
+            if not obs.advance(f + g @ u, h):
+                obs.started = started
+                raise ComputedValueError("the observer update x_hat + h (f + g u + d_hat + alpha x_tilde)", math.inf,
+                                         t, x, detail=f" (h = {h!r}: it overflows; the QP's warm start is that of "
+                                                      "this refused step)")
         else:
             x_hat, x_tilde_norm = x.copy(), 0.0
+        self._t0 = t0
+        self._t_next = t + h
+        self._h_prev = h
         du = u - u_nom
         return FilterStep(u=u, x_hat=x_hat, d_hat=d_hat, f_known=np.array(f, dtype=float), d_ub=float(d_ub),
                           b=np.asarray(b, dtype=float), status=res.status, n_active=res.n_active,
-                          du_norm=float(np.sqrt(du @ du)), residual=res.residual, slack=res.slack,
+                          du_norm=_norm(du), residual=res.residual, slack=res.slack,
                           x_tilde_norm=x_tilde_norm)
 
+    # --- state ----------------------------------------------------------------------
     def get_state(self) -> dict:
-        """Observer, QP hold and start time (JSON-serialisable)."""
-        return {"observer": self.observer.get_state(), "qp": self.qp.get_state(), "t0": self._t0}
+        """Everything the following steps depend on, as JSON (lists, floats, bools, None).
+
+        Returns
+        -------
+        dict
+            ``version``; ``config``: every gain (tunable ones may have changed since the
+            filter was built); ``observer``: :meth:`RiseObserver.get_state`; ``qp``:
+            :meth:`SafetyQP.get_state` (held input, warm start, rho); ``t0``: time of the
+            first step; ``t_next``, ``h_prev``: where and with which h the last step ended.
+        """
+        cfg = self.config
+        config = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+        config["mode"], config["bound_form"] = cfg.mode.value, cfg.bound_form.value
+        return {"version": STATE_VERSION, "config": config, "observer": self.observer.get_state(),
+                "qp": self.qp.get_state(), "t0": self._t0, "t_next": self._t_next, "h_prev": self._h_prev}
 
     def set_state(self, state: dict) -> None:
+        """Restore a state produced by :meth:`get_state` of a filter with the same fixed gains.
+
+        Raises
+        ------
+        ValueError
+            Another layout version, or a state whose fixed gains (mode, alpha, ...)
+            differ from this filter's (the message names the first one).
+        """
+        version = state.get("version")
+        if version != STATE_VERSION:
+            raise ValueError(f"filter state: got version {version!r}, expected {STATE_VERSION}")
+        mine = self.get_state()["config"]
+        saved = state["config"]
+        for key, value in mine.items():
+            if key not in TUNABLE and saved.get(key) != value:
+                raise ValueError(f"filter state: got {key} = {saved.get(key)!r}, expected {value!r} (a state saved "
+                                 "by a filter with other fixed gains)")
+        self.set_gains(**{key: saved[key] for key in TUNABLE})
         self.observer.set_state(state["observer"])
         self.qp.set_state(state["qp"])
         self._t0 = state["t0"]
+        self._t_next = state["t_next"]
+        self._h_prev = state["h_prev"]

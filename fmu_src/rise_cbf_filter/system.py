@@ -17,13 +17,15 @@ the problem and, where it applies, the worst sampled point.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
 import numpy as np
+from fmi_units import UnitError, check_annotations
 
 from .barrier import Barrier
-from .config import FilterConfig
+from .config import ConfigError, FilterConfig
 from .input_constraints import InputConstraints
 from .safety_filter import SafetyFilter
 
@@ -38,6 +40,9 @@ MARGIN_CAP = 1e6
 #: Relative step of the central finite differences used to check (and, for
 #: ``jacobian="finite-difference"``, compute) the barrier Jacobian.
 FD_STEP = 1e-6
+
+#: How ``units`` names a barrier component: ``B[1]``, ``B[2]``, ... (the FMU's outputs).
+BARRIER_UNIT_KEY = re.compile(r"B\[(\d+)\]")
 
 
 @dataclass
@@ -84,6 +89,18 @@ class SystemDescription:
     data_files : sequence of str
         Files beside the description to bundle in the FMU (``resources`` in ``describe``).
     description : str
+    units : dict, optional
+        ``{name: unit}`` in FMI's syntax (``"m/s2"``, ``"N.m"``; see :mod:`fmi_units`) for
+        state names, input names, float parameters and barrier components ``B[i]``
+        (1-based). Names left out have no unit (dimensionless or unknown). The controller
+        FMU's model description carries them and the derived units (``x_hat`` as x,
+        ``d_hat`` and ``f_hat`` as x per second, the gains alpha, k_d and k_b in 1/s, and,
+        where every state has the same unit, beta, d_bar and d_UB); see
+        :func:`harness.fmu_units.controller_annotations`.
+    ranges : dict, optional
+        ``{parameter name: range}`` of numeric parameters, a :class:`fmi_units.Interval`
+        or its text (``"> 0"``, ``">= 0 and <= 1"``); :meth:`bound_params` refuses a
+        value outside it and the FMU's model description states it.
     """
 
     name: str
@@ -108,6 +125,8 @@ class SystemDescription:
     barrier_names: Optional[Sequence[str]] = None
     data_files: Sequence[str] = ()
     description: str = ""
+    units: dict = field(default_factory=dict)
+    ranges: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.isidentifier():
@@ -148,7 +167,25 @@ class SystemDescription:
                 raise DescriptionError(f"params['{key}']: got {type(value).__name__}, expected float, int, bool or str")
         self.state_names = self._names("state_names", self.state_names, "x", self.n)
         self.input_names = self._names("input_names", self.input_names, "u", self.m)
+        self._check_units_and_ranges()
         self.r = None  # known after the first barrier evaluation (validate / build)
+
+    def _check_units_and_ranges(self):
+        if not hasattr(self.units, "items"):
+            raise DescriptionError(f"units: got {type(self.units).__name__}, expected a dict name -> unit")
+        real_params = {k for k, v in self.params.items() if isinstance(v, float)}
+        numeric = {k: v for k, v in self.params.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+        barrier_keys = {k for k in self.units if BARRIER_UNIT_KEY.fullmatch(str(k)) and int(k[2:-1]) >= 1}
+        for key in self.units:
+            if key in self.params and key not in real_params:
+                raise DescriptionError(f"units['{key}']: got a unit for the {type(self.params[key]).__name__} "
+                                       f"parameter {key!r}, expected units only on float parameters")
+        names = set(self.state_names) | set(self.input_names) | real_params | barrier_keys
+        try:
+            self.units, self.ranges = check_annotations(self.units, self.ranges, names, numeric,
+                                                        f"SystemDescription {self.name!r}")
+        except UnitError as err:
+            raise DescriptionError(str(err)) from None
 
     @staticmethod
     def _vector(name, value, size, finite=False):
@@ -211,6 +248,9 @@ class SystemDescription:
             if key not in p:
                 raise DescriptionError(f"parameter '{key}': got an unknown name, expected one of {sorted(p)}")
             p[key] = value
+        for key, interval in self.ranges.items():
+            if not interval.contains(p[key]):
+                raise ConfigError(key, p[key], f"a number {interval.text()}")
         if self.check_params is not None:
             self.check_params(p)
         return p
@@ -347,6 +387,10 @@ def validate_description(system: SystemDescription, params: Optional[dict] = Non
     system.r = r
     if system.barrier_names is not None and len(system.barrier_names) != r:
         raise DescriptionError(f"barrier_names: got {len(system.barrier_names)} names, expected {r} (one per B_i)")
+    for key in system.units:
+        match = BARRIER_UNIT_KEY.fullmatch(key)
+        if match and key not in system.state_names + system.input_names and int(match.group(1)) > r:
+            raise DescriptionError(f"units['{key}']: got barrier component {match.group(1)}, expected 1 .. {r}")
     checks = [("barrier_jacobian", lambda: system.jacobian(x0, p), (r, n)),
               ("drift + secondary_model", lambda: system.known_drift(0.0, x0, p), (n,)),
               ("input_gain", lambda: system.gain(0.0, x0, p), (n, m))]

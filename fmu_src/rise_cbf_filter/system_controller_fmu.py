@@ -19,13 +19,29 @@ Timing semantics: at ``doStep(t, h)`` the filter reads the inputs x(t), u_nom(t)
 before the call, computes the safe input u(t) and holds it over [t, t + h); the
 observer then advances to t + h. Call it before the plant within a step (Gauss-Seidel).
 
-Failures: a NaN or infinite input makes ``doStep`` fail with an fmi2Error-status log
-message naming the input (pythonfmu 0.7 returns fmi2Discard from a failed ``doStep``,
-its only non-fatal failure status). An infeasible or inaccurate QP is solved again with
-slack (``qp_status`` 2 or 3, ``slack`` > 0, a warning logged with t, x, u_nom, B, u);
-if that fails too the previous u is held, ``qp_status`` is 4 and ``doStep`` fails.
-Invalid parameters fail ``fmi2ExitInitializationMode`` with a message naming the
-parameter, the value and the allowed range.
+Failures (the policy is :mod:`rise_cbf_filter.controller_core`'s): a refused step
+(NaN, inf or |v| > 1e100 input, bad step size or time, non-finite computed value,
+exception in the description, a parameter set refused since the last step) makes
+``doStep`` fail with an fmi2Error-status log message naming the cause, the time and
+the values, and the ``fault`` output says which (pythonfmu 0.7 returns fmi2Discard
+from a failed ``doStep``, its only non-fatal failure status); the state is unchanged.
+An infeasible or inaccurate QP is solved again with slack (``qp_status`` 2 or 3,
+``slack`` > 0, a warning logged with t, x, u_nom, B, u); if that fails too the
+previous u is held, ``qp_status`` and ``fault`` are 4 and ``doStep`` fails. Invalid
+parameters fail ``fmi2ExitInitializationMode`` with a message naming the parameter,
+the value and the allowed range (pythonfmu reports any Python exception as
+fmi2Fatal). After initialization the gains beta, d_bar, d_ub_floor and k_b are
+tunable; a bad value, or any set of a fixed parameter, is refused with an fmi2Error
+log message (fmi2Set* itself can only return fmi2OK or, by raising, fmi2Fatal in
+pythonfmu, so the refusal shows in the log, in ``fault`` = 3 and in the next
+``doStep``, which fails once).
+
+FMU state: ``fmi2GetFMUstate`` / ``fmi2SetFMUstate`` and their serialization cover the
+whole controller (:meth:`ControllerCore.get_state`: parameters, inputs, outputs,
+observer, QP warm start and rho, times), as JSON, and restore it also into a fresh
+instance; the model description says so (``canGetAndSetFMUstate``,
+``canSerializeFMUstate``). ``fmi2Reset`` re-creates the Python object (pythonfmu), so
+a reset instance reruns bit for bit.
 """
 from __future__ import annotations
 
@@ -42,7 +58,16 @@ from rise_cbf_filter.pythonfmu_guard import hold_refs_of_class_module
 
 _KINDS = {"real": Real, "integer": Integer, "boolean": Boolean, "string": String}
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output}
-_LEVEL = {"error": Fmi2Status.error, "warning": Fmi2Status.warning}
+_VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunable,
+                "continuous": Fmi2Variability.continuous, "discrete": Fmi2Variability.discrete}
+_LEVEL = {"error": Fmi2Status.error, "warning": Fmi2Status.warning, "info": Fmi2Status.ok}
+
+#: CoSimulation capabilities this facade implements (written into the model description).
+CAPABILITIES = {"canHandleVariableCommunicationStepSize": "true", "canGetAndSetFMUstate": "true",
+                "canSerializeFMUstate": "true"}
+
+#: Key of the controller's state in the FMU state (pythonfmu serializes it as JSON).
+_STATE_KEY = "rise_cbf_controller"
 
 
 class SystemControllerSlave(Fmi2Slave):
@@ -54,22 +79,28 @@ class SystemControllerSlave(Fmi2Slave):
         super().__init__(**kwargs)
         hold_refs_of_class_module(type(self))
         resources = Path(self.resources) if self.resources else Path(__file__).parent
-        self._core = ControllerCore(resources)
+        self._core = ControllerCore(resources, log=self._log_one)
         system = self._core.system
         self.description = system.description or f"RISE + CBF-QP safety filter for {system.name}"
         for spec in self._core.variables():
-            extra = {}
-            if spec.causality == "parameter":
-                extra["variability"] = Fmi2Variability.fixed
-            elif spec.causality == "output":
+            extra = {"variability": _VARIABILITY[spec.variability]}
+            if spec.causality == "output":
                 extra["initial"] = Fmi2Initial.exact
-                extra["variability"] = Fmi2Variability.discrete if spec.kind == "integer" else Fmi2Variability.continuous
-            else:
-                extra["variability"] = Fmi2Variability.continuous
+            elif spec.causality == "input":
                 extra["start"] = 0.0
             self.register_variable(_KINDS[spec.kind](spec.name, causality=_CAUSALITY[spec.causality],
                                                      description=spec.description, getter=spec.getter,
                                                      setter=spec.setter, **extra))
+
+    def to_xml(self, model_options=dict()):
+        root = super().to_xml(model_options)
+        cs = root.find("CoSimulation")
+        for name, value in CAPABILITIES.items():
+            cs.set(name, value)
+        return root
+
+    def _log_one(self, level, text):
+        self.log(text, _LEVEL[level])
 
     def _log_all(self, messages):
         for level, text in messages:
@@ -89,3 +120,13 @@ class SystemControllerSlave(Fmi2Slave):
 
     def terminate(self):
         self._log_all(self._core.terminate_messages())
+
+    def _get_fmu_state(self):
+        return {_STATE_KEY: self._core.get_state()}
+
+    def _set_fmu_state(self, state):
+        try:
+            self._core.set_state(state[_STATE_KEY] if isinstance(state, dict) and _STATE_KEY in state else state)
+        except (ValueError, KeyError, TypeError) as err:
+            self.log(f"fmi2SetFMUstate: {err}", Fmi2Status.error)
+            raise

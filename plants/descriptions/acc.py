@@ -117,5 +117,8 @@ def describe(resources: Path) -> SystemDescription:
         params={"v_lead": 14.0, "v_des": 24.0, "headway": 1.8, "k_v": 0.5}, check_params=check_params,
         sample_lower=(0.0, 0.0), sample_upper=(18.0, 150.0),
         state_names=("v", "z"), input_names=("accel",), barrier_names=["headway (T_h v - z)"],
+        units={"v": "m/s", "z": "m", "accel": "m/s2", "v_lead": "m/s", "v_des": "m/s", "headway": "s", "k_v": "1/s",
+               "B[1]": "m"},
+        ranges={"v_lead": "> 0", "v_des": "> 0", "headway": "> 0", "k_v": "> 0"},
         description="Adaptive cruise control: RISE observer of the rolling resistance + CBF-QP headway filter",
     )

@@ -90,5 +90,6 @@ def describe(resources: Path) -> SystemDescription:
         d_bar=D_BAR, sample_lower=(-LIMIT, -v_max), sample_upper=(LIMIT, v_max), config=CONFIG,
         input_lower=(-U_MAX,), input_upper=(U_MAX,), name="Linear", state_names=("x1", "x2"),
         input_names=("force",), barrier_names=["upper (x1 + T x2 - c)", "lower (-x1 - T x2 - c)"],
+        units={"x1": "m", "x2": "m/s", "force": "N", "B[1]": "m", "B[2]": "m"},
         description="Mass-spring-damper with a softening spring: RISE observer + CBF-QP on an ECBF position limit",
     )

@@ -121,5 +121,8 @@ def describe(resources: Path) -> SystemDescription:
         check_params=check_params, sample_lower=(-THETA_MAX, -v_max), sample_upper=(THETA_MAX, v_max),
         state_names=("theta", "omega"), input_names=("torque",),
         barrier_names=["upper (theta + T omega - theta_max)", "lower (-theta - T omega - theta_max)"],
+        units={"theta": "rad", "omega": "rad/s", "torque": "N.m", "theta_max": "rad", "look_ahead": "s",
+               "target": "rad", "k_p": "1/s2", "k_v": "1/s", "B[1]": "rad", "B[2]": "rad"},
+        ranges={"theta_max": "> 0", "look_ahead": "> 0", "k_p": "> 0", "k_v": "> 0"},
         description="Torque-limited pendulum: RISE observer of the friction + CBF-QP angle limit",
     )

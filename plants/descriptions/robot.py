@@ -103,5 +103,8 @@ def describe(resources: Path) -> SystemDescription:
                 "k_p": 1.0},
         check_params=check_params, sample_lower=lower, sample_upper=upper,
         state_names=("p1", "p2"), input_names=("v1", "v2"), barrier_names=["obstacle (r^2 - ||p - c||^2)"],
+        units={"p1": "m", "p2": "m", "v1": "m/s", "v2": "m/s", "obstacle_1": "m", "obstacle_2": "m", "radius": "m",
+               "goal_1": "m", "goal_2": "m", "k_p": "1/s", "B[1]": "m2"},
+        ranges={"radius": "> 0", "k_p": "> 0"},
         description="Planar robot: RISE observer of the wind + CBF-QP obstacle avoidance",
     )

@@ -105,5 +105,7 @@ def describe(resources: Path) -> SystemDescription:
         params={"limit": 1.0, "target": 2.0, "k_p": 2.0}, check_params=check_params,
         sample_lower=(-1.0, 0.0), sample_upper=(1.0, TAU_MAX),
         state_names=("p", "tau"), input_names=("u",), barrier_names=["upper (p - c)", "lower (-p - c)"],
+        units={"p": "m", "tau": "s", "u": "m/s", "limit": "m", "target": "m", "k_p": "1/s", "B[1]": "m", "B[2]": "m"},
+        ranges={"limit": "> 0", "k_p": "> 0"},
         description="Time-varying disturbance (time as a state): RISE observer + CBF-QP, |p| <= c",
     )

@@ -1,0 +1,75 @@
+"""Run a system read from SSP with our fmpy master (:class:`harness.master.CoSimulation`).
+
+FMI 2 co-simulation FMUs run through :class:`harness.fmu_instance.FmuInstance`, FMI 3
+co-simulation FMUs through :class:`harness.fmu3_instance.Fmu3Instance`, and a component
+whose harness annotation says ``interface="me"`` as an FMI 3 model-exchange FMU
+integrated by :class:`harness.me_component.ModelExchangePlant`. Every Real and Integer
+output of every component is recorded as ``"<component>.<variable>"``.
+"""
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+from .fmu3_instance import Fmu3Instance
+from .fmu_instance import FmuInstance
+from .master import Component, Connection, CoSimulation, Record
+from .me_component import ModelExchangePlant
+from .ssp_reader import LoadedSystem, SspError
+
+INTEGER_TYPES = ("Integer", "Int32", "Enumeration")
+
+
+def open_instance(system: LoadedSystem, name: str, stop_time: float):
+    """Instantiate and initialize one component with its bound parameters."""
+    comp = system.spec.component(name)
+    version = system.fmi_version(name)
+    start = system.spec.start_time
+    if comp.interface == "me":
+        if not version.startswith("3"):
+            raise SspError(f"component '{name}': interface 'me' needs an FMI 3 model-exchange FMU, got FMI {version}")
+        return ModelExchangePlant(comp.fmu, name, comp.parameters, start_time=start, stop_time=stop_time,
+                                  solver=comp.me_solver, substeps=comp.substeps)
+    if version.startswith("2"):
+        return FmuInstance(comp.fmu, name, comp.parameters, start_time=start, stop_time=stop_time)
+    if version.startswith("3"):
+        return Fmu3Instance(comp.fmu, name, comp.parameters, start_time=start, stop_time=stop_time)
+    raise SspError(f"component '{name}': FMI {version} is not supported, expected FMI 2 or 3")
+
+
+def run_fmpy(system: LoadedSystem, coupling: str = "gauss-seidel", stop_time: Optional[float] = None,
+             progress: Optional[Callable[[int, int], None]] = None) -> Record:
+    """Co-simulate ``system`` with the fmpy master.
+
+    Parameters
+    ----------
+    system : LoadedSystem
+    coupling : str
+        'gauss-seidel' (components in the SSD's element order) or 'jacobi'.
+    stop_time : float, optional
+        Override of the SSD's stop time.
+    progress : callable, optional
+        ``progress(k, n)``.
+
+    Returns
+    -------
+    Record
+        Rows at t_k = start + k h; ``logs`` holds each instance's last log lines.
+    """
+    spec = system.spec
+    stop = spec.stop_time if stop_time is None else stop_time
+    instances = []
+    try:
+        components = []
+        for comp in spec.components:
+            inst = open_instance(system, comp.name, stop)
+            instances.append(inst)
+            components.append(Component(inst, system.outputs(comp.name),
+                                        system.outputs(comp.name, INTEGER_TYPES), integrating=comp.integrating))
+        connections = [Connection(k.src, k.src_var, k.dst, k.dst_var) for k in spec.connections]
+        master = CoSimulation(components, connections, coupling=coupling)
+        record = master.run(stop, spec.step, start_time=spec.start_time, progress=progress)
+        record.logs = {inst.name: list(inst.log.lines) for inst in instances}
+        return record
+    finally:
+        for inst in instances:
+            inst.close()

@@ -1,0 +1,76 @@
+"""One entry point for both co-simulation engines: read an SSP, run it with a tool.
+
+=========  ============================================  ================================
+tool       loads the SSP with                            coupling within a step
+=========  ============================================  ================================
+fmpy       :mod:`harness.ssp_reader` (ours)              'gauss-seidel' (default) or 'jacobi'
+libcosim   libcosim's SSP loader (after our validation)  'jacobi' only
+=========  ============================================  ================================
+"""
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Callable, Optional
+
+from .master import Record
+from .ssp_reader import LoadedSystem, read_ssp, remove_unpacked
+from .ssp_writer import write_ssp
+from .system_structure import COUPLINGS, SystemSpec
+
+TOOLS = ("fmpy", "libcosim")
+DEFAULT_COUPLING = {"fmpy": "gauss-seidel", "libcosim": "jacobi"}
+
+
+def resolve_coupling(tool: str, coupling: Optional[str]) -> str:
+    """The coupling a tool runs with; refuse a combination the tool cannot do."""
+    if tool not in TOOLS:
+        raise ValueError(f"tool: got {tool!r}, expected one of {', '.join(TOOLS)}")
+    coupling = coupling or DEFAULT_COUPLING[tool]
+    if coupling not in COUPLINGS:
+        raise ValueError(f"coupling: got {coupling!r}, expected one of {', '.join(COUPLINGS)}")
+    if tool == "libcosim" and coupling != "jacobi":
+        raise ValueError(f"coupling: got {coupling!r} with tool libcosim, expected 'jacobi' (libcosim's fixed-step "
+                         "algorithm steps all FMUs from the previous step's values)")
+    return coupling
+
+
+def run_system(system: LoadedSystem, tool: str = "fmpy", coupling: Optional[str] = None,
+               stop_time: Optional[float] = None, progress: Optional[Callable[[int, int], None]] = None) -> Record:
+    """Run a system read from SSP with ``tool``."""
+    coupling = resolve_coupling(tool, coupling)
+    if tool == "libcosim":
+        from .engine_libcosim import run_libcosim
+
+        return run_libcosim(system, stop_time=stop_time, progress=progress)
+    from .engine_fmpy import run_fmpy
+
+    return run_fmpy(system, coupling=coupling, stop_time=stop_time, progress=progress)
+
+
+def run_ssp(path: Path, tool: str = "fmpy", coupling: Optional[str] = None, stop_time: Optional[float] = None,
+            progress: Optional[Callable[[int, int], None]] = None) -> tuple:
+    """Read, validate and run an ``.ssp`` archive (or SSP folder).
+
+    Returns
+    -------
+    record : Record
+    system : LoadedSystem
+        What was read (its unpacked folder is removed after the run).
+    """
+    resolve_coupling(tool, coupling)  # fail before unpacking anything
+    system = read_ssp(Path(path))
+    try:
+        record = run_system(system, tool, coupling, stop_time, progress)
+    finally:
+        remove_unpacked(system)
+    return record, system
+
+
+def run_spec(spec: SystemSpec, tool: str = "fmpy", coupling: Optional[str] = None,
+             progress: Optional[Callable[[int, int], None]] = None, ssp_path: Optional[Path] = None) -> tuple:
+    """Write ``spec`` as SSP (to ``ssp_path`` or a temporary file), run it; (Record, LoadedSystem)."""
+    resolve_coupling(tool, coupling)
+    with tempfile.TemporaryDirectory(prefix="rise-cbf-run-") as tmp:
+        path = write_ssp(spec, Path(ssp_path) if ssp_path is not None else Path(tmp) / f"{spec.name}.ssp")
+        return run_ssp(path, tool, coupling, progress=progress)
