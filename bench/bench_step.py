@@ -1,18 +1,24 @@
-"""Step-cost benchmark: the safety filter in process, through its FMU, and co-simulated.
+"""Step-cost benchmark: the controller in process, through its FMU, co-simulated by two engines.
 
 Everything is measured in one process, one after the other, so the ratios between the
 figures are meaningful on a shared machine (the absolute numbers are not portable):
 
-(a)  ``SafetyFilter.step`` called in process (the baseline);
-(b)  the same step through the controller FMU in an fmpy loop with the harness's raw
-     ports (:class:`harness.fmu_instance.RealPort` / ``IntegerPort``);
-(b') the same FMU loop through fmpy's ``FMU2Slave.setReal/getReal/getInteger/doStep``;
-(c)  one step of the three-FMU co-simulation (``run_paper_case``, dnn-rise), short run;
-(d)  with ``--full``: the whole dnn-rise paper case, 50 s at h = 1e-4.
+(a)  the controller step: ``SafetyFilter.step`` in process (the baseline), the same
+     description's ``ControllerCore.step`` in process (what the FMU runs, without FMI),
+     the step through the controller FMU in an fmpy loop with the harness's raw ports
+     (:class:`harness.fmu_instance.RealPort` / ``IntegerPort``), and through fmpy's
+     ``FMU2Slave.setReal/getReal/getInteger/doStep``;
+(b)  one co-simulation step of the three-FMU paper loop (dnn-rise) from one SSP file,
+     with ``harness.engines.run_ssp``: fmpy Gauss-Seidel, fmpy Jacobi and libcosim;
+(c)  with ``--full``: the whole dnn-rise paper case, 50 s at h = 1e-4: wall time and
+     real-time factor.
 
-The inputs of (a), (b), (b') are replayed from a recorded pure-numpy closed loop
-(filter + nominal tracker + explicit Euler plant) that reaches the boundary of the safe
-square, so that the QP is actually solved in the timed window. See ``bench/README.md``.
+Then (unless ``--no-profile``) a cProfile of each of (a) in process, (a) through the
+FMU and (b) fmpy, with the cost per component, is written to ``bench/profile_*.txt``.
+
+The inputs of (a) are replayed from a recorded pure-numpy closed loop (filter + nominal
+tracker + explicit Euler plant) that reaches the boundary of the safe square, so that
+the QP is actually solved in the timed window. See ``bench/README.md``.
 
 Usage::
 
@@ -74,7 +80,10 @@ class Trajectory:
     Attributes
     ----------
     t : list of float
-        Sample times t_k = k h (python floats, so that no loop converts them).
+        Sample times t_k (python floats, so that no loop converts them): the master's
+        ``time_grid`` (t_k = k h ns / 1e9, as both engines compute them).
+    h : list of float
+        Step sizes h_k = t_{k+1} - t_k handed to the filter (and the FMU), as the master does.
     x : ndarray, shape (N, 2)
         Measured state x_k.
     u_nom : ndarray, shape (N, 2)
@@ -90,6 +99,7 @@ class Trajectory:
     """
 
     t: list
+    h: list
     x: np.ndarray
     u_nom: np.ndarray
     u: np.ndarray
@@ -131,7 +141,10 @@ def record_closed_loop(sim_time: float, h: float = STEP, input_delay: bool = Fal
     """
     n = int(round(sim_time / h))
     filt = make_filter()
-    t = [k * h for k in range(n)]
+    from harness.master import time_grid
+
+    grid = time_grid(0.0, h, n)
+    t, hs = grid[:n].tolist(), np.diff(grid).tolist()
     xs, u_noms, us = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
     n_active = np.empty(n, dtype=np.int32)
     solved = np.empty(n, dtype=bool)
@@ -140,15 +153,15 @@ def record_closed_loop(sim_time: float, h: float = STEP, input_delay: bool = Fal
     wall0 = time.perf_counter()
     for k in range(n):
         u_nom = nominal_tracker(t[k], x)
-        s = filt.step(t[k], x, u_nom, h)
+        s = filt.step(t[k], x, u_nom, hs[k])
         xs[k], u_noms[k], us[k] = x, u_nom, s.u
         n_active[k] = s.n_active
         solved[k] = s.du_norm > 0.0
         if not input_delay:
             u_applied = s.u
-        x = euler_step(x, u_applied, h)
+        x = euler_step(x, u_applied, hs[k])
         u_applied = s.u
-    return Trajectory(t, xs, u_noms, us, n_active, solved, time.perf_counter() - wall0)
+    return Trajectory(t, hs, xs, u_noms, us, n_active, solved, time.perf_counter() - wall0)
 
 
 # --------------------------------------------------------------------------- replays
@@ -166,7 +179,7 @@ class Replay:
     u : ndarray, shape (N, 2)
         The safe input each step returned.
     status : ndarray, shape (N, 2)
-        (qp_status, n_active) of each step.
+        (qp_status, n_active) of each step (the FMU's first two Integer outputs).
     block_us : list of float
         us/step of every block of the timed (constrained) window.
     free_block_us : list of float
@@ -186,17 +199,53 @@ def inprocess_replay(traj: Trajectory, h: float) -> Replay:
     """(a): ``SafetyFilter.step`` in process."""
     filt = make_filter()
     step = filt.step
-    t, x, u_nom = traj.t, traj.x, traj.u_nom
+    t, hs, x, u_nom = traj.t, traj.h, traj.x, traj.u_nom
     u_out = np.zeros((traj.n, 2))
     st_out = np.zeros((traj.n, 2), dtype=np.int32)
 
     def run(k0: int, k1: int) -> None:
         for k in range(k0, k1):
-            s = step(t[k], x[k], u_nom[k], h)
+            s = step(t[k], x[k], u_nom[k], hs[k])
             u_out[k] = s.u
             st_out[k] = (s.status, s.n_active)
 
     return Replay("a", "(a) in-process SafetyFilter.step", run, u_out, st_out)
+
+
+def make_core(folder: Path):
+    """An initialized ``ControllerCore`` of the paper's description with the dnn-rise
+    parameters: the FMU's own step without FMI (``folder`` receives the description)."""
+    import shutil
+
+    from rise_cbf_filter.controller_core import DESCRIPTION_FILE, ControllerCore
+
+    folder.mkdir(parents=True, exist_ok=True)
+    shutil.copy(_ROOT / "plants" / "descriptions" / "paper.py", folder / DESCRIPTION_FILE)
+    core = ControllerCore(folder)
+    for key, value in CONTROLLER_PARAMETERS.items():
+        (core.params if key in core.params else core.gains)[key] = value
+    core.initialize()
+    return core
+
+
+def core_replay(core, traj: Trajectory, h: float) -> Replay:
+    """(a'): ``ControllerCore.step`` in process: the description's filter plus the FMU's
+    bookkeeping (inputs and outputs in the core's arrays), no FMI call."""
+    x_in, u_nom_in, u, step = core.x, core.u_nom, core.u, core.step
+    ints = core.integers
+    t, hs, x, u_nom = traj.t, traj.h, traj.x, traj.u_nom
+    u_out = np.zeros((traj.n, 2))
+    st_out = np.zeros((traj.n, 2), dtype=np.int32)
+
+    def run(k0: int, k1: int) -> None:
+        for k in range(k0, k1):
+            x_in[:] = x[k]
+            u_nom_in[:] = u_nom[k]
+            step(t[k], hs[k])
+            u_out[k] = u
+            st_out[k] = (ints["qp_status"], ints["n_active"])
+
+    return Replay("a_core", "(a') in-process ControllerCore.step", run, u_out, st_out)
 
 
 def fmu_port_replay(inst, traj: Trajectory, h: float) -> Replay:
@@ -207,9 +256,11 @@ def fmu_port_replay(inst, traj: Trajectory, h: float) -> Replay:
         raise BenchmarkError(f"CONTROLLER_REALS starts with {CONTROLLER_REALS[:2]}, expected u[1], u[2]")
     inp = inst.real_port(list(CONTROLLER_INPUTS))
     out = inst.real_port(list(CONTROLLER_REALS))
-    ints = inst.integer_port(list(CONTROLLER_INTEGERS))
-    in_vals, out_vals, int_vals = inp.values, out.values, ints.values
-    t, z = traj.t, np.ascontiguousarray(np.hstack([traj.x, traj.u_nom]))
+    if CONTROLLER_INTEGERS[:2] != ("qp_status", "n_active"):
+        raise BenchmarkError(f"CONTROLLER_INTEGERS starts with {CONTROLLER_INTEGERS[:2]}, expected qp_status, n_active")
+    ints = inst.integer_port(list(CONTROLLER_INTEGERS))  # the loop reads every Integer output, as the master does
+    in_vals, out_vals, int_vals = inp.values, out.values, ints.values[:2]
+    t, hs, z = traj.t, traj.h, np.ascontiguousarray(np.hstack([traj.x, traj.u_nom]))
     do_step = inst.do_step
     u_out = np.zeros((traj.n, 2))
     st_out = np.zeros((traj.n, 2), dtype=np.int32)
@@ -219,7 +270,7 @@ def fmu_port_replay(inst, traj: Trajectory, h: float) -> Replay:
             tk = t[k]
             in_vals[:] = z[k]
             inp.set(tk)
-            do_step(tk, h)
+            do_step(tk, hs[k])
             out.get(tk)
             ints.get(tk)
             u_out[k] = out_vals[:2]
@@ -237,18 +288,18 @@ def fmu_wrapper_replay(inst, traj: Trajectory, h: float) -> Replay:
     vr_out = [inst.variable(n).valueReference for n in CONTROLLER_REALS]
     vr_int = [inst.variable(n).valueReference for n in CONTROLLER_INTEGERS]
     set_real, get_real, get_integer, do_step = fmu.setReal, fmu.getReal, fmu.getInteger, fmu.doStep
-    t, z = traj.t, np.hstack([traj.x, traj.u_nom])
+    t, hs, z = traj.t, traj.h, np.hstack([traj.x, traj.u_nom])
     u_out = np.zeros((traj.n, 2))
     st_out = np.zeros((traj.n, 2), dtype=np.int32)
 
     def run(k0: int, k1: int) -> None:
         for k in range(k0, k1):
             set_real(vr_in, z[k])
-            do_step(t[k], h)
+            do_step(t[k], hs[k])
             y = get_real(vr_out)
             q = get_integer(vr_int)
             u_out[k] = y[:2]
-            st_out[k] = q
+            st_out[k] = q[:2]
 
     return Replay("b_prime", "(b') FMU, fmpy FMU2Slave.setReal/getReal/doStep", run, u_out, st_out)
 
@@ -391,6 +442,225 @@ def run_cosim(fmus: dict, stop_time: float, traj: Optional[Trajectory],
     return res
 
 
+# --------------------------------------------------------------------------- engines
+
+#: The engine variants of (b): (key, tool, coupling, label).
+ENGINES = (("fmpy_gs", "fmpy", "gauss-seidel", "(b) fmpy master, Gauss-Seidel"),
+           ("fmpy_jacobi", "fmpy", "jacobi", "(b) fmpy master, Jacobi"),
+           ("libcosim", "libcosim", "jacobi", "(b) libcosim (Jacobi)"))
+
+
+def run_engines(fmus: dict, stop_time: float, rounds: int, log: Callable[[str], None]) -> dict:
+    """(b): the dnn-rise system written once as SSP, run by each engine ``rounds`` times.
+
+    The engines run one after the other, the order rotating from round to round; each
+    figure is the median over the rounds of ``Record.wall_s / steps`` (the stepping loop
+    with its recording; loading and instantiation excluded). libcosim's run and the fmpy
+    Jacobi run must give the same record, bit for bit (the engines' cross-check).
+    """
+    from harness.engines import run_ssp
+    from harness.paper_cases import PAPER_CASES, paper_system
+    from harness.ssp_writer import write_ssp
+
+    out = {key: {"label": label, "tool": tool, "coupling": coupling, "us_per_step": [], "wall_s": []}
+           for key, tool, coupling, label in ENGINES}
+    with tempfile.TemporaryDirectory(prefix="bench_ssp_") as tmp:
+        path = write_ssp(paper_system(PAPER_CASES["dnn-rise"], fmus, stop_time=stop_time, step=STEP),
+                         Path(tmp) / "paper-dnn-rise.ssp")
+        records = {}
+        for j in range(rounds):
+            order = ENGINES[j % len(ENGINES):] + ENGINES[:j % len(ENGINES)]
+            for key, tool, coupling, _ in order:
+                gc.collect()
+                record, _ = run_ssp(path, tool=tool, coupling=coupling)
+                if not record.completed:
+                    raise BenchmarkError(f"{key}: the co-simulation stopped early: {record.error}")
+                n = len(record.t)
+                out[key]["us_per_step"].append(record.wall_s / n * 1e6)
+                out[key]["wall_s"].append(record.wall_s)
+                out[key]["steps"] = n
+                records[key] = record
+            log(f"  round {j + 1}/{rounds}: " + ", ".join(f"{k} {v['us_per_step'][-1]:.0f}" for k, v in out.items())
+                + " us/step")
+    for v in out.values():
+        v["median_us_per_step"] = float(np.median(v["us_per_step"]))
+        v["real_time_factor"] = stop_time / float(np.median(v["wall_s"]))
+    a, b = records["fmpy_jacobi"], records["libcosim"]
+    same = a.columns == b.columns and a.data.shape == b.data.shape and np.array_equal(
+        a.data.view(np.uint64), b.data.view(np.uint64))
+    return {"stop_time": stop_time, "rounds": rounds, "engines": out, "jacobi_records_bit_identical": bool(same),
+            "qp_solved_fraction": float(np.mean(records["fmpy_gs"].column("controller.du_norm") > 0.0))}
+
+
+# --------------------------------------------------------------------------- profiles
+
+#: How each profile's functions are grouped into components: (component, matcher) in
+#: order, the first match wins; a matcher is (file name part, function name or None).
+COMPONENTS = {
+    "inprocess": (
+        ("QP (SafetyQP, OSQP)", (("rise_cbf_filter/qp.py", None), ("~", "osqp"))),
+        ("secondary model (MLP)", (("secondary_model.py", None),)),
+        ("observer", (("observer.py", None),)),
+        ("description callbacks (system.py, the description)", (("rise_cbf_filter/system.py", None),
+                                                                 ("system_description.py", None),
+                                                                 ("descriptions/paper.py", None),
+                                                                 ("rise_cbf_filter/barrier.py", None))),
+        ("SafetyFilter.step (the rest)", (("safety_filter.py", None), ("bounds.py", None))),
+        ("controller core (FMU bookkeeping)", (("controller_core.py", None),)),
+        ("benchmark loop", (("bench_step.py", None),)),
+    ),
+}
+COMPONENTS["fmu"] = COMPONENTS["inprocess"][:-1] + (
+    ("pythonfmu facade (get/set/do_step in Python)", (("system_controller_fmu.py", None), ("fmi2slave.py", None))),
+    ("FMI layer: ctypes + pythonfmu C++ (time in the port and do_step wrappers)", (("fmu_instance.py", None),)),
+    ("benchmark loop", (("bench_step.py", None),)),
+)
+COMPONENTS["cosim"] = COMPONENTS["fmu"][:-1] + (
+    ("plant + tracker FMUs (Python)", (("plants/", None),)),
+    ("master loop (CoSimulation.run itself, numpy take and copies)", (("harness/master.py", None), ("~", "take"))),
+)
+
+
+#: Label of the functions no component matches (numpy's Python wrappers, builtins).
+OTHER = "other (numpy, builtins, ...)"
+
+
+def _component_of(func, groups) -> str:
+    filename, _, name = func
+    for label, matchers in groups:
+        for part, fname in matchers:
+            if part == "~":
+                if fname in name:
+                    return label
+            elif part in filename and (fname is None or fname == name):
+                return label
+    return OTHER
+
+
+def profile_summary(stats, groups, steps: int) -> list:
+    """[(component, us/step own, us/step with its numpy/builtin callees, share), ...].
+
+    Own time (tottime) of the functions of each component; a C call the profiler sees
+    as a function of its own (a numpy function, a builtin) is charged, in the second
+    figure, to the component of the Python function that called it (through numpy's
+    own Python wrappers, up to 6 levels), in proportion to the time of each call edge.
+    What no component calls (or the profiler cannot trace) stays "other". The share is
+    that of the second figure. A ufunc applied by an operator (``a @ b``, ``a + b``) is
+    not a function call for the profiler: it is in the own time of the caller.
+    """
+    data = stats.stats
+    own, total_with = {}, {}
+    for func, (cc, nc, tt, ct, callers) in data.items():
+        key = _component_of(func, groups)
+        own[key] = own.get(key, 0.0) + tt
+
+    def charge(func, amount, depth):
+        key = _component_of(func, groups)
+        if key != OTHER or depth >= 6 or func not in data:
+            total_with[key] = total_with.get(key, 0.0) + amount
+            return
+        callers = data[func][4]
+        edge = {c: v[2] for c, v in callers.items()}  # the callee's own time under each caller
+        weight = sum(edge.values())
+        if not callers or weight <= 0.0:
+            total_with[key] = total_with.get(key, 0.0) + amount
+            return
+        for caller, w in edge.items():
+            charge(caller, amount * w / weight, depth + 1)
+
+    for func, (cc, nc, tt, ct, callers) in data.items():
+        if _component_of(func, groups) == OTHER:
+            charge(func, tt, 0)
+        else:
+            key = _component_of(func, groups)
+            total_with[key] = total_with.get(key, 0.0) + tt
+    total = sum(total_with.values())
+    keys = set(own) | set(total_with)
+    return sorted(((k, own.get(k, 0.0) / steps * 1e6, total_with.get(k, 0.0) / steps * 1e6,
+                    total_with.get(k, 0.0) / total) for k in keys), key=lambda e: -e[2])
+
+
+def write_profile(path: Path, title: str, profiler, groups, steps: int, wall_us: Optional[float],
+                  note: str = "") -> dict:
+    """Write the component summary and the top entries of one cProfile run to ``path``."""
+    import io
+    import pstats
+
+    stats = pstats.Stats(profiler)
+    summary = profile_summary(stats, groups, steps)
+    buf = io.StringIO()
+    buf.write(f"{title}\n{'=' * len(title)}\n\n")
+    buf.write(f"{steps} steps under cProfile (the profiler inflates Python-level work: use the shares, and the\n"
+              f"timed figures of bench_step.py for the absolute cost"
+              + (f"; unprofiled: {wall_us:.1f} us/step" if wall_us else "") + ").\n")
+    if note:
+        buf.write(note.rstrip() + "\n")
+    buf.write("\ntime per component, us/step under the profiler: own time, and with the numpy/builtin calls it\n"
+              "makes (share of the profiled total)\n\n")
+    buf.write(f"  {'own':>8s}  {'with calls':>10s}  {'share':>6s}  component\n")
+    for label, us_own, us, share in summary:
+        buf.write(f"  {us_own:8.1f}  {us:10.1f}  {100 * share:5.1f}%  {label}\n")
+    for key, heading in (("tottime", "own time"), ("cumulative", "cumulative time")):
+        buf.write(f"\ntop 30 functions by {heading}\n\n")
+        out = io.StringIO()
+        pstats.Stats(profiler, stream=out).strip_dirs().sort_stats(key).print_stats(30)
+        text = out.getvalue()
+        buf.write(text[text.index("   ncalls"):] if "   ncalls" in text else text)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(buf.getvalue())
+    return {"file": str(path), "steps": steps,
+            "components": [{"component": k, "own_us_per_step": o, "us_per_step": us, "share": sh}
+                           for k, o, us, sh in summary]}
+
+
+def run_profiles(replays: dict, traj: Trajectory, fmus: dict, out_dir: Path, steps: int, cosim_time: float,
+                 log: Callable[[str], None]) -> dict:
+    """cProfile of (a) in process, (a) through the FMU (fresh replays over the last
+    ``steps`` steps of the trajectory, the QP-active window) and (b) fmpy over
+    ``cosim_time`` (a fresh run of the co-simulation)."""
+    import cProfile
+
+    from harness.paper_cases import PAPER_CASES, run_paper_case
+
+    res = {}
+    n = traj.n
+    k0 = max(0, n - steps)
+    for key, kind, title in (("a", "inprocess", "(a) controller step in process: SafetyFilter.step"),
+                             ("b", "fmu", "(a) controller step through the FMU (fmpy loop, raw ports)")):
+        rep = replays[key]
+        prefix = rep.run_fresh  # a new replay object whose state reached step k0
+        run = prefix(k0)
+        prof = cProfile.Profile()
+        prof.enable()
+        run(k0, n)
+        prof.disable()
+        qp = float(traj.qp_solved[k0:].mean())
+        res[key] = write_profile(out_dir / f"profile_{kind}.txt", title, prof, COMPONENTS[kind], n - k0,
+                                 rep.window_median,
+                                 note=f"steps t = {traj.t[k0]:.2f} .. {n * STEP:.2f} s of the dnn-rise loop; "
+                                      f"OSQP called in {100 * qp:.0f}% of them.")
+        log(f"  wrote {res[key]['file']}")
+    prof = cProfile.Profile()
+
+    def progress(k: int, n: int) -> None:  # the stepping loop only: on at its start, off at its end
+        if k == 0:
+            prof.enable()
+        elif k >= n:
+            prof.disable()
+
+    record = run_paper_case(PAPER_CASES["dnn-rise"], fmus, stop_time=cosim_time, step=STEP, progress=progress)
+    steps_c = len(record.t)
+    res["cosim"] = write_profile(out_dir / "profile_cosim.txt",
+                                 "(b) one co-simulation step, fmpy Gauss-Seidel, 3 FMUs (dnn-rise)", prof,
+                                 COMPONENTS["cosim"], steps_c, None,
+                                 note=f"run_paper_case over {cosim_time:g} s ({steps_c} steps; OSQP called in "
+                                      f"{100 * float(np.mean(record.column('controller.du_norm') > 0)):.0f}% of "
+                                      "them); the stepping loop only (profiler on from the master's first progress "
+                                      "call to its last).")
+    log(f"  wrote {res['cosim']['file']}")
+    return res
+
+
 # --------------------------------------------------------------------------- report
 
 
@@ -407,14 +677,19 @@ def fmt(v: Optional[float], spec: str = ".1f") -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
 
+#: Targets of the issue (2-core machine): FMU step / in-process step, and the 50 s case.
+TARGET_FMU_RATIO = 1.5
+TARGET_FULL_WALL_S = 60.0
+
+
 def print_table(results: dict) -> None:
     """The human-readable summary of ``results`` (also what the JSON holds)."""
     rep, tw = results["replay"], results["replay"]["windows"]["timed_window"]
     base = rep["a"]["window"]["median"]
     base_free = rep["a"]["free"]["median"]
     print()
-    print(f"Step cost, h = {STEP:g} s, median us/step over blocks of {rep['windows']['block_steps']} steps "
-          f"(min..max in brackets)")
+    print(f"(a) controller step, h = {STEP:g} s, median us/step over blocks of {rep['windows']['block_steps']} "
+          f"steps (min..max in brackets)")
     print(f"timed window: t = {tw['t_start']:.2f} .. {tw['t_stop']:.2f} s, {tw['blocks']} blocks, "
           f"QP solved in {100 * tw['qp_solved_fraction']:.0f}% of the steps; "
           f"'free' = prefix blocks with no QP solve ({rep['windows']['free_prefix']['blocks']} blocks)")
@@ -422,42 +697,49 @@ def print_table(results: dict) -> None:
     head = f"{'figure':54s} {'us/step':>8s} {'[min..max]':>17s} {'ratio/(a)':>9s} {'free':>7s} {'ratio':>6s}"
     print(head)
     print("-" * len(head))
-    for key in ("a", "b", "b_prime"):
+    for key in ("a", "a_core", "b", "b_prime"):
         r = rep[key]
         w, f = r["window"], r["free"]
         print(f"{r['label']:54s} {fmt(w['median']):>8s} {'[' + fmt(w['min']) + '..' + fmt(w['max']) + ']':>17s} "
               f"{fmt(w['median'] / base, '.2f'):>9s} {fmt(f['median']):>7s} "
               f"{fmt(f['median'] / base_free if f['median'] and base_free else None, '.2f'):>6s}")
-    c = results["cosim"]
-    c_free = c["us_per_step_free_blocks"]
-    label = f"(c) co-simulation step, 3 FMUs (dnn-rise, {c['stop_time']:g} s)"
-    print(f"{label:54s} {fmt(c['us_per_step_median_block']):>8s} {'':>17s} "
-          f"{fmt(c['us_per_step_median_block'] / base, '.2f'):>9s} {fmt(c_free):>7s} "
-          f"{fmt(c_free / base_free if c_free and base_free else None, '.2f'):>6s}")
     print()
-    print(f"ratio/(a) = figure / (a) over the timed window; 'free' columns: the same over QP-free blocks "
-          f"((c) over its {c['n_free_blocks']} QP-free blocks of {c['block_steps']} steps).")
-    print(f"(c) whole loop: {c['steps']} steps in {c['wall_loop_s']:.2f} s = {c['us_per_step_loop']:.1f} us/step "
-          f"({c['wall_total_s']:.2f} s with instantiation), real-time factor {c['real_time_factor']:.3f}")
+    ratios = results["ratios"]
+    print(f"FMU overhead: (b)/(a) = {ratios['b/a']:.2f} (QP window), {fmt(ratios.get('b_free/a_free'), '.2f')} "
+          f"(QP-free); (b)/(a') = {ratios['b/a_core']:.2f}, {fmt(ratios.get('b_free/a_core_free'), '.2f')}; "
+          f"target <= {TARGET_FMU_RATIO:g}: {'met' if ratios['b/a'] <= TARGET_FMU_RATIO else 'NOT met'} "
+          f"(window), {'met' if (ratios.get('b_free/a_free') or 9) <= TARGET_FMU_RATIO else 'NOT met'} (QP-free)")
     ag = results["agreement"]
-    print()
-    print(f"agreement over all {ag['steps']} replayed steps: max |u_fmu - u_inproc| = {ag['max_abs_du_b']:.3g} (b), "
-          f"{ag['max_abs_du_b_prime']:.3g} (b'); max |u_inproc - u_closed_loop| = {ag['max_abs_du_a_vs_loop']:.3g}; "
-          f"qp_status/n_active mismatches: {ag['status_mismatches_b']} (b), {ag['status_mismatches_b_prime']} (b')")
-    vs, vd = c.get("vs_numpy_loop"), c.get("vs_numpy_loop_input_delay")
-    if vs:
-        print(f"(c) vs numpy loop x+ = x + h(f(x) + u_k) over {vs['steps_compared']} steps: "
-              f"max |dx| = {vs['max_abs_dx']:.3g}, max |du| = {vs['max_abs_du']:.3g}")
-    if vd:
-        print(f"(c) vs numpy loop x+ = x + h(f(x) + u_(k-1)) over {vd['steps_compared']} steps: "
-              f"max |dx| = {vd['max_abs_dx']:.3g}, max |du| = {vd['max_abs_du']:.3g}")
+    print(f"agreement over all {ag['steps']} replayed steps: max |u - u_(a)| = {ag['max_abs_du_a_core']:.3g} (a'), "
+          f"{ag['max_abs_du_b']:.3g} (b), {ag['max_abs_du_b_prime']:.3g} (b'); max |u_(a) - u_closed_loop| = "
+          f"{ag['max_abs_du_a_vs_loop']:.3g}; qp_status/n_active mismatches: {ag['status_mismatches_a_core']} (a'), "
+          f"{ag['status_mismatches_b']} (b), {ag['status_mismatches_b_prime']} (b')")
+    e = results.get("engines")
+    if e:
+        print()
+        print(f"(b) one co-simulation step, 3 FMUs (dnn-rise, {e['stop_time']:g} s from one SSP, QP solved in "
+              f"{100 * e['qp_solved_fraction']:.0f}% of the steps), median of {e['rounds']} rounds:")
+        gs = e["engines"]["fmpy_gs"]["median_us_per_step"]
+        for key, v in e["engines"].items():
+            print(f"    {v['label']:36s} {v['median_us_per_step']:7.1f} us/step  {v['median_us_per_step'] / gs:5.2f} x "
+                  f"fmpy GS   real-time factor {v['real_time_factor']:.3f}   "
+                  f"[{', '.join(f'{x:.0f}' for x in v['us_per_step'])}]")
+        print(f"    fmpy Jacobi and libcosim records bit-identical: {e['jacobi_records_bit_identical']}")
+    c = results.get("cosim")
+    if c:
+        vs, vd = c.get("vs_numpy_loop"), c.get("vs_numpy_loop_input_delay")
+        print(f"    fmpy GS (run_paper_case, {c['stop_time']:g} s): {c['us_per_step_loop']:.1f} us/step loop, median "
+              f"over blocks {fmt(c['us_per_step_median_block'])}; vs numpy loop x+ = x + h(f(x) + u_k) over "
+              f"{vs['steps_compared']} steps: max |dx| = {vs['max_abs_dx']:.3g}, max |du| = {vs['max_abs_du']:.3g}"
+              + (f"; with u_(k-1): max |dx| = {vd['max_abs_dx']:.3g}" if vd else ""))
     d = results.get("full")
     if d:
         print()
-        print(f"(d) full paper case dnn-rise, {d['stop_time']:g} s at h = {STEP:g} s ({d['steps']} steps):")
-        print(f"    wall {d['wall_loop_s']:.1f} s loop ({d['wall_total_s']:.1f} s incl. instantiation), "
+        print(f"(c) full paper case dnn-rise, {d['stop_time']:g} s at h = {STEP:g} s ({d['steps']} steps):")
+        print(f"    wall {d['wall_loop_s']:.1f} s loop ({d['wall_total_s']:.1f} s incl. SSP and instantiation), "
               f"{d['us_per_step_loop']:.1f} us/step, real-time factor {d['real_time_factor']:.4f} "
-              f"({d['real_time_factor_incl_setup']:.4f} incl. instantiation)")
+              f"({d['real_time_factor_incl_setup']:.4f} incl. setup); target <= {TARGET_FULL_WALL_S:g} s: "
+              f"{'met' if d['wall_total_s'] <= TARGET_FULL_WALL_S else 'NOT met'}")
         print(f"    median over blocks of {d['block_steps']} steps: {fmt(d['us_per_step_median_block'])} us/step; "
               f"blocks with QP solves {fmt(d['us_per_step_qp_blocks'])} ({d['n_qp_blocks']}), "
               f"QP-free blocks {fmt(d['us_per_step_free_blocks'])} ({d['n_free_blocks']}); "
@@ -466,6 +748,12 @@ def print_table(results: dict) -> None:
         if vs:
             print(f"    vs numpy loop x+ = x + h(f(x) + u_k) over {vs['steps_compared']} steps: "
                   f"max |dx| = {vs['max_abs_dx']:.3g}, max |du| = {vs['max_abs_du']:.3g}")
+    prof = results.get("profiles")
+    if prof:
+        print()
+        for key, p in prof.items():
+            top = ", ".join(f"{c['component'].split(' (')[0]} {100 * c['share']:.0f}%" for c in p["components"][:4])
+            print(f"profile {Path(p['file']).name}: {top}")
     env = results["environment"]
     print()
     print(f"peak RSS {env['peak_rss_mib']:.0f} MiB; load average {env['loadavg_start'][0]:.2f} at start, "
@@ -487,7 +775,7 @@ def git_state() -> dict:
 def environment() -> dict:
     """Interpreter, package versions, machine and git state, for the JSON record."""
     versions = {}
-    for dist in ("numpy", "scipy", "osqp", "fmpy", "pythonfmu"):
+    for dist in ("numpy", "scipy", "osqp", "fmpy", "pythonfmu", "libcosimpy"):
         try:
             versions[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
@@ -506,14 +794,21 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="Figures are explained in bench/README.md.")
     p.add_argument("--steps", type=int, default=25000,
-                   help="timed steps per variant of (a), (b), (b'): the last N steps of the replay (default 25000)")
+                   help="timed steps per variant of (a): the last N steps of the replay (default 25000)")
     p.add_argument("--blocks", type=int, default=5, help="blocks the timed window is split into (default 5)")
     p.add_argument("--sim-time", type=float, default=14.0,
                    help="length of the recorded closed loop in s (default 14; the QP becomes active after ~10.3 s)")
     p.add_argument("--cosim-time", type=float, default=2.0,
-                   help="simulated time of the short co-simulation (c), s (default 2)")
-    p.add_argument("--full", action="store_true", help="also run (d): dnn-rise for 50 s at h = 1e-4 (~1-2 min)")
+                   help="simulated time of the co-simulations of (b), s (default 2)")
+    p.add_argument("--rounds", type=int, default=2, help="runs per engine in (b) (default 2; the median is shown)")
+    p.add_argument("--full", action="store_true", help="also run (c): dnn-rise for 50 s at h = 1e-4 (~1 min)")
     p.add_argument("--full-time", type=float, default=50.0, help=argparse.SUPPRESS)
+    p.add_argument("--no-libcosim", action="store_true", help="leave libcosim out of (b)")
+    p.add_argument("--no-profile", action="store_true", help="do not write bench/profile_*.txt")
+    p.add_argument("--profile-steps", type=int, default=20000,
+                   help="steps of each profiled replay of (a) (default 20000, the end of the replay)")
+    p.add_argument("--profile-dir", type=Path, default=Path(__file__).resolve().parent,
+                   help="where the profile_*.txt files go (default: bench/)")
     p.add_argument("--out", type=Path, default=None, help="write the results as JSON to this file")
     p.add_argument("--quiet", action="store_true", help="print only the final table")
     args = p.parse_args(argv)
@@ -522,10 +817,14 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     n = int(round(args.sim_time / STEP))
     if args.blocks < 1:
         p.error(f"--blocks: got {args.blocks}, expected >= 1")
+    if args.rounds < 1:
+        p.error(f"--rounds: got {args.rounds}, expected >= 1")
     if args.steps < args.blocks:
         p.error(f"--steps: got {args.steps}, expected >= --blocks ({args.blocks})")
     if args.steps > n:
         p.error(f"--steps {args.steps} exceeds the {n} steps of --sim-time {args.sim_time:g}")
+    if not 1 <= args.profile_steps <= n:
+        p.error(f"--profile-steps: got {args.profile_steps}, expected 1 .. {n}")
     for name in ("cosim_time", "full_time"):
         v = getattr(args, name)
         k = v / STEP
@@ -545,7 +844,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     wall0 = time.perf_counter()
     results = {"step": STEP, "controller_parameters": CONTROLLER_PARAMETERS, "environment": environment(),
                "arguments": {"steps": args.steps, "blocks": args.blocks, "sim_time": args.sim_time,
-                             "cosim_time": args.cosim_time, "full": args.full}}
+                             "cosim_time": args.cosim_time, "rounds": args.rounds, "full": args.full}}
 
     log(f"recording the numpy closed loop for {args.sim_time:g} s ({int(round(args.sim_time / STEP))} steps) ...")
     traj = record_closed_loop(args.sim_time)
@@ -562,43 +861,61 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         fmus = build_all(Path(tmp))  # FMU_SOURCES[role].build(tmp) for controller, plant, tracker
         results["build_s"] = time.perf_counter() - t_build
 
-        log(f"replaying {traj.n} steps with (a), (b), (b') in lockstep; timed window = last {args.steps} steps ...")
+        log(f"(a) replaying {traj.n} steps with (a), (a'), (b), (b') in lockstep; timed window = last "
+            f"{args.steps} steps ...")
         with FmuInstance(fmus["controller"], "controller", CONTROLLER_PARAMETERS) as inst_b, \
                 FmuInstance(fmus["controller"], "controller_wrapped", CONTROLLER_PARAMETERS) as inst_bp:
-            replays = [inprocess_replay(traj, STEP), fmu_port_replay(inst_b, traj, STEP),
-                       fmu_wrapper_replay(inst_bp, traj, STEP)]
+            replays = [inprocess_replay(traj, STEP), core_replay(make_core(Path(tmp) / "core"), traj, STEP),
+                       fmu_port_replay(inst_b, traj, STEP), fmu_wrapper_replay(inst_bp, traj, STEP)]
             windows = time_replays(replays, traj, args.steps, args.blocks, log)
             fmu_log_counts = {inst_b.name: dict(inst_b.log.counts), inst_bp.name: dict(inst_bp.log.counts)}
-        ra, rb, rbp = replays
+        ra, rc, rb, rbp = replays
         results["replay"] = {"windows": windows, "fmu_log_counts": fmu_log_counts}
         for rep in replays:
             results["replay"][rep.key] = {"label": rep.label, "window": summary_stats(rep.block_us),
                                           "free": summary_stats(rep.free_block_us),
                                           "block_us": rep.block_us}
-        base = results["replay"]["a"]["window"]["median"]
-        results["ratios"] = {f"{k}/a": results["replay"][k]["window"]["median"] / base for k in ("b", "b_prime")}
+        rr = results["replay"]
+        base, base_free = rr["a"]["window"]["median"], rr["a"]["free"]["median"]
+        results["ratios"] = {f"{k}/a": rr[k]["window"]["median"] / base for k in ("a_core", "b", "b_prime")}
+        results["ratios"]["b/a_core"] = rr["b"]["window"]["median"] / rr["a_core"]["window"]["median"]
+        if base_free and rr["b"]["free"]["median"]:
+            results["ratios"]["b_free/a_free"] = rr["b"]["free"]["median"] / base_free
+            results["ratios"]["b_free/a_core_free"] = rr["b"]["free"]["median"] / rr["a_core"]["free"]["median"]
 
         agreement = {
             "steps": traj.n,
+            "max_abs_du_a_core": float(np.max(np.abs(rc.u - ra.u))),
             "max_abs_du_b": float(np.max(np.abs(rb.u - ra.u))),
             "max_abs_du_b_prime": float(np.max(np.abs(rbp.u - ra.u))),
             "max_abs_du_a_vs_loop": float(np.max(np.abs(ra.u - traj.u))),
+            "status_mismatches_a_core": int(np.count_nonzero(np.any(rc.status != ra.status, axis=1))),
             "status_mismatches_b": int(np.count_nonzero(np.any(rb.status != ra.status, axis=1))),
             "status_mismatches_b_prime": int(np.count_nonzero(np.any(rbp.status != ra.status, axis=1))),
         }
         results["agreement"] = agreement
 
-        log(f"co-simulating dnn-rise for {args.cosim_time:g} s (c) ...")
+        log(f"(b) co-simulating dnn-rise for {args.cosim_time:g} s with run_paper_case (fmpy, blocks) ...")
         delayed = record_closed_loop(args.cosim_time, input_delay=True)
         results["cosim"] = run_cosim(fmus, args.cosim_time, traj, delayed)
-        c = results["cosim"]
-        results["ratios"]["c/a"] = c["us_per_step_median_block"] / base
-        if c["us_per_step_free_blocks"] and results["replay"]["a"]["free"]["median"]:
-            results["ratios"]["c_free/a_free"] = c["us_per_step_free_blocks"] / results["replay"]["a"]["free"]["median"]
+        if not args.no_libcosim:
+            log(f"(b) the same system from one SSP: fmpy Gauss-Seidel, fmpy Jacobi, libcosim, {args.rounds} rounds ...")
+            results["engines"] = run_engines(fmus, args.cosim_time, args.rounds, log)
 
         if args.full:
-            log(f"(d) full paper case dnn-rise, {args.full_time:g} s ...")
+            log(f"(c) full paper case dnn-rise, {args.full_time:g} s ...")
             results["full"] = run_cosim(fmus, args.full_time, traj)
+
+        if not args.no_profile:
+            log(f"profiling (a) over the last {args.profile_steps} steps and (b) over {args.cosim_time:g} s ...")
+            medians = {"a": rr["a"]["window"]["median"], "b": rr["b"]["window"]["median"]}
+            with FmuInstance(fmus["controller"], "controller_profiled", CONTROLLER_PARAMETERS) as inst_p:
+                fresh = {
+                    "a": _Fresh(lambda: inprocess_replay(traj, STEP), medians["a"]),
+                    "b": _Fresh(lambda: fmu_port_replay(inst_p, traj, STEP), medians["b"]),
+                }
+                results["profiles"] = run_profiles(fresh, traj, fmus, args.profile_dir, args.profile_steps,
+                                                   args.cosim_time, log)
 
     env = results["environment"]
     env["loadavg_end"] = list(os.getloadavg())
@@ -611,14 +928,35 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         args.out.write_text(json.dumps(results, indent=2, default=float) + "\n")
         print(f"wrote {args.out}")
 
-    worst = max(agreement["max_abs_du_b"], agreement["max_abs_du_b_prime"])
-    if worst > AGREEMENT_TOL or agreement["status_mismatches_b"] or agreement["status_mismatches_b_prime"]:
+    worst = max(agreement["max_abs_du_b"], agreement["max_abs_du_b_prime"], agreement["max_abs_du_a_core"])
+    mismatches = agreement["status_mismatches_b"] + agreement["status_mismatches_b_prime"] + \
+        agreement["status_mismatches_a_core"]
+    if worst > AGREEMENT_TOL or mismatches:
         print(f"bench_step: the FMU and the in-process filter disagree (max |du| = {worst:.3g} > {AGREEMENT_TOL:g} "
               f"or qp_status/n_active differ): the figures do not compare the same computation", file=sys.stderr)
+        return 1
+    if "engines" in results and not results["engines"]["jacobi_records_bit_identical"]:
+        print("bench_step: fmpy (Jacobi) and libcosim records differ: the engines do not run the same computation",
+              file=sys.stderr)
         return 1
     if not traj.qp_solved[windows["timed_window"]["first_step"]:].any():
         print("bench_step: warning: the QP is never solved in the timed window (raise --sim-time)", file=sys.stderr)
     return 0
+
+
+class _Fresh:
+    """A replay to profile: ``run_fresh(k0)`` builds a new one (a new filter, or a replay
+    on a new FMU instance), runs it unprofiled up to step k0 and returns its ``run``.
+    ``window_median`` is the unprofiled figure of that replay, for the profile's header."""
+
+    def __init__(self, make: Callable[[], Replay], window_median: Optional[float]):
+        self.make, self.window_median = make, window_median
+
+    def run_fresh(self, k0: int) -> Callable[[int, int], None]:
+        rep = self.make()
+        for a, b in blocks_of(0, k0, 10000):
+            rep.run(a, b)
+        return rep.run
 
 
 if __name__ == "__main__":

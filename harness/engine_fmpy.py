@@ -37,7 +37,7 @@ def open_instance(system: LoadedSystem, name: str, stop_time: float):
 
 
 def run_fmpy(system: LoadedSystem, coupling: str = "gauss-seidel", stop_time: Optional[float] = None,
-             progress: Optional[Callable[[int, int], None]] = None) -> Record:
+             progress: Optional[Callable[[int, int], None]] = None, pool=None) -> Record:
     """Co-simulate ``system`` with the fmpy master.
 
     Parameters
@@ -49,6 +49,9 @@ def run_fmpy(system: LoadedSystem, coupling: str = "gauss-seidel", stop_time: Op
         Override of the SSD's stop time.
     progress : callable, optional
         ``progress(k, n)``.
+    pool : InstancePool, optional
+        Take the instances from it (reset) and give them back after a completed run
+        (:mod:`harness.instance_pool`); new instances, closed after the run, when None.
 
     Returns
     -------
@@ -58,10 +61,12 @@ def run_fmpy(system: LoadedSystem, coupling: str = "gauss-seidel", stop_time: Op
     spec = system.spec
     stop = spec.stop_time if stop_time is None else stop_time
     instances = []
+    healthy = False
     try:
         components = []
         for comp in spec.components:
-            inst = open_instance(system, comp.name, stop)
+            inst = (open_instance(system, comp.name, stop) if pool is None else
+                    pool.acquire(system, comp.name, stop, open_instance))
             instances.append(inst)
             components.append(Component(inst, system.outputs(comp.name),
                                         system.outputs(comp.name, INTEGER_TYPES), integrating=comp.integrating))
@@ -69,7 +74,11 @@ def run_fmpy(system: LoadedSystem, coupling: str = "gauss-seidel", stop_time: Op
         master = CoSimulation(components, connections, coupling=coupling)
         record = master.run(stop, spec.step, start_time=spec.start_time, progress=progress)
         record.logs = {inst.name: list(inst.log.lines) for inst in instances}
+        healthy = record.completed
         return record
     finally:
         for inst in instances:
-            inst.close()
+            if pool is None:
+                inst.close()
+            else:
+                pool.release(inst, healthy)

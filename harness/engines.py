@@ -36,8 +36,10 @@ def resolve_coupling(tool: str, coupling: Optional[str]) -> str:
 
 
 def run_system(system: LoadedSystem, tool: str = "fmpy", coupling: Optional[str] = None,
-               stop_time: Optional[float] = None, progress: Optional[Callable[[int, int], None]] = None) -> Record:
-    """Run a system read from SSP with ``tool``."""
+               stop_time: Optional[float] = None, progress: Optional[Callable[[int, int], None]] = None,
+               pool=None) -> Record:
+    """Run a system read from SSP with ``tool`` (fmpy reuses the instances of ``pool``,
+    an :class:`harness.instance_pool.InstancePool`, when given; libcosim makes its own)."""
     coupling = resolve_coupling(tool, coupling)
     if tool == "libcosim":
         from .engine_libcosim import run_libcosim
@@ -45,11 +47,11 @@ def run_system(system: LoadedSystem, tool: str = "fmpy", coupling: Optional[str]
         return run_libcosim(system, stop_time=stop_time, progress=progress)
     from .engine_fmpy import run_fmpy
 
-    return run_fmpy(system, coupling=coupling, stop_time=stop_time, progress=progress)
+    return run_fmpy(system, coupling=coupling, stop_time=stop_time, progress=progress, pool=pool)
 
 
 def run_ssp(path: Path, tool: str = "fmpy", coupling: Optional[str] = None, stop_time: Optional[float] = None,
-            progress: Optional[Callable[[int, int], None]] = None) -> tuple:
+            progress: Optional[Callable[[int, int], None]] = None, pool=None) -> tuple:
     """Read, validate and run an ``.ssp`` archive (or SSP folder).
 
     Returns
@@ -61,16 +63,17 @@ def run_ssp(path: Path, tool: str = "fmpy", coupling: Optional[str] = None, stop
     resolve_coupling(tool, coupling)  # fail before unpacking anything
     system = read_ssp(Path(path))
     try:
-        record = run_system(system, tool, coupling, stop_time, progress)
+        record = run_system(system, tool, coupling, stop_time, progress, pool)
     finally:
         remove_unpacked(system)
     return record, system
 
 
 def run_spec(spec: SystemSpec, tool: str = "fmpy", coupling: Optional[str] = None,
-             progress: Optional[Callable[[int, int], None]] = None, ssp_path: Optional[Path] = None) -> tuple:
+             progress: Optional[Callable[[int, int], None]] = None, ssp_path: Optional[Path] = None,
+             pool=None) -> tuple:
     """Write ``spec`` as SSP (to ``ssp_path`` or a temporary file), run it; (Record, LoadedSystem)."""
     resolve_coupling(tool, coupling)
     with tempfile.TemporaryDirectory(prefix="rise-cbf-run-") as tmp:
         path = write_ssp(spec, Path(ssp_path) if ssp_path is not None else Path(tmp) / f"{spec.name}.ssp")
-        return run_ssp(path, tool, coupling, progress=progress)
+        return run_ssp(path, tool, coupling, progress=progress, pool=pool)

@@ -32,6 +32,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3Int32, fmi3ValueReference
 
 from .archive import extract_fmu
+from .fmu_lifecycle import InstanceLifecycle
 from .fmu_instance import STATUS_NAMES, FmuCallError, FmuLog, instantiation_error
 
 #: FMI 3 instances that failed with error or fatal (or failed to initialise), kept alive
@@ -65,7 +66,7 @@ def remove_extraction(unzipdir: str) -> bool:
 _NUMERIC_TYPES = ("Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")
 
 
-class Fmu3Access:
+class Fmu3Access(InstanceLifecycle):
     """What every FMI 3 instance wrapper shares: variables, start values, ports, log, status checks.
 
     Subclasses create ``self.fmu`` (an fmpy FMI 3 object with a ``component``) and
@@ -75,6 +76,10 @@ class Fmu3Access:
     name: str
     variables: dict
     log: FmuLog
+
+    FMI = "fmi3"
+    STATE_METHODS = {"get": "getFMUState", "set": "setFMUState", "free": "freeFMUState",
+                     "serialize": "serializeFMUState", "deserialize": "deserializeFMUState"}
 
     def _log_message(self, environment, status, category, message) -> None:
         """fmi3LogMessageCallback: collect the FMU's messages in ``self.log``."""
@@ -90,36 +95,6 @@ class Fmu3Access:
         except FMICallException as err:
             self._mark_failed(err.status)
             raise FmuCallError(self.name, function, STATUS_NAMES[err.status], time, self.log.lines) from None
-
-    def _call_checked(self, function: str, thunk, time: Optional[float] = None):
-        """:meth:`_call`, and raise FmuCallError if the FMU logged an error or fatal
-        message during the call although it returned OK (pythonfmu3's setters can only
-        return OK or, by raising, fatal: a refused set shows in the log)."""
-        before = self.log.counts["error"] + self.log.counts["fatal"]
-        result = self._call(function, thunk, time)
-        if self.log.counts["error"] + self.log.counts["fatal"] > before:
-            raise FmuCallError(self.name, function, "ok, but the FMU logged an error", time, self.log.lines)
-        return result
-
-    def get_state(self):
-        """fmi3GetFMUState: an opaque state to pass to :meth:`set_state` (free it with :meth:`free_state`)."""
-        return self._call("fmi3GetFMUState", self.fmu.getFMUState)
-
-    def set_state(self, state) -> None:
-        """fmi3SetFMUState."""
-        self._call_checked("fmi3SetFMUState", lambda: self.fmu.setFMUState(state))
-
-    def free_state(self, state) -> None:
-        """fmi3FreeFMUState."""
-        self._call("fmi3FreeFMUState", lambda: self.fmu.freeFMUState(state))
-
-    def serialize_state(self, state) -> bytes:
-        """fmi3SerializeFMUState: the state as bytes (for another instance, process or file)."""
-        return self._call("fmi3SerializeFMUState", lambda: self.fmu.serializeFMUState(state))
-
-    def deserialize_state(self, data: bytes):
-        """fmi3DeserializeFMUState: a state (for :meth:`set_state`) from :meth:`serialize_state`'s bytes."""
-        return self._call("fmi3DeserializeFMUState", lambda: self.fmu.deserializeFMUState(data))
 
     def _check(self, function: str, status: int, time: Optional[float] = None) -> int:
         """Raise FmuCallError for a raw call's status worse than warning."""
@@ -253,13 +228,6 @@ class Fmu3Instance(Fmu3Access):
         for key, value in (parameters or {}).items():
             self.set_start(key, value)
         self._call("fmi3ExitInitializationMode", self.fmu.exitInitializationMode)
-
-    def reset(self, parameters: Optional[Mapping] = None) -> None:
-        """fmi3Reset, then initialise again: same start and stop time, and ``parameters``
-        (the ones given at construction when None)."""
-        start_time, stop_time, original = self._experiment
-        self._call("fmi3Reset", self.fmu.reset)
-        self._initialize(start_time, stop_time, original if parameters is None else parameters)
 
     def _orphan(self) -> None:
         ORPHANED_INSTANCES.append(self)

@@ -23,6 +23,7 @@ from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, 
     fmi2CallbackFreeMemoryTYPE, fmi2Integer, fmi2Real, fmi2ValueReference
 
 from .archive import extract_fmu
+from .fmu_lifecycle import InstanceLifecycle
 
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
 
@@ -114,6 +115,11 @@ class FmuLog:
         self.lines = collections.deque(maxlen=keep)
         self.counts = collections.Counter()
 
+    def clear(self) -> None:
+        """Forget every line and count (an instance reused for another run)."""
+        self.lines.clear()
+        self.counts.clear()
+
     def __call__(self, component, instance_name, status, category, message):
         status_name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
@@ -121,7 +127,7 @@ class FmuLog:
         self.lines.append(f"[{status_name}] {text}")
 
 
-class FmuInstance:
+class FmuInstance(InstanceLifecycle):
     """Load, instantiate and initialise one FMU 2 co-simulation instance.
 
     Parameters
@@ -193,43 +199,6 @@ class FmuInstance:
             return thunk()
         except FMICallException as err:
             raise FmuCallError(self.name, function, STATUS_NAMES[err.status], time, self.log.lines) from None
-
-    def _call_checked(self, function: str, thunk, time: Optional[float] = None):
-        """:meth:`_call`, and raise FmuCallError if the FMU logged an error or fatal
-        message during the call although it returned OK (pythonfmu's setters can only
-        return OK or, by raising, fatal: a refused set shows in the log)."""
-        before = self.log.counts["error"] + self.log.counts["fatal"]
-        result = self._call(function, thunk, time)
-        if self.log.counts["error"] + self.log.counts["fatal"] > before:
-            raise FmuCallError(self.name, function, "ok, but the FMU logged an error", time, self.log.lines)
-        return result
-
-    def reset(self, parameters: Optional[Mapping] = None) -> None:
-        """fmi2Reset, then initialise again: same start and stop time, and ``parameters``
-        (the ones given at construction when None)."""
-        start_time, stop_time, original = self._experiment
-        self._call("fmi2Reset", self.fmu.reset)
-        self._initialize(start_time, stop_time, original if parameters is None else parameters)
-
-    def get_state(self):
-        """fmi2GetFMUstate: an opaque state to pass to :meth:`set_state` (free it with :meth:`free_state`)."""
-        return self._call("fmi2GetFMUstate", self.fmu.getFMUstate)
-
-    def set_state(self, state) -> None:
-        """fmi2SetFMUstate."""
-        self._call_checked("fmi2SetFMUstate", lambda: self.fmu.setFMUstate(state))
-
-    def free_state(self, state) -> None:
-        """fmi2FreeFMUstate."""
-        self._call("fmi2FreeFMUstate", lambda: self.fmu.freeFMUstate(state))
-
-    def serialize_state(self, state) -> bytes:
-        """fmi2SerializeFMUstate: the state as bytes (for another instance, process or file)."""
-        return self._call("fmi2SerializeFMUstate", lambda: self.fmu.serializeFMUstate(state))
-
-    def deserialize_state(self, data: bytes):
-        """fmi2DeSerializeFMUstate: a state (for :meth:`set_state`) from :meth:`serialize_state`'s bytes."""
-        return self._call("fmi2DeSerializeFMUstate", lambda: self.fmu.deSerializeFMUstate(data))
 
     def variable(self, name: str):
         """The model variable called ``name``, with a clear error for a wrong name."""
@@ -330,10 +299,14 @@ class _Port:
             raise ValueError(f"buffer: got {self.values.shape} {self.values.dtype}, expected contiguous "
                              f"{np.dtype(dtype).name} ({n},)")
         self._buf = (ctype * n).from_buffer(self.values) if n else (ctype * 0)()
-        self._n = n
-        self._get = getattr(instance.fmu.dll, f"fmi2Get{self._suffix}")
-        self._set = getattr(instance.fmu.dll, f"fmi2Set{self._suffix}")
-        self._c = instance.fmu.component
+        # fresh function objects without argtypes (fmpy's own carry argtypes, whose per-call
+        # conversion costs ~0.5 us): every argument is passed as a ready ctypes object
+        dll = instance.fmu.dll
+        self._get = dll[f"fmi2Get{self._suffix}"]
+        self._set = dll[f"fmi2Set{self._suffix}"]
+        self._get.restype = self._set.restype = ctypes.c_int
+        self._c = ctypes.c_void_p(instance.fmu.component)
+        self._n = ctypes.c_size_t(n)
 
     def get(self, t: Optional[float] = None) -> np.ndarray:
         """Read the variables into ``values`` (and return it)."""

@@ -30,7 +30,8 @@ from fmi_units import BASE_UNITS, Interval, UnitError, parse_unit, per_second
 
 #: Allowed ranges of the controller's gain parameters, as :class:`rise_cbf_filter.config.FilterConfig`
 #: validates them (tests/test_fmu_units.py checks that the two agree).
-GAIN_RANGES = {"alpha": "> 1", "k_d": "> 0", "beta": ">= 0", "d_bar": ">= 0", "d_ub_floor": ">= 0", "k_b": "> 0"}
+GAIN_RANGES = {"alpha": "> 1", "k_d": "> 0", "beta": ">= 0", "d_bar": ">= 0", "d_ub_floor": ">= 0", "k_b": "> 0",
+               "qp_max_iter": ">= 1"}
 
 #: Gains whose unit is 1/s whatever the state's unit (the paper's alpha, k_d of (5)-(6) and
 #: gamma = k_b B).

@@ -191,49 +191,60 @@ class CoSimulation:
         t_grid = time_grid(start_time, step, n)
         h_grid = np.diff(t_grid)
         t_grid = t_grid[:n]
-        comps = list(zip(self.components, self._in_ports, self._in_index, self._out_ports, self._int_ports))
+        # the loop works on Python floats and bound methods prepared here, once: per step
+        # it only calls (no attribute lookups, no numpy wrappers, no conversions)
+        t_list, h_list = t_grid.tolist(), h_grid.tolist()
         values = self.values
         n_real = self.n_real
-        int_slices = []
+        take = values.take
+        plans = []        # per component, in calling order: (inputs or None, do_step, sampled output get or None)
+        int_reads = []    # (integer port get, first column, last column + 1)
+        integrating = []  # output get of the integrating components (read last in a step)
         col = n_real
-        for c, _, _, _, ip in comps:
+        for c, inp, idx, out, ip in zip(self.components, self._in_ports, self._in_index, self._out_ports,
+                                        self._int_ports):
+            feed = (idx, inp.values, inp.set) if inp is not None else None
+            plans.append((feed, c.instance.do_step, None if c.integrating else out.get))
+            if c.integrating:
+                integrating.append(out.get)
             if ip is not None:
-                int_slices.append((ip, col, col + len(c.integer_outputs)))
+                int_reads.append((ip.get, col, col + len(c.integer_outputs)))
                 col += len(c.integer_outputs)
         jacobi = self.coupling == "jacobi"
         wall0 = time.perf_counter()
         k = 0
         error = None
         try:
-            for c, _, _, out, _ in comps:  # every output after initialization (x(t0) of the plants)
+            for out in self._out_ports:  # every output after initialization (x(t0) of the plants)
                 out.get(start_time)
             for k in range(n):
-                t, h = float(t_grid[k]), float(h_grid[k])
+                t, h = t_list[k], h_list[k]
                 if jacobi:  # all inputs from the previous step's outputs, then all steps
-                    for c, inp, idx, out, _ in comps:
-                        if inp is not None:
-                            np.take(values, idx, out=inp.values)
-                            inp.set(t)
-                    for c, inp, idx, out, _ in comps:
-                        c.instance.do_step(t, h)
-                    for c, inp, idx, out, _ in comps:
-                        if not c.integrating:
-                            out.get(t)
+                    for feed, _, _ in plans:
+                        if feed is not None:
+                            take(feed[0], out=feed[1])
+                            feed[2](t)
+                    for _, do_step, _ in plans:
+                        do_step(t, h)
+                    for _, _, get in plans:
+                        if get is not None:
+                            get(t)
                 else:
-                    for c, inp, idx, out, _ in comps:
-                        if inp is not None:
-                            np.take(values, idx, out=inp.values)
-                            inp.set(t)
-                        c.instance.do_step(t, h)
-                        if not c.integrating:
-                            out.get(t)
+                    for feed, do_step, get in plans:
+                        if feed is not None:
+                            take(feed[0], out=feed[1])
+                            feed[2](t)
+                        do_step(t, h)
+                        if get is not None:
+                            get(t)
                 row = data[k]
                 row[:n_real] = values
-                for ip, a, b in int_slices:
-                    row[a:b] = ip.get(t)
-                for c, _, _, out, _ in comps:
-                    if c.integrating:
-                        out.get(t + h)
+                for get, a, b in int_reads:
+                    row[a:b] = get(t)
+                if integrating:
+                    t_end = t + h
+                    for get in integrating:
+                        get(t_end)
                 if progress is not None and k % progress_every == 0:
                     progress(k, n)
             k = n

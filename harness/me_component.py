@@ -332,6 +332,10 @@ class ModelExchangePlant(Fmu3Access):
 
     # --- the component interface ---
 
+    def reset(self, *args, **kwargs) -> None:
+        """Not offered: the integrator state lives in the harness; make a new instance."""
+        raise NotImplementedError(f"FMU '{self.name}': a model-exchange plant is not reset, make a new instance")
+
     def do_step(self, t: float, h: float) -> int:
         """Integrate from t to t + h with the inputs held; the outputs are then at t + h.
 

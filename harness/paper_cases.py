@@ -23,7 +23,7 @@ PAPER_STOP_TIME = 50.0
 STATE_NAMES = ("x[1]", "x[2]")
 CONTROLLER_REALS = ("u[1]", "u[2]", "x_hat[1]", "x_hat[2]", "d_hat[1]", "d_hat[2]", "f_hat[1]", "f_hat[2]",
                     "B[1]", "B[2]", "B[3]", "B[4]", "d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack")
-CONTROLLER_INTEGERS = ("qp_status", "n_active")
+CONTROLLER_INTEGERS = ("qp_status", "n_active", "fault", "qp_events")
 
 
 @dataclass(frozen=True)

@@ -182,13 +182,15 @@ def scenario_system(scenario: Scenario, fmus: dict, options: RunOptions) -> Syst
 
 
 def run_scenario(scenario: Scenario, fmus: dict, options: RunOptions,
-                 progress: Optional[Callable[[int, int], None]] = None, ssp_path: Optional[Path] = None) -> tuple:
-    """Write the scenario's system as SSP, run it from that file with ``options.tool``;
-    returns (Record, summary dict)."""
+                 progress: Optional[Callable[[int, int], None]] = None, ssp_path: Optional[Path] = None,
+                 pool=None) -> tuple:
+    """Write the scenario's system as SSP, run it from that file with ``options.tool``
+    (reusing the instances of ``pool``, an InstancePool, when given); returns (Record,
+    summary dict)."""
     system = load_description(scenario.description)
     model = resolve_model(scenario.plant_ref)
     spec = scenario_system(scenario, fmus, options)
-    record, loaded = run_spec(spec, options.tool, options.coupling, progress, ssp_path)
+    record, loaded = run_spec(spec, options.tool, options.coupling, progress, ssp_path, pool)
     values = loaded.parameter_values("controller")
     gains = {k: values[k] for k in GAIN_NAMES}
     summary = evaluate_scenario(scenario, system, model, record, gains, spec.step, spec.stop_time)

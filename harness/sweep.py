@@ -39,6 +39,7 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
+from .runner import INTERRUPTED, was_interrupted
 from .sweep_report import failure_summary, plot_sweep, write_csv, write_parquet
 from .sweep_spec import FmuParameters, SpecError, SweepSpec, build_spec, check_against_fmus, point_run, \
     read_spec_file
@@ -56,7 +57,7 @@ def build_fmus(spec: SweepSpec, fmu_dir: Path) -> dict:
 
 def start_local_cluster(workers: Optional[int] = None):
     """A ``LocalCluster`` of ``workers`` processes (default: one per core), one thread each,
-    no dashboard, no worker profiler, dask's own logging at ERROR level.
+    the scheduler's HTTP server on a free port, no worker profiler, dask's own logging at ERROR level.
 
     A task whose worker dies (a crash inside an FMU) is retried on other workers up to
     dask's ``distributed.scheduler.allowed-failures`` times (3) and then reported as
@@ -71,7 +72,8 @@ def start_local_cluster(workers: Optional[int] = None):
     # the workers' statistical profiler samples the running thread's stack every 10 ms: about
     # 7 % of a point's time in these pure-Python FMUs (measured), and nobody reads it here
     with dask.config.set({"distributed.worker.profile.enabled": False}):
-        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+        # dashboard_address=":0": the scheduler still serves HTTP; any free port, never a clash with 8787
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                             silence_logs=logging.ERROR)
 
 
@@ -200,6 +202,7 @@ def run_sweep(spec: SweepSpec, out_dir: Path, client=None, scheduler: Optional[s
         t_shipped = time.perf_counter()
         rows = _run_points(client, points, runs, files, show_progress)
         t_ran = time.perf_counter()
+        info["worker_peak_rss_mib"] = _worker_peak_rss(client)
         del files
     finally:
         if own_client is not None:
@@ -256,10 +259,34 @@ def _run_points(client, points: list, runs: list, files: dict, show_progress: bo
                 bar.update(1)
                 bar.set_postfix(failed=sum(1 for r in rows.values() if not r.get("completed")), refresh=False)
             fut.release()
+    except KeyboardInterrupt:
+        # Ctrl-C: keep what finished, cancel the rest and report each as not run
+        pending = [f for f, p in futures.items() if p["point"] not in rows]
+        client.cancel(pending)
+        print(f"\n{INTERRUPTED}: {len(rows)} of {len(points)} points finished; writing them", file=sys.stderr)
+        for fut in pending:
+            point = futures[fut]
+            row = failed_row(point, KeyboardInterrupt())
+            row.update(error=f"{INTERRUPTED} before this point finished", worker=None)
+            rows[point["point"]] = row
     finally:
         if bar is not None:
             bar.close()
     return [rows[p["point"]] for p in points]
+
+
+def _peak_rss_mib() -> float:
+    import resource
+
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)  # Linux: KiB
+
+
+def _worker_peak_rss(client) -> dict:
+    """{worker address: peak RSS in MiB} over the worker's life so far (None if unavailable)."""
+    try:
+        return client.run(_peak_rss_mib)
+    except Exception:  # a worker that left, or a platform without getrusage
+        return None
 
 
 def _timings(rows, t_start, t_built, t_cluster, t_shipped, t_ran, info) -> dict:
@@ -370,8 +397,10 @@ def main(args) -> int:
         return 2
     t = result["timings"]
     done = sum(1 for r in result["rows"] if r.get("completed"))
+    rss = result["cluster"].get("worker_peak_rss_mib") or {}
     print(f"{done} of {t['points']} points completed in {t['run_s']:.1f} s on {result['cluster']['workers']} "
-          f"workers ({t['points_per_s']} points/s; build {t['build_s']:.1f} s, cluster {t['cluster_s']:.1f} s)")
+          f"workers ({t['points_per_s']} points/s; build {t['build_s']:.1f} s, cluster {t['cluster_s']:.1f} s"
+          + (f"; peak RSS per worker {max(rss.values()):.0f} MiB" if rss else "") + ")")
     if result["cluster"].get("warning"):
         print(f"rise-cbf sweep: warning: {result['cluster']['warning']}", file=sys.stderr)
     files = result["files"]
@@ -381,4 +410,6 @@ def main(args) -> int:
     summary = failure_summary(result["rows"], _axis_names(spec))
     if summary:
         print(summary)
+    if was_interrupted(result["rows"]):
+        return 130
     return 0 if done == t["points"] else 1

@@ -5,16 +5,11 @@ Instance reuse
 --------------
 Every worker process holds one :class:`SweepWorker` (made by :class:`SweepWorkerPlugin` when
 the client registers it, or lazily by :func:`worker_state` outside dask), which outlives the
-tasks. Its ``engine_state`` attribute is the slot for an engine-level instance cache (FMU
-instances kept per FMU file and reset between points, once the engines can take one):
-
-* create it in :meth:`SweepWorker.__init__` (once per worker process);
-* hand it to the engine in :meth:`SweepWorker.run_point`, at the ``run_scenario`` call
-  (which would pass it on through :func:`harness.engines.run_spec` to
-  :func:`harness.engine_fmpy.run_fmpy`, where :func:`harness.engine_fmpy.open_instance`
-  now instantiates every component and ``finally`` closes it);
-* close it in :meth:`SweepWorker.close`, which the plugin's ``teardown`` calls before the
-  worker process exits (pythonfmu's libraries must be finalized before they are unloaded).
+tasks. Its ``engine_state`` is an :class:`harness.instance_pool.InstancePool`: the fmpy
+engine takes each point's instances from it (``reset``, then initialized with the point's
+parameters) and gives them back after a completed run; :meth:`SweepWorker.close`, called
+by the plugin's ``teardown`` before the worker process exits, closes them (pythonfmu's
+libraries must be finalized before they are unloaded). libcosim points make their own.
 
 The worker runs one task at a time (one thread per worker, see
 :func:`harness.sweep.start_local_cluster`); a cache shared by several threads of one worker
@@ -33,6 +28,7 @@ from typing import Optional
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
+from .instance_pool import InstancePool
 from .sweep_report import VERDICT_KEYS
 
 #: Name of the worker plugin (re-registering it replaces the previous one).
@@ -51,16 +47,15 @@ class SweepWorker:
 
     Attributes
     ----------
-    engine_state : object or None
-        Slot for an engine-level FMU instance cache (see the module docstring); None
-        until the engines support reusing instances with ``reset``.
+    engine_state : InstancePool
+        The FMU instances this worker reuses between points (see the module docstring).
     points_run : int
         Tasks this worker has run.
     """
 
     def __init__(self, cache_dir: Path):
         self.cache_dir = Path(cache_dir)
-        self.engine_state = None
+        self.engine_state = InstancePool()
         self.points_run = 0
         self._paths = {}
         self._lock = threading.Lock()
@@ -114,8 +109,7 @@ class SweepWorker:
         options = RunOptions(fmi=point["fmi"], interface=point["interface"], mode=point["mode"],
                              stop_time=point["stop_time"], step=point["step"],
                              controller_parameters=dict(run["controller"]), tool=point["tool"])
-        # the instance-reuse hook: hand self.engine_state to the engine here once it takes one
-        _, summary = run_scenario(scenario, self.fmu_paths(files), options)
+        _, summary = run_scenario(scenario, self.fmu_paths(files), options, pool=self.engine_state)
         row = dict(point)
         for key in GAIN_KEYS:
             row.setdefault(key, summary.get(key))

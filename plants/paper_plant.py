@@ -8,6 +8,7 @@ Outputs after ``doStep(t, h)`` are the values at t + h.
 """
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -15,8 +16,8 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer, String
 
-from plants.fmu_variables import hold_module_refs, register_vector
-from plants.paper_system import N_INPUTS, N_STATES, euler_step, f_k, rk4_step
+from plants.fmu_variables import hold_module_refs, register_vector, vector_get_real, vector_set_real
+from plants.paper_system import N_INPUTS, N_STATES, f_k, f_k_values, rk4_step
 
 INTEGRATORS = ("euler", "rk4")
 
@@ -34,6 +35,7 @@ class PaperPlant(Fmi2Slave):
         self._x = np.zeros(N_STATES)
         self._u = np.zeros(N_INPUTS)
         self._f = f_k(self._x)
+        self._f_of = None  # the x for which _f = f_k(x) is known (None: recompute)
         self.integrator = "euler"
         self.substeps = 10
         par = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
@@ -57,20 +59,33 @@ class PaperPlant(Fmi2Slave):
             raise ValueError("x0 not finite")
         self._x[:] = self._x0
         self._f = f_k(self._x)
+        self._f_of = self._x
+
+    # one Python call per fmi2GetReal / fmi2SetReal, not one getter per variable
+    get_real = vector_get_real
+    set_real = vector_set_real
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if not np.all(np.isfinite(self._u)):
+        if not all(map(math.isfinite, self._u.tolist())):
             i = int(np.argmin(np.isfinite(self._u)))
             self.log(f"input 'u[{i + 1}]' is {self._u[i]!r} at t = {current_time:.6g}: expected a finite number", Fmi2Status.error)
             return False
         if self.integrator == "euler":
-            self._x = euler_step(self._x, self._u, step_size)
+            # euler_step(x, u, h) = x + h (f_k(x) + u), element by element; f_k(x) is the
+            # f_true output computed at the end of the previous step (or at initialization)
+            # for this same x
+            f = self._f if self._f_of is self._x else f_k(self._x)
+            (x1, x2), (f1, f2), (u1, u2) = self._x.tolist(), f.tolist(), self._u.tolist()
+            x1, x2 = x1 + step_size * (f1 + u1), x2 + step_size * (f2 + u2)
+            self._x = np.array([x1, x2])
+            self._f = np.array(f_k_values(x1, x2))
         else:
             n = int(self.substeps)
             h = step_size / n
             for _ in range(n):
                 self._x = rk4_step(self._x, self._u, h)
-        self._f = f_k(self._x)
+            self._f = f_k(self._x)
+        self._f_of = self._x
         return True
 
 

@@ -26,9 +26,13 @@ SPIRAL_MAX_RADIUS = 5.0
 
 def f_k(x: np.ndarray) -> np.ndarray:
     """The true drift f_k(x), shape (2,) -> (2,)."""
-    x1, x2 = float(x[0]), float(x[1])
+    return np.array(f_k_values(float(x[0]), float(x[1])))
+
+
+def f_k_values(x1: float, x2: float) -> tuple[float, float]:
+    """f_k at (x1, x2) as two floats (numpy's scalar cos, sin, tanh, cosh: the values of :func:`f_k`)."""
     sech2 = 1.0 / np.cosh(x1) ** 2
-    return np.array([np.cos(x1) * np.sin(x2) * np.tanh(x2) + sech2, sech2])
+    return float(np.cos(x1) * np.sin(x2) * np.tanh(x2) + sech2), float(sech2)
 
 
 def f_k_batch(x: np.ndarray) -> np.ndarray:
@@ -53,19 +57,34 @@ def f_k_jacobian(x: np.ndarray) -> np.ndarray:
 
 def spiral(t: float) -> tuple[np.ndarray, np.ndarray]:
     """Desired trajectory and its time derivative at time t: (xd, xd_dot)."""
+    xd1, xd2, xd1_dot, xd2_dot = spiral_values(t)
+    return np.array([xd1, xd2]), np.array([xd1_dot, xd2_dot])
+
+
+def spiral_values(t: float) -> tuple[float, float, float, float]:
+    """(xd1, xd2, xd1_dot, xd2_dot) at time t as floats (the values of :func:`spiral`)."""
     growing = SPIRAL_RATE * t < SPIRAL_MAX_RADIUS
     r = SPIRAL_RATE * t if growing else SPIRAL_MAX_RADIUS
     r_dot = SPIRAL_RATE if growing else 0.0
     s, c = np.sin(t), np.cos(t)
-    xd = np.array([r * s, -r * c])
-    xd_dot = np.array([r_dot * s + r * c, -r_dot * c + r * s])
-    return xd, xd_dot
+    return float(r * s), float(-r * c), float(r_dot * s + r * c), float(-r_dot * c + r * s)
 
 
 def nominal_tracker(t: float, x: np.ndarray, gain: float = TRACKER_GAIN) -> np.ndarray:
     """kappa_nom(t, x) = xd_dot - f_k(x) - K (x - xd), K = gain * I."""
-    xd, xd_dot = spiral(t)
-    return xd_dot - f_k(x) - gain * (np.asarray(x, dtype=float) - xd)
+    return nominal_and_desired(t, x, gain)[0]
+
+
+def nominal_and_desired(t: float, x: np.ndarray, gain: float = TRACKER_GAIN) -> tuple[np.ndarray, np.ndarray]:
+    """(kappa_nom(t, x), xd(t)) from one evaluation of the spiral (the tracker FMU's outputs).
+
+    Element by element on floats, in the order of xd_dot - f_k(x) - gain (x - xd).
+    """
+    x1, x2 = float(x[0]), float(x[1])
+    xd1, xd2, xd1_dot, xd2_dot = spiral_values(t)
+    f1, f2 = f_k_values(x1, x2)
+    u_nom = np.array([(xd1_dot - f1) - gain * (x1 - xd1), (xd2_dot - f2) - gain * (x2 - xd2)])
+    return u_nom, np.array([xd1, xd2])
 
 
 def dynamics(t: float, x: np.ndarray, u: np.ndarray, params=None) -> np.ndarray:

@@ -7,6 +7,7 @@ paper's nominal law does. Like the controller it is a sampled component: at
 """
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -14,8 +15,8 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Real
 
-from plants.fmu_variables import hold_module_refs, register_vector
-from plants.paper_system import N_INPUTS, N_STATES, TRACKER_GAIN, nominal_tracker, spiral
+from plants.fmu_variables import hold_module_refs, register_vector, vector_get_real, vector_set_real
+from plants.paper_system import N_INPUTS, N_STATES, TRACKER_GAIN, nominal_and_desired
 
 
 class SpiralTracker(Fmi2Slave):
@@ -42,13 +43,16 @@ class SpiralTracker(Fmi2Slave):
             self.log(f"invalid parameter 'gain': got {self.gain!r}, expected gain > 0", Fmi2Status.error)
             raise ValueError(f"gain: got {self.gain!r}")
 
+    # one Python call per fmi2GetReal / fmi2SetReal, not one getter per variable
+    get_real = vector_get_real
+    set_real = vector_set_real
+
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if not np.all(np.isfinite(self._x)):
+        if not all(map(math.isfinite, self._x.tolist())):
             i = int(np.argmin(np.isfinite(self._x)))
             self.log(f"input 'x[{i + 1}]' is {self._x[i]!r} at t = {current_time:.6g}: expected a finite number", Fmi2Status.error)
             return False
-        self._u_nom = nominal_tracker(current_time, self._x, self.gain)
-        self._xd = spiral(current_time)[0]
+        self._u_nom, self._xd = nominal_and_desired(current_time, self._x, self.gain)
         return True
 
 

@@ -117,7 +117,9 @@ def check_result(status, u, slack, residual, u_nom, a, b, lower, upper):
     barrier_violation = float(np.max(a @ u - b))
     bound_violation = float(max(np.max(lower - u), np.max(u - upper)))
     margin = lp_margin(a, b, lower, upper)
-    assert abs(slack - max(barrier_violation, 0.0)) <= 1e-9 * max(1.0, slack), (slack, barrier_violation)
+    # the slack reports the violation, to the filter's accuracy (TOL): a violation below it
+    # may come with slack 0 (an iterate meeting every row to TOL, hypothesis found one at 1e-9)
+    assert abs(slack - max(barrier_violation, 0.0)) <= max(TOL, 1e-9 * slack), (slack, barrier_violation)
     if status is QPStatus.OPTIMAL:
         assert barrier_violation <= TOL and bound_violation <= TOL, (barrier_violation, bound_violation)
         assert slack == 0.0 and residual <= TOL

@@ -18,15 +18,15 @@ from harness.build import PAPER_DESCRIPTION
 from harness.build_system import build_controller_fmu
 from harness.fmu3_instance import Fmu3Instance
 from harness.fmu_instance import FmuInstance
+from harness.paper_cases import CONTROLLER_INTEGERS, CONTROLLER_REALS
 from plants.paper_system import euler_step
 from rise_cbf_filter import FilterConfig, build_paper_filter
 from rise_cbf_filter.config import TUNABLE
 
 H = 1e-3
 INPUTS = ["x[1]", "x[2]", "u_nom[1]", "u_nom[2]"]
-REALS = ["u[1]", "u[2]", "x_hat[1]", "x_hat[2]", "d_hat[1]", "d_hat[2]", "f_hat[1]", "f_hat[2]", "B[1]", "B[2]",
-         "B[3]", "B[4]", "d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack"]
-INTS = ["qp_status", "n_active", "fault", "qp_events"]
+REALS = list(CONTROLLER_REALS)
+INTS = list(CONTROLLER_INTEGERS)
 CLASSES = {2: FmuInstance, 3: Fmu3Instance}
 
 

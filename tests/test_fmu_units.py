@@ -128,19 +128,20 @@ def test_interval():
 
 def test_gain_ranges_agree_with_filter_config():
     """GAIN_RANGES states what FilterConfig enforces: the bound itself only when it is inclusive."""
-    assert set(GAIN_RANGES) == {"alpha", "k_d", "beta", "d_bar", "d_ub_floor", "k_b"}
+    assert set(GAIN_RANGES) == {"alpha", "k_d", "beta", "d_bar", "d_ub_floor", "k_b", "qp_max_iter"}
     for name, text in GAIN_RANGES.items():
         interval = Interval.parse(text)
         bound = interval.lower
         assert interval.upper is None
-        FilterConfig(**{name: bound + 0.5})
+        integer = name == "qp_max_iter"
+        FilterConfig(**{name: int(bound) + 1 if integer else bound + 0.5})
         with pytest.raises(ConfigError, match=name):
-            FilterConfig(**{name: bound - 1e-9})
+            FilterConfig(**{name: int(bound) - 1 if integer else bound - 1e-9})
         if interval.lower_open:
             with pytest.raises(ConfigError, match=name):
                 FilterConfig(**{name: bound})
         else:
-            FilterConfig(**{name: bound})
+            FilterConfig(**{name: int(bound) if integer else bound})
 
 
 # --- units as data: PlantModel and SystemDescription -------------------------------------------

@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _interrupt_when(args, ready, timeout=180.0):
+def _interrupt_when(args, ready, timeout=180.0, delay=2.0):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "fmu_src")]))
     proc = subprocess.Popen([sys.executable, "-m", "harness.cli", *args], cwd=str(ROOT), env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -24,7 +24,7 @@ def _interrupt_when(args, ready, timeout=180.0):
             out, err = proc.communicate()
             pytest.fail(f"the run ended or stalled before it could be interrupted:\n{out}\n{err}")
         time.sleep(0.2)
-    time.sleep(2.0)  # well inside the loop
+    time.sleep(delay)  # well inside the loop
     os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=timeout)
     return proc.returncode, out, err
@@ -55,3 +55,24 @@ def test_ctrl_c_in_paper_keeps_finished_work_and_names_what_did_not_start(tmp_pa
         assert s["steps"] > 0 and (out / s["csv"]).is_file() and "max_barrier" in s
     # queued: cancelled, or (when the pool had already handed it to a worker) stopped at t = 0
     assert dnn_only["error"] in ("interrupted by the user before this run started", "interrupted by the user at t = 0")
+
+
+
+def test_ctrl_c_in_sweep_writes_the_points_that_finished(tmp_path):
+    import csv
+
+    out = tmp_path / "sweep"
+    betas = ",".join(str(0.25 * (i + 1)) for i in range(16))
+    code, stdout, stderr = _interrupt_when(
+        ["sweep", "--scenarios", "robot", "--vary", f"beta={betas}", "--stop-time", "10", "--workers", "1",
+         "--out", str(out), "--no-progress"], lambda: (out / "fmus").is_dir(), delay=10.0)
+    assert code == 130, stderr
+    assert "interrupted by the user" in stderr
+    with open(out / "sweep.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 16
+    done = [r for r in rows if r["completed"] == "True"]
+    stopped = [r for r in rows if r["completed"] != "True"]
+    assert done and stopped  # some finished (with their verdicts), the rest reported as not run
+    assert all(r["safe"] in ("True", "False") for r in done)
+    assert all(r["error"] == "interrupted by the user before this point finished" for r in stopped)

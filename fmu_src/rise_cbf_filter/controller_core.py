@@ -40,6 +40,7 @@ import dataclasses
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Callable, Optional
 
 import numpy as np
@@ -54,6 +55,9 @@ DESCRIPTION_FILE = "system_description.py"
 #: How many QP events are logged one by one before only every EVENT_LOG_EVERY-th is.
 EVENT_LOG_FIRST = 10
 EVENT_LOG_EVERY = 1000
+
+#: The scalar Real outputs, in the order of the FMU's variables (and of ``io``'s tail).
+SCALARS = ("d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack")
 
 #: Version of the :meth:`ControllerCore.get_state` layout.
 STATE_VERSION = 1
@@ -128,10 +132,21 @@ class ControllerCore:
         self.gains = {name: getattr(cfg, name) for name, _ in GAINS}
         self.gains.update(mode=cfg.mode.value, bound_form=cfg.bound_form.value, qp_max_iter=cfg.qp_max_iter)
         self.params = dict(s.params)
-        self.x, self.u_nom, self.u = np.zeros(self.n), np.zeros(self.m), np.zeros(self.m)
-        self.x_hat, self.d_hat, self.f_hat = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n)
-        self.b = np.zeros(self.r)
-        self.scalars = dict(d_ub=0.0, du_norm=0.0, x_tilde_norm=0.0, qp_residual=0.0, slack=0.0)
+        # every Real input and output in one array, in the order of :meth:`variables`; the
+        # named arrays are views into it, and one step writes all its outputs in one go
+        n, m, r = self.n, self.m, self.r
+        layout = (("x", n), ("u_nom", m), ("u", m), ("x_hat", n), ("d_hat", n), ("f_hat", n), ("b", r))
+        self.io = np.zeros(sum(size for _, size in layout) + len(SCALARS))
+        self._io_start = {}
+        start = 0
+        for name, size in layout:
+            setattr(self, name, self.io[start:start + size])
+            self._io_start[name] = start
+            start += size
+        self._scalar_start = start
+        self._outputs = self.io[self._io_start["u"]:]  # u, x_hat, d_hat, f_hat, b, then SCALARS
+        #: io index of every Real variable stored in ``io``, by FMU variable name
+        self.io_index = {}
         self.integers = dict(qp_status=int(QPStatus.OPTIMAL), n_active=0, fault=int(Fault.NONE), qp_events=0)
         self.has_nominal_input = s.nominal is None
         self.filter = None
@@ -139,6 +154,12 @@ class ControllerCore:
         self._refused = []
         self._built_with = None
         self._event_summary = self._no_events()
+
+    @property
+    def scalars(self) -> dict:
+        """The scalar outputs (``SCALARS``) by name, as floats (a copy)."""
+        values = self.io[self._scalar_start:].tolist()
+        return dict(zip(SCALARS, values))
 
     @property
     def events(self) -> int:
@@ -161,25 +182,28 @@ class ControllerCore:
                 "string" if isinstance(value, str) else "real"
             out.append(self._parameter(self.params, key, kind, f"system parameter '{key}' of {s.name}"))
         for i, name in enumerate(s.state_names):
-            out.append(self._array_var(self.x, i, name, "input", f"measured state {name}"))
+            out.append(self._array_var("x", i, name, "input", f"measured state {name}"))
         for i, name in enumerate(s.input_names):
-            out.append(self._array_var(self.u_nom, i, nominal_name(name),
+            out.append(self._array_var("u_nom", i, nominal_name(name),
                                        "input" if self.has_nominal_input else "output", f"nominal input for {name}"))
         for i, name in enumerate(s.input_names):
-            out.append(self._array_var(self.u, i, name, "output", f"safe input {name}, held over the step"))
-        for label, array, desc in (("x_hat", self.x_hat, "observer state x_hat"),
-                                   ("d_hat", self.d_hat, "disturbance estimate d_hat"),
-                                   ("f_hat", self.f_hat, "known drift used, f(t, x)")):
+            out.append(self._array_var("u", i, name, "output", f"safe input {name}, held over the step"))
+        for label, desc in (("x_hat", "observer state x_hat"), ("d_hat", "disturbance estimate d_hat"),
+                            ("f_hat", "known drift used, f(t, x)")):
             for i, name in enumerate(s.state_names):
-                out.append(self._array_var(array, i, f"{label}[{i + 1}]", "output", f"{desc}, component {name}"))
+                out.append(self._array_var(label, i, f"{label}[{i + 1}]", "output", f"{desc}, component {name}"))
         names = s.barrier_names or [f"B[{i + 1}]" for i in range(self.r)]
         for i in range(self.r):
-            out.append(self._array_var(self.b, i, f"B[{i + 1}]", "output", f"barrier {names[i]} (safe iff <= 0)"))
-        for name, desc in (("d_ub", "bound d_UB(t) of ||d_tilde||"), ("du_norm", "||u - u_nom||"),
-                           ("x_tilde_norm", "||x - x_hat|| (measurable, Remark 6)"),
-                           ("qp_residual", "worst QP constraint violation of u"),
-                           ("slack", "largest slack of the relaxed QP (0 when qp_status = 1)")):
-            out.append(VariableSpec(name, "real", "output", desc, lambda k=name: self.scalars[k], None))
+            out.append(self._array_var("b", i, f"B[{i + 1}]", "output", f"barrier {names[i]} (safe iff <= 0)"))
+        descriptions = {"d_ub": "bound d_UB(t) of ||d_tilde||", "du_norm": "||u - u_nom||",
+                        "x_tilde_norm": "||x - x_hat|| (measurable, Remark 6)",
+                        "qp_residual": "worst QP constraint violation of u",
+                        "slack": "largest slack of the relaxed QP (0 when qp_status = 1)"}
+        io = self.io
+        for j, name in enumerate(SCALARS):
+            index = self._scalar_start + j
+            self.io_index[name] = index
+            out.append(VariableSpec(name, "real", "output", descriptions[name], lambda i=index: float(io[i]), None))
         for name, desc in (("qp_status", "1 optimal, 2 infeasible (relaxed), 3 inaccurate (relaxed), 4 failed (u held)"),
                            ("n_active", "number of active QP constraints"),
                            ("fault", "why the last doStep (or a parameter set since) was refused or failed: 0 none, "
@@ -199,8 +223,9 @@ class ControllerCore:
         return VariableSpec(key, kind, "parameter", description, lambda: store[key],
                             lambda v: self._set_parameter(store, key, v), variability)
 
-    @staticmethod
-    def _array_var(array, i, name, causality, description):
+    def _array_var(self, array_name, i, name, causality, description):
+        array = getattr(self, array_name)
+        self.io_index[name] = self._io_start[array_name] + i
         setter = (lambda v: array.__setitem__(i, v)) if causality != "output" else None
         return VariableSpec(name, "real", causality, description, lambda: float(array[i]), setter)
 
@@ -297,7 +322,8 @@ class ControllerCore:
                     raise ComputedValueError(f"u_nom[{bad[0][0] + 1}] (the description's nominal law)", bad[1], t,
                                              self.x)
                 self.u_nom[:] = u_nom
-            s = self.filter.step(t, self.x, self.u_nom, h)
+            (_, u, x_hat, d_hat, f, b, d_ub, status, n_active, du_norm, residual, slack,
+             x_tilde_norm) = self.filter.step_lists(t, self.x, self.u_nom, h)
         except StepRefusedError as err:
             ints["fault"] = int(err.fault)
             return False, [("error", f"{err}; the step is not taken")]
@@ -307,17 +333,14 @@ class ControllerCore:
                                      f"description {self.system.name}): {err}; x = {self.x.tolist()}; the step "
                                      "is not taken")]
         self.time = t + h
-        self.u[:] = s.u
-        self.x_hat[:] = s.x_hat
-        self.d_hat[:] = s.d_hat
-        self.f_hat[:] = s.f_known
-        self.b[:] = s.b
-        self.scalars.update(d_ub=s.d_ub, du_norm=s.du_norm, x_tilde_norm=s.x_tilde_norm, qp_residual=s.residual,
-                            slack=s.slack)
-        ints.update(qp_status=int(s.status), n_active=s.n_active)
-        if s.status is QPStatus.OPTIMAL:
-            ints["fault"] = int(Fault.NONE)
+        # u, x_hat, d_hat, f_hat, B, d_ub, du_norm, x_tilde_norm, qp_residual, slack
+        self._outputs[:] = u + x_hat + d_hat + f + b + [d_ub, du_norm, x_tilde_norm, residual, slack]
+        ints["qp_status"] = int(status)
+        ints["n_active"] = n_active
+        if status is QPStatus.OPTIMAL:
+            ints["fault"] = 0  # Fault.NONE
             return True, []
+        s = SimpleNamespace(status=status, u=np.array(u), b=np.array(b), slack=slack, residual=residual)
         events = ints["qp_events"] = ints["qp_events"] + 1
         summary = self._event_summary
         summary[s.status.name.lower()] += 1
@@ -400,7 +423,9 @@ class ControllerCore:
             self.filter.set_state(state["filter"])
         for name, values in state["arrays"].items():
             getattr(self, name)[:] = values
-        self.scalars.update(state["scalars"])
+        scalars = self.scalars
+        scalars.update(state["scalars"])
+        self.io[self._scalar_start:] = [float(scalars[k]) for k in SCALARS]
         self.integers.update(state["integers"])
         self.time = float(state["time"])
         self._refused[:] = state["refused"]

@@ -9,6 +9,13 @@ Implementable (integral) form, since x_tilde_dot is not measured:
 with x_hat(0) = x(0). At the sample times t_k = k h, the estimate is read from the
 measured x_k; then x_hat and the integral advance by one explicit Euler step of length h
 with u_k held, as the paper's simulation integrates.
+
+Speed: the state is held as Python floats (lists of n), and every update is written
+out element by element in the order the numpy form evaluated it, so the results are
+bit for bit those of the array form (element-wise IEEE operations are the same in
+numpy and Python). The one reduction, ||x_tilde||^2, is numpy's dot product (it may
+use fused multiply-adds, which Python floats cannot reproduce); it is computed once
+per sample and shared by ``x_tilde_norm`` and dir(x_tilde).
 """
 from __future__ import annotations
 
@@ -16,6 +23,9 @@ import math
 
 import numpy as np
 
+#: Bound under which math.hypot(dx..., di...) proves that numpy's sum of squares of the
+#: new state cannot overflow (the exact check runs only above it).
+_NO_OVERFLOW = 1e150
 
 
 def direction(v: np.ndarray) -> np.ndarray:
@@ -24,6 +34,16 @@ def direction(v: np.ndarray) -> np.ndarray:
     if norm == 0.0:
         return np.zeros_like(v)
     return v / norm
+
+
+def _vector(value, n: int, name: str) -> list:
+    """``value`` (array-like, broadcast to (n,)) as a list of n Python floats."""
+    a = np.asarray(value, dtype=float)
+    try:
+        a = np.broadcast_to(a, (n,))
+    except ValueError:
+        raise ValueError(f"observer {name}: got shape {a.shape}, expected ({n},)") from None
+    return a.tolist()
 
 
 class RiseObserver:
@@ -40,7 +60,9 @@ class RiseObserver:
     -----
     Call :meth:`start` with the first measured state, then at each sample
     :meth:`estimate` (reads x_k, gives d_hat_k) followed by :meth:`advance`
-    (integrates to t_{k+1} with the input actually applied).
+    (integrates to t_{k+1} with the input actually applied). The array attributes
+    ``x_hat``, ``integral``, ``d_hat0``, ``x_tilde`` and ``d_hat`` are copies of the
+    state (assigning to their elements changes nothing; use :meth:`set_state`).
     """
 
     def __init__(self, n: int, alpha: float, k_d: float, beta: float):
@@ -48,37 +70,71 @@ class RiseObserver:
         self.alpha = float(alpha)
         self.k_d = float(k_d)
         self.beta = float(beta)
-        self.x_hat = np.zeros(self.n)
-        self.integral = np.zeros(self.n)
-        self.d_hat0 = np.zeros(self.n)
-        self.x_tilde = np.zeros(self.n)
-        self.d_hat = np.zeros(self.n)
+        zeros = [0.0] * self.n
+        self._xh, self._int, self._d0 = list(zeros), list(zeros), list(zeros)
+        self._xt, self._dh = list(zeros), list(zeros)
+        self._xt_buf = np.zeros(self.n)   # x_tilde as an array, for numpy's dot product
+        self._xt_sq = 0.0                 # ||x_tilde||^2 of the last estimate (numpy's dot)
         self.started = False
-        # work buffers of advance(): the new x_hat and integral are built here, checked,
-        # then swapped in (no allocation per step, nothing changed if the check fails)
-        self._next_x_hat = np.zeros(self.n)
-        self._next_integral = np.zeros(self.n)
-        self._tmp = np.zeros(self.n)
 
+    # --- the state as arrays (copies) -------------------------------------------------
+    @property
+    def x_hat(self) -> np.ndarray:
+        return np.array(self._xh)
+
+    @property
+    def integral(self) -> np.ndarray:
+        return np.array(self._int)
+
+    @property
+    def d_hat0(self) -> np.ndarray:
+        return np.array(self._d0)
+
+    @property
+    def x_tilde(self) -> np.ndarray:
+        return np.array(self._xt)
+
+    @property
+    def d_hat(self) -> np.ndarray:
+        return np.array(self._dh)
+
+    @property
+    def x_tilde_sq(self) -> float:
+        """||x_tilde||^2 of the last :meth:`estimate`, as numpy's ``x_tilde @ x_tilde``."""
+        return self._xt_sq
+
+    # --- the observer -----------------------------------------------------------------
     def start(self, x0: np.ndarray, d_hat0: np.ndarray | None = None) -> None:
         """Set x_hat(0) = x(0), the integral to 0 and d_hat(0) (default 0)."""
-        self.x_hat[:] = x0
-        self.integral[:] = 0.0
-        self.d_hat0[:] = 0.0 if d_hat0 is None else d_hat0
-        self.x_tilde[:] = 0.0
-        self.d_hat[:] = self.d_hat0
+        n = self.n
+        self._xh = _vector(x0, n, "x0")
+        self._int = [0.0] * n
+        self._d0 = [0.0] * n if d_hat0 is None else _vector(d_hat0, n, "d_hat0")
+        self._set_x_tilde([0.0] * n)
+        self._dh = list(self._d0)
         self.started = True
 
-    def estimate(self, x: np.ndarray) -> np.ndarray:
-        """d_hat at the current sample from the measured state x, shape (n,).
+    def _set_x_tilde(self, xt: list) -> None:
+        self._xt = xt
+        buf = self._xt_buf
+        buf[:] = xt
+        self._xt_sq = float(np.vdot(buf, buf))  # vdot(v, v) == v @ v (both numpy's dot)
 
-        The returned array is the observer's own buffer: copy it to keep it.
+    def estimate(self, x: np.ndarray) -> np.ndarray:
+        """d_hat at the current sample from the measured state x, shape (n,) (a new array)."""
+        return np.array(self.estimate_list(np.asarray(x, dtype=float).tolist()))
+
+    def estimate_list(self, x: list) -> list:
+        """:meth:`estimate` on a list of n floats; returns d_hat as a new list.
+
+        x_tilde = x - x_hat;  d_hat = (x_tilde k_d + d_hat0) + integral.
         """
-        np.subtract(x, self.x_hat, out=self.x_tilde)
-        np.multiply(self.x_tilde, self.k_d, out=self.d_hat)
-        self.d_hat += self.d_hat0
-        self.d_hat += self.integral
-        return self.d_hat
+        kd = self.k_d
+        xt = [a - b for a, b in zip(x, self._xh)]
+        self._set_x_tilde(xt)
+        dh = [(e * kd + c) + i for e, c, i in zip(xt, self._d0, self._int)]
+        self._dh = dh
+        return list(dh)
 
     def advance(self, known_rate: np.ndarray, h: float) -> bool:
         """Integrate (5) and (6) over one sample of length h (explicit Euler).
@@ -89,7 +145,7 @@ class RiseObserver:
 
         Parameters
         ----------
-        known_rate : ndarray, shape (n,)
+        known_rate : array-like, shape (n,)
             f(x_k) + g(x_k) u_k, with the input u_k applied over the sample.
         h : float
             Sample length (any h > 0: a step size that changes between samples is
@@ -101,29 +157,30 @@ class RiseObserver:
             True if the step was taken; False (and nothing changed) if the new x_hat or
             integral would not be finite or have entries beyond ~1e154 (an overflow).
         """
-        xt, tmp = self.x_tilde, self._tmp
-        dx, di = self._next_x_hat, self._next_integral
-        # the same operations in the same order as h * (known_rate + d_hat + alpha * xt)
-        np.add(known_rate, self.d_hat, out=dx)
-        np.multiply(xt, self.alpha, out=tmp)
-        dx += tmp
-        dx *= h
-        dx += self.x_hat
-        np.multiply(xt, self.k_d * self.alpha + 1.0, out=di)
-        norm = float(np.sqrt(xt @ xt))
+        return self.advance_list(np.asarray(known_rate, dtype=float).tolist(), h)
+
+    def advance_list(self, known_rate: list, h: float) -> bool:
+        """:meth:`advance` with ``known_rate`` a list of n floats."""
+        alpha, beta = self.alpha, self.beta
+        c = self.k_d * alpha + 1.0
+        xt = self._xt
+        # element by element, in numpy's order: ((rate + d_hat) + alpha x_tilde) h + x_hat
+        dx = [((r + d) + e * alpha) * h + xh for r, d, e, xh in zip(known_rate, self._dh, xt, self._xh)]
+        norm = math.sqrt(self._xt_sq)
         if norm != 0.0:
-            np.divide(xt, norm, out=tmp)
-            tmp *= self.beta
-            di += tmp
+            di = [(e * c + (e / norm) * beta) * h + i for e, i in zip(xt, self._int)]
         else:
-            di += 0.0  # beta dir(0) = +0, added as the unbuffered form adds it
-        di *= h
-        di += self.integral
-        if not float(np.vdot(dx, dx)) + float(np.vdot(di, di)) < math.inf:  # NaN, inf, beyond 1e154
+            di = [(e * c + 0.0) * h + i for e, i in zip(xt, self._int)]  # beta dir(0) = +0, added
+        if not math.hypot(*dx, *di) < _NO_OVERFLOW and not self._finite_squares(dx, di):
             return False
-        self.x_hat, self._next_x_hat = dx, self.x_hat
-        self.integral, self._next_integral = di, self.integral
+        self._xh, self._int = dx, di
         return True
+
+    @staticmethod
+    def _finite_squares(dx: list, di: list) -> bool:
+        """The exact overflow check: numpy's sums of squares of both are finite."""
+        a, b = np.array(dx), np.array(di)
+        return float(np.vdot(a, a)) + float(np.vdot(b, b)) < math.inf  # NaN, inf, beyond 1e154
 
     def get_state(self) -> dict:
         """The full observer state as plain lists (JSON-serialisable).
@@ -135,9 +192,9 @@ class RiseObserver:
             ``started`` (bool) and the gains ``alpha``, ``k_d``, ``beta``.
         """
         return {
-            "x_hat": self.x_hat.tolist(), "integral": self.integral.tolist(),
-            "d_hat0": self.d_hat0.tolist(), "x_tilde": self.x_tilde.tolist(),
-            "d_hat": self.d_hat.tolist(), "started": bool(self.started),
+            "x_hat": list(self._xh), "integral": list(self._int),
+            "d_hat0": list(self._d0), "x_tilde": list(self._xt),
+            "d_hat": list(self._dh), "started": bool(self.started),
             "alpha": self.alpha, "k_d": self.k_d, "beta": self.beta,
         }
 
@@ -149,11 +206,15 @@ class RiseObserver:
         ValueError
             An entry of the wrong shape.
         """
+        values = {}
         for key in ("x_hat", "integral", "d_hat0", "x_tilde", "d_hat"):
             value = np.asarray(state[key], dtype=float)
             if value.shape != (self.n,):
                 raise ValueError(f"observer state '{key}': got shape {value.shape}, expected ({self.n},)")
-            getattr(self, key)[:] = value
+            values[key] = value.tolist()
+        self._xh, self._int, self._d0 = values["x_hat"], values["integral"], values["d_hat0"]
+        self._set_x_tilde(values["x_tilde"])
+        self._dh = values["d_hat"]
         self.started = bool(state["started"])
         for key in ("alpha", "k_d", "beta"):
             if key in state:

@@ -39,7 +39,9 @@ OSQP recomputes its Ruiz scaling on every matrix update from the stored data, wh
 still carries the previous step's q (the cost scaling uses ||q||) and the previous
 scaling's rounding; :meth:`solve` therefore writes q = 0 and P, A exactly before the
 scaling is recomputed, and only then the new q, l, u, so that the scaling is a
-function of the current data alone. rho adapts by iteration count (every
+function of the current data alone (when A has not changed since the last solve, e.g. a
+constant Jacobian, the matrix update is skipped: it would recompute that same scaling
+and factorization). rho adapts by iteration count (every
 ``adaptive_rho_interval`` = 50 iterations, never by time). After a solve that did not
 succeed, the warm start is zero and rho back at its setup value (an infeasible QP
 leaves a dual of ~1e9 and rho ~1e6 behind, which made every later solve run into
@@ -69,6 +71,9 @@ RELAXED_ITER_FACTOR = 5
 
 #: Largest magnitude of a finite QP entry handed to OSQP (see the module docstring).
 QP_DATA_LIMIT = 1e20
+
+#: The fast data check accepts norms up to this (the exact check decides above it).
+_FAST_DATA_LIMIT = QP_DATA_LIMIT * (1.0 - 1e-9)
 
 #: OSQP's ADMM step at setup (its default); the relaxed QP starts every solve from it.
 RHO_SETUP = 0.1
@@ -237,6 +242,12 @@ class SafetyQP:
         self._lo_buf, self._up_buf = np.zeros(self.n_rows), np.zeros(self.n_rows)
         self._lr_buf, self._ur_buf = np.zeros(self.n_rows + self.r), np.zeros(self.n_rows + self.r)
         self._rho_setup = self.rho
+        # the bounds as Python floats (mirrors of _upper, _lower) and the held constant A rows
+        self._up_list = self._upper.tolist()
+        self._lo_list = self._lower.tolist()
+        self._a_bar_held = None
+        self._a_ok = None
+        self._a_loaded = False  # True while OSQP holds the current A (see _run)
 
     # --- OSQP's hidden state ------------------------------------------------------------
     @property
@@ -279,29 +290,76 @@ class SafetyQP:
         QPFailedError
             Only with ``raise_on_failure``, when the result would be ``FAILED``.
         """
+        u_nom = np.asarray(u_nom, dtype=float)
+        u, _, status, residual, n_active, slack, solver_status = self.solve_lists(
+            u_nom, u_nom.tolist(), a_bar, np.asarray(b_bar, dtype=float).tolist(), a_u, b_u, lower, upper)
+        return QPResult(u=u, status=status, residual=residual, n_active=n_active, slack=slack,
+                        solver_status=solver_status)
+
+    def solve_lists(self, u_nom: np.ndarray, u_nom_list: list, a_bar: np.ndarray, b_bar: list,
+                    a_u=None, b_u=None, lower=None, upper=None, a_bar_constant: bool = False) -> tuple:
+        """:meth:`solve` on the hot path: the vectors as lists of floats as well.
+
+        Parameters
+        ----------
+        u_nom : ndarray (m,) and u_nom_list : list, the same values
+        a_bar : ndarray (r, m)
+        b_bar : list of r floats
+        a_u, b_u, lower, upper : as for :meth:`solve`
+        a_bar_constant : bool
+            True when ``a_bar`` is the same read-only array as at the previous call (the
+            caller's cache of a constant Jacobian): its copy and its data check are reused.
+
+        Returns
+        -------
+        (u, u_list, status, residual, n_active, slack, solver_status)
+            ``u`` a new array, ``u_list`` its values; the rest as in :class:`QPResult`.
+
+        Notes
+        -----
+        Every number is the one :meth:`solve` computed before this path existed: the
+        constraint products A u are numpy's (they may use fused multiply-adds), every
+        comparison is made on those values, and a check that Python floats cannot decide
+        exactly (a norm within 1e-9 of a limit, a NaN) falls back to the numpy check.
+        """
         r, k = self.r, self.k
         a, up, lo = self._a, self._upper, self._lower
-        a[:r] = a_bar
+        if not (a_bar_constant and a_bar is self._a_bar_held):
+            a[:r] = a_bar
+            self._a_bar_held = a_bar if a_bar_constant else None
+            self._a_ok = None
+            self._a_loaded = False
         up[:r] = b_bar
+        up_l = self._up_list
+        up_l[:r] = b_bar
         if k:
             a[r:r + k] = a_u
             up[r:r + k] = b_u
+            up_l[r:r + k] = up[r:r + k].tolist()
+            self._a_bar_held, self._a_ok, self._a_loaded = None, None, False
+        lo_l = self._lo_list
         if self.box:
             lo[r + k:] = lower
             up[r + k:] = upper
-        self._check_data(u_nom)
-        if self.box and not np.all(lo[r + k:] <= up[r + k:]):
-            return self._failed(u_nom, "inconsistent input bounds (lower > upper)")
-        if self._violation(u_nom) == 0.0:
+            lo_l[r + k:] = lo[r + k:].tolist()
+            up_l[r + k:] = up[r + k:].tolist()
+        if not self._data_ok(u_nom_list, b_bar, up_l, lo_l):
+            self._check_data(u_nom)  # the exact check: raises QPDataError, or the data is fine after all
+        if self.box and not all(l_ <= u_ for l_, u_ in zip(lo_l[r + k:], up_l[r + k:])):
+            res = self._failed(u_nom, "inconsistent input bounds (lower > upper)")
+            return res.u, res.u.tolist(), res.status, res.residual, res.n_active, res.slack, res.solver_status
+        au = (a @ u_nom).tolist()
+        if self._feasible(au, up_l, lo_l):
             # the unconstrained minimiser is feasible: it is the exact optimum
             u = np.array(u_nom, dtype=float)
             self._u_prev[:] = u
-            return QPResult(u=u, status=QPStatus.OPTIMAL, residual=0.0, n_active=self._n_active(u),
-                            slack=0.0, solver_status="nominal feasible")
+            return u, list(u_nom_list), QPStatus.OPTIMAL, 0.0, self._count_active(au, up_l, lo_l), 0.0, \
+                "nominal feasible"
         np.multiply(u_nom, -2.0, out=self._q)
         status_val, solver_status, x, y = self._run(
-            self._ext, self._q_zero, self._p_diag, a.ravel(order="F"), self._q, lo, up, self._ws_x, self._ws_y,
-            self._lo_buf, self._up_buf, self._infinity)
+            self._ext, self._q_zero, self._p_diag, None if self._a_loaded else a.ravel(order="F"), self._q, lo, up,
+            self._ws_x, self._ws_y, self._lo_buf, self._up_buf, self._infinity)
+        self._a_loaded = True  # OSQP holds A (and its scaling, computed with q = 0) of these rows
         if status_val == _SOLVED:
             self._ws_x[:] = x
             self._ws_y[:] = y
@@ -315,7 +373,11 @@ class SafetyQP:
         slack = 0.0
         u = x
         infeasible = status_val in _INFEASIBLE
-        residual = self._violation(u) if not infeasible else np.inf
+        if infeasible:
+            residual = np.inf
+        else:
+            au = (a @ u).tolist()
+            residual = self._violation_of(au, up_l, lo_l, u)
         if status_val != _SOLVED and residual <= self.residual_tol:
             # not converged, but the last iterate meets every row: safe, perhaps not optimal
             status = QPStatus.INACCURATE
@@ -323,12 +385,71 @@ class SafetyQP:
             status = QPStatus.INFEASIBLE if infeasible else QPStatus.INACCURATE
             u, slack = self._solve_relaxed(u_nom)
             if u is None:
-                return self._failed(u_nom, solver_status)
+                res = self._failed(u_nom, solver_status)
+                return res.u, res.u.tolist(), res.status, res.residual, res.n_active, res.slack, res.solver_status
             residual = self._violation(u)
+            au = (a @ u).tolist()
         u = np.array(u, dtype=float)
         self._u_prev[:] = u
-        return QPResult(u=u, status=status, residual=float(residual), n_active=self._n_active(u),
-                        slack=float(slack), solver_status=solver_status)
+        return u, u.tolist(), status, float(residual), self._count_active(au, up_l, lo_l), float(slack), \
+            solver_status
+
+    def _data_ok(self, u_nom: list, b_bar: list, up: list, lo: list) -> bool:
+        """True when :meth:`_check_data` would certainly pass: every norm below the limit
+        by a margin (math.hypot is accurate to ~1 ulp, numpy's sums of squares to ~n ulp)
+        and no NaN bound. False means "run the exact check" (NaN, inf, near the limit)."""
+        lim = _FAST_DATA_LIMIT
+        a_ok = self._a_ok
+        if a_ok is None:
+            a_ok = math.hypot(*self._a_flat.tolist()) <= lim
+            if self._a_bar_held is not None:
+                self._a_ok = a_ok
+        if not (a_ok and math.hypot(*b_bar) <= lim and 2.0 * math.hypot(*u_nom) <= lim):
+            return False
+        if self.box or self.k:
+            r = self.r
+            for v in up[r:]:
+                if v != v:
+                    return False
+            for v in lo[r:]:
+                if v != v:
+                    return False
+        return True
+
+    @staticmethod
+    def _feasible(au: list, up: list, lo: list) -> bool:
+        """``_violation(u) == 0.0`` from the products au = A u: every row met, no NaN."""
+        for p, b in zip(au, up):
+            if not p - b <= 0.0:
+                return False
+        for p, b in zip(au, lo):
+            if not b - p <= 0.0:
+                return False
+        return True
+
+    def _violation_of(self, au: list, up: list, lo: list, u: np.ndarray) -> float:
+        """:meth:`_violation` from the products au = A u (the same value; an exact zero
+        is taken from numpy, whose max decides the sign of a zero)."""
+        above = max(p - b for p, b in zip(au, up))
+        below = max(b - p for p, b in zip(au, lo))
+        if above != above or below != below:
+            return self._violation(u)  # NaN somewhere: numpy's max propagates it
+        v = max(above, below, 0.0)
+        if v == 0.0 and (above == 0.0 or below == 0.0):
+            return self._violation(u)
+        return v
+
+    def _count_active(self, au: list, up: list, lo: list) -> int:
+        """:meth:`_n_active` from the products au = A u."""
+        tol = self.active_tol
+        n = 0
+        for p, b in zip(au, up):
+            if abs(p - b) <= tol:
+                n += 1
+        for p, b in zip(au, lo):
+            if abs(p - b) <= tol:
+                n += 1
+        return n
 
     @staticmethod
     def _run(ext, q_zero, p_diag, a_values, q, lower, upper, ws_x, ws_y, lo_buf, up_buf, infinity):
@@ -337,14 +458,18 @@ class SafetyQP:
         q = 0 before the matrix update makes the recomputed cost scaling independent of
         the previous q; P and A are written exactly (not unscaled and rescaled); the
         bounds are clipped to OSQP's infinity, as its Python wrapper does.
+        ``a_values`` None: the solver already holds exactly these P and A, loaded this
+        way (with q = 0) by an earlier call; loading them again would compute the same
+        scaling and the same factorization, so only q and the bounds are written.
 
         Returns
         -------
         (int, str, ndarray, ndarray)
             OSQP's status value and text, the primal (n_u,) and dual (rows,) solution.
         """
-        ext.update_data_vec(q_zero, None, None)
-        ext.update_data_mat(p_diag, None, a_values, None)
+        if a_values is not None:
+            ext.update_data_vec(q_zero, None, None)
+            ext.update_data_mat(p_diag, None, a_values, None)
         np.maximum(lower, -infinity, out=lo_buf)
         np.minimum(upper, infinity, out=up_buf)
         ext.update_data_vec(q, lo_buf, up_buf)

@@ -33,7 +33,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .barrier import Barrier, LinearGamma
-from .bounds import chi, disturbance_bound
+from .bounds import disturbance_bound
 from .config import TUNABLE, ConfigError, FilterConfig, Mode
 from .input_constraints import InputConstraints
 from .observer import RiseObserver
@@ -41,6 +41,9 @@ from .qp import QPDataError, QPStatus, SafetyQP
 
 #: Largest accepted magnitude of an input (state or nominal control).
 INPUT_LIMIT = 1e100
+
+#: The fast input check passes ||v|| up to this (the exact check decides above it).
+_FAST_INPUT_LIMIT = INPUT_LIMIT * (1.0 - 1e-9)
 
 #: Relative tolerance (of the previous step size) of the check t = t_prev + h_prev.
 TIME_TOLERANCE = 1e-3
@@ -144,12 +147,6 @@ class ComputedValueError(StepRefusedError):
                          f"{expected}{detail}", t)
 
 
-def _norm(v: np.ndarray) -> float:
-    """||v||, without overflow for entries beyond 1e154."""
-    s = float(np.vdot(v, v))  # vdot: no overflow warning, inf instead
-    return math.sqrt(s) if s < math.inf else math.hypot(*v.tolist())
-
-
 def _first_bad(v, limit: float = math.inf):
     """(index tuple, value) of the first entry that is not finite or exceeds limit, or None."""
     a = np.asarray(v, dtype=float)
@@ -232,6 +229,9 @@ class SafetyFilter:
         self.gamma = LinearGamma(config.k_b)
         self.observer = RiseObserver(self.n, config.alpha, config.k_d, config.beta)
         self._zeros_n = np.zeros(self.n)
+        self._zeros_n_list = [0.0] * self.n
+        self._du_buf = np.zeros(self.m)
+        self._jac_cache = None
         self._t0 = None
         self._t_next = None
         self._h_prev = None
@@ -345,68 +345,155 @@ class SafetyFilter:
             :class:`StepTimingError` or :class:`ComputedValueError` (see the module
             docstring); the filter is then as before the call.
         """
+        (u, _, x_hat, d_hat, f, b, d_ub, status, n_active, du_norm, residual, slack,
+         x_tilde_norm) = self.step_lists(t, x, u_nom, h)
+        return FilterStep(u=u, x_hat=np.array(x_hat), d_hat=np.array(d_hat), f_known=np.array(f),
+                          d_ub=d_ub, b=np.array(b), status=status, n_active=n_active,
+                          du_norm=du_norm, residual=residual, slack=slack, x_tilde_norm=x_tilde_norm)
+
+    def step_lists(self, t: float, x: np.ndarray, u_nom: np.ndarray, h: float) -> tuple:
+        """:meth:`step` without the :class:`FilterStep`: what the controller FMU copies out.
+
+        Returns
+        -------
+        tuple
+            ``(u, u_list, x_hat, d_hat, f_known, b, d_ub, status, n_active, du_norm,
+            residual, slack, x_tilde_norm)``: ``u`` a new array and ``u_list`` its values,
+            ``x_hat``, ``d_hat``, ``f_known`` (n) and ``b`` (r) lists of floats, the rest
+            floats and ints as in :class:`FilterStep`.
+
+        Notes
+        -----
+        The arithmetic is that of the numpy form, operation by operation: element-wise
+        operations on Python floats (the same IEEE operations), and numpy for every
+        product of a matrix and a vector (which may use fused multiply-adds) and for
+        ||v||^2. What depends on the Jacobian alone (row norms, A_bar = J g when g = I)
+        is kept while the Jacobian's bytes do not change. The refusal checks are exact:
+        a fast test on Python floats passes the ordinary case, and anything near a limit
+        (or not finite) goes to the numpy check.
+        """
         x = np.asarray(x, dtype=float)
         u_nom = np.asarray(u_nom, dtype=float)
-        self.check_input(t, "x", x)
-        self.check_input(t, "u_nom", u_nom)
+        xl = x.tolist()
+        ul = u_nom.tolist()
+        if x.shape != (self.n,) or not math.hypot(*xl) <= _FAST_INPUT_LIMIT:
+            self.check_input(t, "x", x)
+        if u_nom.shape != (self.m,) or not math.hypot(*ul) <= _FAST_INPUT_LIMIT:
+            self.check_input(t, "u_nom", u_nom)
         self._check_timing(t, h)
         cfg = self.config
+        mode = cfg.mode
         t0 = t if self._t0 is None else self._t0
         f = self.known_drift(t, x) if self.known_drift is not None else self._zeros_n
-        g = self.input_gain(t, x) if self.input_gain is not None else self._g_identity
+        g = self.input_gain(t, x) if self.input_gain is not None else None
         b = self.barrier.value(x)
         jac = self.barrier.jacobian(x)
+        norms, a_bar, a_bar_constant = self._jacobian_terms(jac, g, mode)
+        bl = np.asarray(b, dtype=float).tolist()
+        fl = np.asarray(f, dtype=float).tolist()
 
         obs = self.observer
         started = obs.started
-        if cfg.mode is Mode.RISE:
+        d_bar = cfg.d_bar
+        if mode is Mode.RISE:
             if not started:
                 obs.start(x)
-            d_hat = obs.estimate(x)
-            d_ub = disturbance_bound(t - t0, cfg.d_bar, cfg.rate, cfg.bound_form, cfg.d_ub_floor)
-            chi_values = chi(jac, d_hat, d_ub, cfg.d_bar)
-        elif cfg.mode is Mode.ROBUST:
-            d_hat = self._zeros_n
-            d_ub = cfg.d_bar
-            chi_values = cfg.d_bar * np.sqrt(np.einsum("ij,ij->i", jac, jac))
+            d_hat = obs.estimate_list(xl)
+            d_ub = disturbance_bound(t - t0, d_bar, cfg.rate, cfg.bound_form, cfg.d_ub_floor)
+            gd = (jac @ np.array(d_hat)).tolist()
+            # np.minimum(d_bar |grad B_i|, grad B_i^T d_hat + d_UB |grad B_i|): the second on a
+            # tie (what numpy's minimum returns, also for +0 / -0), NaN if either is NaN
+            chi_values = []
+            for nrm, gdi in zip(norms, gd):
+                lo_, hi_ = d_bar * nrm, gdi + d_ub * nrm
+                chi_values.append(lo_ if (lo_ < hi_ or lo_ != lo_) else hi_)
+        elif mode is Mode.ROBUST:
+            d_hat = self._zeros_n_list
+            d_ub = d_bar
+            chi_values = [d_bar * nrm for nrm in norms]
         else:
-            d_hat = self._zeros_n
+            d_hat = self._zeros_n_list
             d_ub = 0.0
-            chi_values = 0.0
-
-        a_bar = jac @ g
-        b_bar = -self.gamma(b) - jac @ f - chi_values
+            chi_values = None
+        jf = (jac @ f).tolist()
+        k_b = self.gamma.k_b
+        if chi_values is None:
+            b_bar = [(-(k_b * bi) - fi) - 0.0 for bi, fi in zip(bl, jf)]
+        else:
+            b_bar = [(-(k_b * bi) - fi) - ci for bi, fi, ci in zip(bl, jf, chi_values)]
         ic = self.input_constraints
         try:
             if ic is not None:
                 a_u, b_u = ic.rows(x)
                 lower, upper = ic.box(x)
-                res = self.qp.solve(u_nom, a_bar, b_bar, a_u, b_u, lower, upper)
+                res = self.qp.solve_lists(u_nom, ul, a_bar, b_bar, a_u, b_u, lower, upper,
+                                          a_bar_constant=a_bar_constant)
             else:
-                res = self.qp.solve(u_nom, a_bar, b_bar)
+                res = self.qp.solve_lists(u_nom, ul, a_bar, b_bar, a_bar_constant=a_bar_constant)
         except QPDataError as err:
             obs.started = started
-            raise self._diagnose(t, x, err, f, g, b, jac, chi_values, d_hat) from None
-        u = res.u
-        if cfg.mode is Mode.RISE:
-            x_hat = obs.x_hat.copy()
-            x_tilde_norm = _norm(obs.x_tilde)
-            d_hat = d_hat.copy()
-            if not obs.advance(f + g @ u, h):
+            chi_arr = 0.0 if chi_values is None else np.array(chi_values)
+            raise self._diagnose(t, x, err, f, self._g_identity if g is None else g, b, jac, chi_arr,
+                                 np.array(d_hat)) from None
+        u, u_list, status, residual, n_active, slack = res[0], res[1], res[2], res[3], res[4], res[5]
+        if mode is Mode.RISE:
+            x_hat = list(obs._xh)
+            s = obs.x_tilde_sq
+            x_tilde_norm = math.sqrt(s) if s < math.inf else math.hypot(*obs._xt)
+            if g is None:
+                # I @ u is u itself, unless an entry is a zero (numpy's product then decides its sign)
+                gu = u_list if all(u_list) else (self._g_identity @ u).tolist()
+            else:
+                gu = (g @ u).tolist()
+            if not obs.advance_list([fi + gi for fi, gi in zip(fl, gu)], h):
                 obs.started = started
                 raise ComputedValueError("the observer update x_hat + h (f + g u + d_hat + alpha x_tilde)", math.inf,
                                          t, x, detail=f" (h = {h!r}: it overflows; the QP's warm start is that of "
                                                       "this refused step)")
         else:
-            x_hat, x_tilde_norm = x.copy(), 0.0
+            x_hat, x_tilde_norm = xl, 0.0
         self._t0 = t0
         self._t_next = t + h
         self._h_prev = h
-        du = u - u_nom
-        return FilterStep(u=u, x_hat=x_hat, d_hat=d_hat, f_known=np.array(f, dtype=float), d_ub=float(d_ub),
-                          b=np.asarray(b, dtype=float), status=res.status, n_active=res.n_active,
-                          du_norm=_norm(du), residual=res.residual, slack=res.slack,
-                          x_tilde_norm=x_tilde_norm)
+        du = [a - c for a, c in zip(u_list, ul)]
+        if any(du):
+            buf = self._du_buf
+            buf[:] = du
+            s = float(np.vdot(buf, buf))
+            du_norm = math.sqrt(s) if s < math.inf else math.hypot(*du)
+        else:
+            du_norm = 0.0  # numpy's ||0||: every product and sum is +0
+        return (u, u_list, x_hat, d_hat, fl, bl, float(d_ub), status, n_active, du_norm, residual, slack,
+                x_tilde_norm)
+
+    def _jacobian_terms(self, jac: np.ndarray, g, mode: Mode) -> tuple:
+        """(row norms |grad B_i| as a list, A_bar = J g, A_bar constant?) for this Jacobian.
+
+        Kept while J's bytes (and g = I) do not change: a description with a constant
+        Jacobian pays for them once. The norms are numpy's sqrt(einsum('ij,ij->i')):
+        for n <= 2 that sum is the plain sum of squares (checked bit for bit); beyond it
+        numpy's einsum is called.
+        """
+        key = jac.tobytes() if (type(jac) is np.ndarray and jac.dtype == np.float64
+                                and jac.shape == (self.barrier.r, self.n)) else None
+        cache = self._jac_cache
+        if key is not None and cache is not None and cache[0] == key:
+            norms, a_bar_identity = cache[1], cache[2]
+        else:
+            if mode is Mode.MODEL:
+                norms = None
+            elif self.n <= 2 and key is not None:
+                norms = [math.sqrt(sum([v * v for v in row])) for row in jac.tolist()]
+            else:
+                norms = np.sqrt(np.einsum("ij,ij->i", jac, jac)).tolist()
+            a_bar_identity = None
+            if g is None:
+                a_bar_identity = jac @ self._g_identity
+                a_bar_identity.setflags(write=False)
+            self._jac_cache = (key, norms, a_bar_identity) if key is not None else None
+        if g is None:
+            return norms, a_bar_identity, key is not None
+        return norms, jac @ g, False
 
     # --- state ----------------------------------------------------------------------
     def get_state(self) -> dict:

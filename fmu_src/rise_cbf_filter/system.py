@@ -232,14 +232,47 @@ class SystemDescription:
         and ``config`` (the description's when None)."""
         p = self.bound_params(params)
         r = len(self.barrier_value(self.sample_center, p))
-        barrier = Barrier(self.n, r, lambda x: self.barrier_value(x, p), lambda x: self.jacobian(x, p),
-                          names=self.barrier_names)
+        value, jacobian, known_drift = self._bound_callbacks(p)
+        barrier = Barrier(self.n, r, value, jacobian, names=self.barrier_names)
         constraints = _DescribedInputConstraints(self, p) if self.has_input_constraints else None
-        has_f = self.drift is not None or self.secondary_model is not None
-        return SafetyFilter(config or self.config, barrier, self.m,
-                            known_drift=(lambda t, x: self.known_drift(t, x, p)) if has_f else None,
+        return SafetyFilter(config or self.config, barrier, self.m, known_drift=known_drift,
                             input_gain=(lambda t, x: self.gain(t, x, p)) if self.input_gain is not None else None,
                             input_constraints=constraints)
+
+    def _bound_callbacks(self, p: dict) -> tuple:
+        """(B(x), J_B(x), f(t, x) or None) with the parameters bound, for the filter's step.
+
+        The same values as :meth:`barrier_value`, :meth:`jacobian` and
+        :meth:`known_drift` (the same calls and numpy operations), with fewer Python
+        levels in between: a 1-D B is not raveled again, a 2-D Jacobian not wrapped.
+        """
+        barrier = self.barrier
+
+        def value(x):
+            b = np.asarray(barrier(0.0, x, p), dtype=float)
+            return b if b.ndim == 1 else b.ravel()
+
+        method = self.barrier_jacobian
+        if callable(method):
+            def jacobian(x):
+                j = np.asarray(method(0.0, x, p), dtype=float)
+                return j if j.ndim == 2 else np.atleast_2d(j)
+        else:
+            def jacobian(x):
+                return self.jacobian(x, p)
+
+        drift, secondary = self.drift, self.secondary_model
+        if drift is None and secondary is None:
+            known_drift = None
+        elif drift is None:
+            zeros = np.zeros(self.n)  # never written: f = 0 + f_hat, as known_drift adds it
+
+            def known_drift(t, x):
+                return zeros + np.asarray(secondary(t, x, p), dtype=float)
+        else:
+            def known_drift(t, x):
+                return self.known_drift(t, x, p)
+        return value, jacobian, known_drift
 
     def bound_params(self, params: Optional[dict] = None) -> dict:
         """The defaults overridden by ``params``; unknown names are an error."""

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
@@ -91,6 +92,79 @@ class SystemControllerSlave(Fmi2Slave):
             self.register_variable(_KINDS[spec.kind](spec.name, causality=_CAUSALITY[spec.causality],
                                                      description=spec.description, getter=spec.getter,
                                                      setter=spec.setter, **extra))
+        self._index_variables()
+
+    # --- vectorised get/set (one Python call per FMI call) ------------------------------
+    # pythonfmu's Fmi2Slave.get_real calls one getter per variable; the Real inputs and
+    # outputs of the controller live in one array (ControllerCore.io), so a call for a
+    # fixed list of them is one slice (or one fancy index). A plan is made per list of
+    # value references, the first time it is seen; anything not in that array
+    # (parameters, other types) goes to pythonfmu's per-variable path, unchanged.
+    def get_real(self, vrs):
+        last = self._last_get_real
+        if last is not None and vrs == last[0]:
+            return last[1]()
+        plan = self._io_plan(vrs, for_set=False)
+        if plan is None:
+            return Fmi2Slave.get_real(self, vrs)
+        self._last_get_real = (list(vrs), plan)
+        return plan()
+
+    def set_real(self, vrs, values):
+        last = self._last_set_real
+        if last is not None and vrs == last[0]:
+            last[1](values)
+            return
+        plan = self._io_plan(vrs, for_set=True)
+        if plan is None:
+            Fmi2Slave.set_real(self, vrs, values)
+            return
+        self._last_set_real = (list(vrs), plan)
+        plan(values)
+
+    def get_integer(self, vrs):
+        last = self._last_get_integer
+        if last is not None and vrs == last[0]:
+            return list(map(last[1], last[2]))
+        names = self._integer_names
+        keys = [names.get(vr) for vr in vrs]
+        if None in keys:
+            return Fmi2Slave.get_integer(self, vrs)
+        ints = self._core.integers
+        self._last_get_integer = (list(vrs), ints.__getitem__, keys)
+        return list(map(ints.__getitem__, keys))
+
+    def _io_plan(self, vrs, for_set: bool):
+        """A callable reading (``for_set`` False) or writing the variables ``vrs`` of
+        ``ControllerCore.io``, or None if one of them is not there (or not writable)."""
+        slots = self._input_slots if for_set else self._io_slots
+        try:
+            index = [slots[vr] for vr in vrs]
+        except (KeyError, TypeError):
+            return None
+        io = self._core.io
+        if index and index == list(range(index[0], index[0] + len(index))):
+            view = io[index[0]:index[0] + len(index)]
+            if for_set:
+                return lambda values: view.__setitem__(slice(None), values)
+            return view.tolist
+        index = np.array(index, dtype=np.intp)
+        if for_set:
+            return lambda values: io.__setitem__(index, values)
+        return lambda: io[index].tolist()
+
+    def _index_variables(self):
+        """Map value references to ControllerCore.io (after every variable is registered)."""
+        io_index = self._core.io_index
+        self._io_slots, self._input_slots, self._integer_names = {}, {}, {}
+        for vr, var in self.vars.items():
+            if isinstance(var, Real) and var.name in io_index:
+                self._io_slots[vr] = io_index[var.name]
+                if var.causality == Fmi2Causality.input:
+                    self._input_slots[vr] = io_index[var.name]
+            elif isinstance(var, Integer) and var.name in self._core.integers:
+                self._integer_names[vr] = var.name
+        self._last_get_real = self._last_set_real = self._last_get_integer = None
 
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)
@@ -115,7 +189,8 @@ class SystemControllerSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         ok, messages = self._core.step(current_time, step_size)
-        self._log_all(messages)
+        if messages:
+            self._log_all(messages)
         return ok
 
     def terminate(self):
