@@ -68,13 +68,19 @@ def _vector_plan(slave, vrs, for_set: bool):
     return plan
 
 
-def vector_get_real(self, vrs):
-    """Fmi2Slave.get_real with one ``tolist()`` per whole vector (see above)."""
-    cache = self.__dict__.setdefault("_vector_get_plans", {})
+def _cached_plan(self, vrs, for_set: bool):
+    """The plan for this list of value references, made once per instance and list."""
+    cache = self.__dict__.setdefault("_vector_set_plans" if for_set else "_vector_get_plans", {})
     key = tuple(vrs)
     plan = cache.get(key, False)
     if plan is False:
-        plan = cache[key] = _vector_plan(self, vrs, for_set=False)
+        plan = cache[key] = _vector_plan(self, vrs, for_set=for_set)
+    return plan
+
+
+def vector_get_real(self, vrs):
+    """Fmi2Slave.get_real with one ``tolist()`` per whole vector (see above)."""
+    plan = _cached_plan(self, vrs, for_set=False)
     if plan is None:
         return Fmi2Slave.get_real(self, vrs)
     if len(plan) == 1:
@@ -88,11 +94,7 @@ def vector_get_real(self, vrs):
 
 def vector_set_real(self, vrs, values):
     """Fmi2Slave.set_real with one slice assignment per whole vector (see above)."""
-    cache = self.__dict__.setdefault("_vector_set_plans", {})
-    key = tuple(vrs)
-    plan = cache.get(key, False)
-    if plan is False:
-        plan = cache[key] = _vector_plan(self, vrs, for_set=True)
+    plan = _cached_plan(self, vrs, for_set=True)
     if plan is None:
         Fmi2Slave.set_real(self, vrs, values)
         return
