@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -106,8 +105,6 @@ def _scenario_names(text, allowed):
 
 
 def _matrix_table(summaries) -> str:
-    from .report import verdict_table
-
     columns = ("label", "tool", "safe", "max_barrier", "closest_approach", "mean_du_norm", "identified", "dtilde_floor",
                "worst_envelope_ratio", "gain_condition_met", "beta_required", "qp_failures")
     header = ["run", "tool", "safe", "max B", "closest", "mean|u-u_nom|", "ident.", "floor", "env.ratio", "(7) met",

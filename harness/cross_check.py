@@ -768,7 +768,7 @@ def _readme(spec: ModelSpec, loop: LoopRun, platform: str, version: str, inputs:
         "modelDescription.xml, run by fmpy " + _package_version("fmpy") + ":",
         f"   fmpy.simulate_fmu('{spec.name}.fmu', start_time=0.0, stop_time={stop!r}, step_size={loop.step!r},",
         f"       output_interval={loop.step!r}, relative_tolerance={REL_TOL!r}, fmi_type='CoSimulation',",
-        f"       input=" + (f"fmpy.util.read_csv('{spec.name}_in.csv')" if inputs else "None")
+        "       input=" + (f"fmpy.util.read_csv('{spec.name}_in.csv')" if inputs else "None")
         + f", output=<the {len(outputs)} columns of {spec.name}_ref.csv>)",
         "   (output_interval = step_size matters: fmpy steps a co-simulation FMU at output_interval.)",
         f"   Outputs recorded: every Real and Integer output ({', '.join(outputs)}).",

@@ -32,6 +32,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3Int32, fmi3ValueReference
 
 from .archive import extract_fmu
+from .fmu_ports import RawPort
 from .fmu_lifecycle import InstanceLifecycle
 from .fmu_instance import STATUS_NAMES, FmuCallError, FmuLog, instantiation_error
 
@@ -162,6 +163,48 @@ class Fmu3Access(InstanceLifecycle):
     def __exit__(self, *exc):
         self.close()
 
+    def _load(self, path: Path, name: str, interface: str, fmu_class, instantiate: str) -> None:
+        """Read the model description, check the interface, extract and instantiate.
+
+        ``interface`` is 'coSimulation' or 'modelExchange' (the model description's
+        attribute), ``fmu_class`` fmpy's class for it, ``instantiate`` the C function's
+        name (for the error)."""
+        self.path, self.name = Path(path), name
+        if not self.path.is_file():
+            raise FileNotFoundError(f"FMU '{name}': no such file {self.path}")
+        self.description = read_model_description(str(self.path), validate=False)
+        part = getattr(self.description, interface)
+        words = {"coSimulation": "co-simulation", "modelExchange": "model exchange"}[interface]
+        if not self.description.fmiVersion.startswith("3.") or part is None:
+            raise ValueError(f"FMU '{name}' ({self.path.name}): got FMI {self.description.fmiVersion} "
+                             f"{'without' if part is None else 'with'} {words}, "
+                             f"expected an FMI 3 {words.replace(' ', '-')} FMU")
+        self.variables = {v.name: v for v in self.description.modelVariables}
+        self.log = FmuLog()
+        self._poisoned = False
+        self._instantiated = False
+        self._unzipdir = extract_fmu(self.path)
+        self.fmu = fmu_class(guid=self.description.guid, unzipDirectory=self._unzipdir,
+                             modelIdentifier=part.modelIdentifier, instanceName=name)
+        try:
+            self.fmu.instantiate(loggingOn=True, logMessage=self._log_message)
+        except Exception as err:  # fmpy raises a bare Exception("Failed to instantiate FMU")
+            ORPHANED_INSTANCES.append(self.fmu)  # its logger thunk must outlive any late call
+            raise instantiation_error(name, instantiate, err, self.log.lines, self._unzipdir) from None
+        self._instantiated = True
+
+    def _initialize_or_release(self, initialize) -> None:
+        """Run ``initialize()``; on failure orphan the instance if its Python code raised
+        (never touch it again) or close it, and re-raise."""
+        try:
+            initialize()
+        except BaseException:
+            if self._poisoned:
+                self._orphan()
+            else:
+                self.close()
+            raise
+
     def close(self) -> None:  # pragma: no cover - every subclass defines it
         raise NotImplementedError
 
@@ -183,36 +226,9 @@ class Fmu3Instance(Fmu3Access):
 
     def __init__(self, path: Path, name: str, parameters: Optional[Mapping] = None,
                  start_time: float = 0.0, stop_time: Optional[float] = None):
-        self.path, self.name = Path(path), name
-        if not self.path.is_file():
-            raise FileNotFoundError(f"FMU '{name}': no such file {self.path}")
-        self.description = read_model_description(str(self.path), validate=False)
-        if not self.description.fmiVersion.startswith("3.") or self.description.coSimulation is None:
-            raise ValueError(f"FMU '{name}' ({self.path.name}): got FMI {self.description.fmiVersion} "
-                             f"{'without' if self.description.coSimulation is None else 'with'} co-simulation, "
-                             f"expected an FMI 3 co-simulation FMU")
-        self.variables = {v.name: v for v in self.description.modelVariables}
-        self.log = FmuLog()
-        self._poisoned = False
-        self._instantiated = False
         self._experiment = (start_time, stop_time, dict(parameters or {}))
-        self._unzipdir = extract_fmu(self.path)
-        self.fmu = FMU3Slave(guid=self.description.guid, unzipDirectory=self._unzipdir,
-                             modelIdentifier=self.description.coSimulation.modelIdentifier, instanceName=name)
-        try:
-            self.fmu.instantiate(loggingOn=True, logMessage=self._log_message)
-        except Exception as err:  # fmpy raises a bare Exception("Failed to instantiate FMU")
-            ORPHANED_INSTANCES.append(self.fmu)  # its logger thunk must outlive any late call
-            raise instantiation_error(name, "fmi3InstantiateCoSimulation", err, self.log.lines, self._unzipdir) from None
-        self._instantiated = True
-        try:
-            self._initialize(start_time, stop_time, parameters)
-        except BaseException:
-            if self._poisoned:  # the FMU's Python code raised: never touch the instance again
-                self._orphan()
-            else:
-                self.close()
-            raise
+        self._load(path, name, "coSimulation", FMU3Slave, "fmi3InstantiateCoSimulation")
+        self._initialize_or_release(lambda: self._initialize(start_time, stop_time, parameters))
         self._instance = self.fmu.component
         self._do_step = self.fmu.dll.fmi3DoStep
         self._event_handling_needed = fmi3Boolean()
@@ -257,34 +273,12 @@ class Fmu3Instance(Fmu3Access):
         remove_extraction(self._unzipdir)
 
 
-class _Fmu3Port:
-    """A fixed list of variables of one type, read or written with one raw FMI 3 call.
+class _Fmu3Port(RawPort):
+    """An FMI 3 port (see :mod:`harness.fmu_ports`): the calls take the values' count too."""
 
-    ``values`` is a numpy array sharing memory with the ctypes buffer the FMU reads
-    from and writes to.
-    """
-
-    #: (FMI type names accepted, numpy dtype, ctypes element type, C function suffix)
+    PREFIX = "fmi3"
+    VR_TYPE = fmi3ValueReference
     kind = (("Float64",), np.float64, fmi3Float64, "Float64")
-
-    def __init__(self, instance: Fmu3Access, names: Sequence[str], buffer: Optional[np.ndarray] = None):
-        types, dtype, ctype, self._suffix = self.kind
-        self.instance, self.names = instance, list(names)
-        n = len(self.names)
-        for name in self.names:
-            var = instance.variable(name)
-            if var.type not in types:
-                raise TypeError(f"FMU '{instance.name}': variable '{name}' is {var.type}, expected {types[0]}")
-        self._vr = (fmi3ValueReference * n)(*[instance.variable(nm).valueReference for nm in self.names])
-        self.values = np.zeros(n, dtype=dtype) if buffer is None else buffer
-        if self.values.shape != (n,) or self.values.dtype != dtype or not self.values.flags.c_contiguous:
-            raise ValueError(f"buffer: got {self.values.shape} {self.values.dtype}, expected contiguous "
-                             f"{np.dtype(dtype).name} ({n},)")
-        self._buf = (ctype * n).from_buffer(self.values) if n else (ctype * 0)()
-        self._n = n
-        self._get = getattr(instance.fmu.dll, f"fmi3Get{self._suffix}")
-        self._set = getattr(instance.fmu.dll, f"fmi3Set{self._suffix}")
-        self._c = instance.fmu.component
 
     def get(self, t: Optional[float] = None) -> np.ndarray:
         """Read the variables into ``values`` (and return it)."""

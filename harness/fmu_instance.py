@@ -12,7 +12,6 @@ import atexit
 import collections
 import ctypes
 import itertools
-import shutil
 from pathlib import Path
 from typing import Mapping, Optional, Sequence
 
@@ -23,6 +22,7 @@ from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, 
     fmi2CallbackFreeMemoryTYPE, fmi2Integer, fmi2Real, fmi2ValueReference
 
 from .archive import extract_fmu
+from .fmu_ports import RawPort
 from .fmu_lifecycle import InstanceLifecycle
 
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
@@ -275,38 +275,12 @@ class FmuInstance(InstanceLifecycle):
         self.close()
 
 
-class _Port:
-    """A fixed list of variables of one type, read or written with one raw FMI call.
+class _Port(RawPort):
+    """An FMI 2 port (see :mod:`harness.fmu_ports`)."""
 
-    ``values`` is a numpy array sharing memory with the ctypes buffer the FMU reads
-    from and writes to.
-    """
-
-    #: (FMI type names accepted, numpy dtype, ctypes element type, C function suffix)
+    PREFIX = "fmi2"
+    VR_TYPE = fmi2ValueReference
     kind = (("Real",), np.float64, fmi2Real, "Real")
-
-    def __init__(self, instance: FmuInstance, names: Sequence[str], buffer: Optional[np.ndarray] = None):
-        types, dtype, ctype, self._suffix = self.kind
-        self.instance, self.names = instance, list(names)
-        n = len(self.names)
-        for name in self.names:
-            var = instance.variable(name)
-            if var.type not in types:
-                raise TypeError(f"FMU '{instance.name}': variable '{name}' is {var.type}, expected {types[0]}")
-        self._vr = (fmi2ValueReference * n)(*[instance.variable(nm).valueReference for nm in self.names])
-        self.values = np.zeros(n, dtype=dtype) if buffer is None else buffer
-        if self.values.shape != (n,) or self.values.dtype != dtype or not self.values.flags.c_contiguous:
-            raise ValueError(f"buffer: got {self.values.shape} {self.values.dtype}, expected contiguous "
-                             f"{np.dtype(dtype).name} ({n},)")
-        self._buf = (ctype * n).from_buffer(self.values) if n else (ctype * 0)()
-        # fresh function objects without argtypes (fmpy's own carry argtypes, whose per-call
-        # conversion costs ~0.5 us): every argument is passed as a ready ctypes object
-        dll = instance.fmu.dll
-        self._get = dll[f"fmi2Get{self._suffix}"]
-        self._set = dll[f"fmi2Set{self._suffix}"]
-        self._get.restype = self._set.restype = ctypes.c_int
-        self._c = ctypes.c_void_p(instance.fmu.component)
-        self._n = ctypes.c_size_t(n)
 
     def get(self, t: Optional[float] = None) -> np.ndarray:
         """Read the variables into ``values`` (and return it)."""

@@ -40,13 +40,11 @@ from pathlib import Path
 from typing import Mapping, Optional
 
 import numpy as np
-from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, fmi3Boolean, fmi3Float64
 
-from .archive import extract_fmu
 from .fmu3_instance import ORPHANED_INSTANCES, Fmu3Access, remove_extraction
-from .fmu_instance import FmuCallError, FmuLog, instantiation_error
+from .fmu_instance import FmuCallError
 
 #: Values of the ``solver`` argument.
 SOLVERS = ("rk4", "cvode")
@@ -126,37 +124,10 @@ class ModelExchangePlant(Fmu3Access):
             raise ValueError(f"rtol: got {rtol!r}, expected 0 < rtol < 1")
         if isinstance(max_steps, bool) or int(max_steps) != max_steps or max_steps < 1:
             raise ValueError(f"max_steps: got {max_steps!r}, expected an integer >= 1")
-        self.path, self.name = Path(path), name
         self.solver, self.substeps, self.rtol, self.max_steps = solver, int(substeps), float(rtol), int(max_steps)
-        if not self.path.is_file():
-            raise FileNotFoundError(f"FMU '{name}': no such file {self.path}")
-        self.description = read_model_description(str(self.path), validate=False)
-        if not self.description.fmiVersion.startswith("3.") or self.description.modelExchange is None:
-            raise ValueError(f"FMU '{name}' ({self.path.name}): got FMI {self.description.fmiVersion} "
-                             f"{'without' if self.description.modelExchange is None else 'with'} model exchange, "
-                             f"expected an FMI 3 model-exchange FMU")
-        self.variables = {v.name: v for v in self.description.modelVariables}
-        self.log = FmuLog()
-        self._poisoned = False
-        self._instantiated = False
         self._cvode = None
-        self._unzipdir = extract_fmu(self.path)
-        self.fmu = FMU3Model(guid=self.description.guid, unzipDirectory=self._unzipdir,
-                             modelIdentifier=self.description.modelExchange.modelIdentifier, instanceName=name)
-        try:
-            self.fmu.instantiate(loggingOn=True, logMessage=self._log_message)
-        except Exception as err:  # fmpy raises a bare Exception("Failed to instantiate FMU")
-            ORPHANED_INSTANCES.append(self.fmu)
-            raise instantiation_error(name, "fmi3InstantiateModelExchange", err, self.log.lines, self._unzipdir) from None
-        self._instantiated = True
-        try:
-            self._initialize(parameters, start_time, stop_time)
-        except BaseException:
-            if self._poisoned:  # the FMU's Python code raised: never touch the instance again
-                self._orphan()
-            else:
-                self.close()
-            raise
+        self._load(path, name, "modelExchange", FMU3Model, "fmi3InstantiateModelExchange")
+        self._initialize_or_release(lambda: self._initialize(parameters, start_time, stop_time))
 
     def _initialize(self, parameters: Optional[Mapping], start_time: float, stop_time: Optional[float]) -> None:
         """Initialise, enter continuous-time mode, bind the raw functions and read the initial state."""

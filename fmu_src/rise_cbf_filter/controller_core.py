@@ -36,7 +36,6 @@ offending values, and shows in the ``fault`` / ``qp_status`` outputs):
 """
 from __future__ import annotations
 
-import dataclasses
 import re
 from dataclasses import dataclass
 from pathlib import Path
