@@ -4,13 +4,29 @@ folder it is extracted to.
 Python's :mod:`zipfile` silently rewrites a member called ``../x`` or ``/x`` into the
 target folder; a file that names such members was made by a broken or hostile tool, so
 it is refused, naming the member, before anything is written. Links are refused too.
+
+FMUs are extracted into folders whose path needs no percent-encoding in a ``file://``
+URI (:func:`uri_safe`): pythonfmu 0.7 decodes only ``%20`` in the resource URI, so an
+FMI 2 FMU extracted under a folder with a non-ASCII character, ``%`` or ``#`` (a user
+folder named Jürgen, a ``TMPDIR`` under it) crashes the host at ``fmi2Instantiate``,
+before any of the FMU's Python code runs. :func:`extract_fmu` therefore extracts into
+the system temporary folder only when its path is safe, else into the first safe one
+of ``/tmp``, ``/var/tmp`` and the current folder.
 """
 from __future__ import annotations
 
+import contextlib
+import os
+import re
+import tempfile
 import zipfile
 from pathlib import Path, PurePosixPath
 
 from fmpy import extract
+
+#: Characters of a path that a ``file://`` URI carries as they are (pathlib's ``as_uri``
+#: encodes every other one), plus the space, which pythonfmu 0.7 decodes (``%20``).
+_URI_SAFE = re.compile(r"[A-Za-z0-9_.~/ -]*")
 
 
 class UnsafeArchiveError(ValueError):
@@ -42,7 +58,48 @@ def safe_extract(archive: Path, folder: Path) -> None:
         zf.extractall(Path(folder))
 
 
+def uri_safe(path) -> bool:
+    """Whether a folder's absolute path survives pythonfmu 0.7's resource-URI decoding."""
+    return _URI_SAFE.fullmatch(str(Path(path).resolve())) is not None
+
+
+def safe_temp_root() -> str:
+    """A writable temporary folder with a :func:`uri_safe` path.
+
+    Raises
+    ------
+    OSError
+        If there is none (then set ``TMPDIR`` to an ASCII path).
+    """
+    candidates = [tempfile.gettempdir(), "/tmp", "/var/tmp", os.getcwd()]
+    for folder in candidates:
+        if os.path.isdir(folder) and os.access(folder, os.W_OK) and uri_safe(folder):
+            return folder
+    raise OSError(f"temporary folder: got {candidates[0]!r}, expected a writable folder whose path has only ASCII "
+                  "letters, digits, spaces and '_.~-' (pythonfmu FMI 2 FMUs crash the host when extracted elsewhere): "
+                  "set TMPDIR to such a folder")
+
+
+@contextlib.contextmanager
+def uri_safe_tmpdir():
+    """``TMPDIR`` set to :func:`safe_temp_root` (when the current one is not safe) while a
+    tool that extracts FMUs itself, libcosim, loads them; restored afterwards."""
+    if uri_safe(tempfile.gettempdir()):
+        yield
+        return
+    saved = os.environ.get("TMPDIR")
+    os.environ["TMPDIR"] = safe_temp_root()
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop("TMPDIR", None)
+        else:
+            os.environ["TMPDIR"] = saved
+
+
 def extract_fmu(fmu: Path) -> str:
-    """fmpy's ``extract`` (a new temporary folder) after :func:`check_members`."""
+    """fmpy's ``extract`` into a new :func:`uri_safe` temporary folder, after
+    :func:`check_members`."""
     check_members(fmu)
-    return extract(str(fmu))
+    return extract(str(fmu), tempfile.mkdtemp(prefix="fmu_", dir=safe_temp_root()))

@@ -9,7 +9,8 @@ from pathlib import Path
 from plants.paper_system import TRACKER_GAIN
 
 from .engines import TOOLS
-from .paper_cases import PAPER_CASES, PAPER_STEP, PAPER_STOP_TIME
+from .loop_settings import add_loop_arguments
+from .paper_cases import PAPER_STEP, PAPER_STOP_TIME
 from .system_structure import COUPLINGS
 
 
@@ -21,6 +22,37 @@ def _positive_float(text: str) -> float:
     if not value > 0.0 or value != value or value == float("inf"):
         raise argparse.ArgumentTypeError(f"got {text!r}, expected a finite number > 0")
     return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"got {text!r}, expected an integer >= 1") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"got {text!r}, expected an integer >= 1")
+    return value
+
+
+#: Files that mark a folder as holding a run's results (``paper``/``run``: summary.json, ``matrix``).
+RESULT_FILES = ("summary.json", "matrix.json")
+
+
+def _check_out(out: Path, force: bool) -> None:
+    """Refuse an ``--out`` folder that holds another run's results, unless ``--force``."""
+    found = [name for name in RESULT_FILES if (Path(out) / name).exists()]
+    if found and not force:
+        raise ValueError(f"--out {out}: got a folder holding another run's results ({', '.join(found)}), expected "
+                         "an empty or new folder; pass --force to overwrite them")
+
+
+def _wrote_line(json_path: Path, summaries, out: Path, t0: float) -> str:
+    """``wrote ...``: the JSON and the CSVs and plots the runs actually wrote."""
+    csvs = sum(1 for s in summaries if s.get("csv"))
+    plots = sum(len(s.get("plots") or ()) for s in summaries)
+    files = f"{csvs} CSV{'' if csvs == 1 else 's'} and {plots} PNG plot{'' if plots == 1 else 's'} into {out}" \
+        if csvs or plots else "no CSV or plot (no run recorded enough steps)"
+    return f"wrote {json_path}, {files} ({time.perf_counter() - t0:.0f} s)"
 
 
 def cmd_build(args) -> int:
@@ -39,7 +71,9 @@ def cmd_build(args) -> int:
             return 2
         r = reports[0]
         print(f"validated {args.system}: {r.r} barrier components, {r.n_samples} safe-set samples, Jacobian error "
-              f"{r.jacobian_max_error:.2e}, Remark 7 margin {r.feasibility_margin:.4g} (worst at {r.worst_point})")
+              f"{r.jacobian_max_error:.2e}, Remark 7 margin {r.feasibility_margin:.4g} (worst at "
+              f"[{', '.join(f'{v:.6g}' for v in r.worst_point)}], found by {r.found_by}; "
+              f"{r.n_feasibility_points} points searched)")
         print(f"controller {path}")
         return 0
     for role, path in build_all(Path(args.out)).items():
@@ -60,40 +94,46 @@ def cmd_build(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from .build import build_all
-    from .paper_cases import parse_cases
-    from .report import verdict_table, write_summary
-    from .runner import run_cases
+    """The four cases of Sec. V: presets of the ``paper`` scenario, run through the same
+    jobs, evaluator, reports and plots as ``rise-cbf run``."""
+    from plants.scenarios import SCENARIOS
 
     from .engines import resolve_coupling
+    from .loop_settings import loop_from_args, parse_settings
+    from .report import verdict_table
+    from .scenario_jobs import Job
+    from .scenario_run import RunOptions
 
+    presets = SCENARIOS["paper"].presets
     try:
-        cases = parse_cases(args.cases)
-        resolve_coupling(args.tool, args.coupling)
+        try:
+            cases = _scenario_names(args.cases, presets) if args.cases else list(presets)
+        except ValueError as err:
+            raise ValueError(f"case: {err}") from None
+        _check_out(Path(args.out), args.force)
+        coupling = resolve_coupling(args.tool, args.coupling)
+        loop = loop_from_args(args)
+        loop.check_tool(args.tool)  # before anything is built
+        overrides = parse_settings(args.set)  # typed by the built controller, before any run
+        _check_multiple(args.stop_time, args.step)
+        jobs = [Job("paper", RunOptions(preset=case, stop_time=args.stop_time, step=args.step, tool=args.tool,
+                                        coupling=args.coupling, controller_parameters=overrides, bound=loop.bound,
+                                        sensor_noise=loop.sensor_noise, noise_seed=loop.noise_seed,
+                                        tracker_parameters={"gain": float(args.tracker_gain)},
+                                        tolerance=args.tolerance)) for case in cases]
     except ValueError as err:
         print(f"rise-cbf paper: {err}", file=sys.stderr)
         return 2
-    n = args.stop_time / args.step
-    if abs(n - round(n)) > 1e-6 or round(n) < 3:
-        print(f"rise-cbf paper: --stop-time {args.stop_time} must be a multiple (>= 3) of --step {args.step}",
-              file=sys.stderr)
-        return 2
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    fmus = build_all(out / "fmus")
-    print(f"built {len(fmus)} FMUs into {out / 'fmus'}; running {', '.join(c.name for c in cases)} "
-          f"for {args.stop_time:g} s at h = {args.step:g} s ({int(round(n))} steps each) with {args.tool} "
-          f"({resolve_coupling(args.tool, args.coupling)} coupling); SSP systems in {out / 'ssp'}")
-    summaries = run_cases(cases, fmus, args.stop_time, args.step, out, workers=args.workers,
-                          csv_interval=args.csv_interval, tolerance=args.tolerance,
-                          show_progress=not args.no_progress, tracker_gain=args.tracker_gain,
-                          tool=args.tool, coupling=args.coupling)
-    write_summary(summaries, out / "summary.json")
-    print(verdict_table(summaries))
-    print(f"wrote {out / 'summary.json'}, one CSV and two PNG plots per case into {out} "
-          f"({time.perf_counter() - t0:.0f} s)")
-    return _exit_code(summaries)
+    print(f"running {', '.join(cases)} for {args.stop_time:g} s at h = {args.step:g} s "
+          f"({jobs[0].steps()} steps each) with {args.tool} ({coupling} coupling); FMUs in {out / 'fmus'}, "
+          f"SSP systems in {out / 'ssp'}")
+    if loop.bound or loop.noisy or overrides:
+        print(f"bound: {loop.bound or 'each case its own'}; sensor noise: "
+              + (f"sigma {loop.sensor_noise:g}, seed {loop.noise_seed}" if loop.noisy else "none")
+              + (f"; --set {', '.join(f'{k}={v}' for k, v in overrides.items())}" if overrides else ""))
+    return _run_jobs_and_report(jobs, args, "summary.json", keep_ssp=True, table=verdict_table,
+                                csv_interval=args.csv_interval)
 
 
 def _scenario_names(text, allowed):
@@ -105,10 +145,11 @@ def _scenario_names(text, allowed):
 
 
 def _matrix_table(summaries) -> str:
-    columns = ("label", "tool", "safe", "max_barrier", "closest_approach", "mean_du_norm", "identified", "dtilde_floor",
-               "worst_envelope_ratio", "gain_condition_met", "beta_required", "qp_failures")
-    header = ["run", "tool", "safe", "max B", "closest", "mean|u-u_nom|", "ident.", "floor", "env.ratio", "(7) met",
-              "beta req", "QP fails"]
+    columns = ("label", "tool", "bound", "safe", "max_barrier", "closest_approach", "mean_du_norm", "identified",
+               "dtilde_floor", "worst_envelope_ratio", "gain_condition_met", "beta_required", "qp_failures")
+    header = ["run", "tool", "bound", "safe", "max B", "closest", "mean|u-u_nom|", "ident.", "floor", "env.ratio",
+              "(7) met", "beta req", "QP fails"]
+    formats = {"max_barrier": "+.3e", "closest_approach": ".3e"}  # margins of ~1e-3 need the digits
     rows = []
     for s in summaries:
         cells = []
@@ -117,7 +158,7 @@ def _matrix_table(summaries) -> str:
             if isinstance(v, bool):
                 cells.append("yes" if v else "NO")
             elif isinstance(v, float):
-                cells.append(f"{v:.4g}")
+                cells.append(format(v, formats.get(key, ".4g")))
             elif v is None:
                 cells.append("n/a")
             else:
@@ -133,19 +174,34 @@ def _matrix_table(summaries) -> str:
     return "\n".join(out)
 
 
-def _run_jobs_and_report(jobs, args, json_name, keep_ssp: bool) -> int:
+def _run_jobs_and_report(jobs, args, json_name, keep_ssp: bool, table=None, csv_interval: float = 0.01) -> int:
+    """Run the jobs (:func:`harness.scenario_jobs.run_jobs`), write ``json_name``, print
+    ``table(summaries)`` (the matrix table by default) and what was written; for a
+    ``run`` or ``paper`` whose runs all failed before recording, only their errors."""
     import json
 
+    from .loop_settings import SettingError
     from .scenario_jobs import run_jobs
 
     out = Path(args.out)
     t0 = time.perf_counter()
-    summaries = run_jobs(jobs, out, workers=args.workers, show_progress=not args.no_progress, keep_ssp=keep_ssp)
+    try:
+        summaries = run_jobs(jobs, out, workers=args.workers, csv_interval=csv_interval,
+                             show_progress=not args.no_progress, keep_ssp=keep_ssp)
+    except SettingError as err:  # raised after the build, before any run
+        print(f"rise-cbf {args.command}: {err}", file=sys.stderr)
+        return 2
+    if args.command in ("run", "paper") and not any(s.get("csv") for s in summaries):
+        # the runs failed before they recorded anything: their errors, and no results to write
+        for s in summaries:
+            print(f"rise-cbf {args.command}: {s['label']}: {s.get('error') or 'recorded fewer than 3 steps'}",
+                  file=sys.stderr)
+        return _exit_code(summaries) or 1
     with open(out / json_name, "w") as fh:
         json.dump(summaries, fh, indent=2)
         fh.write("\n")
-    print(_matrix_table(summaries))
-    print(f"wrote {out / json_name}, a CSV and two PNG plots per run into {out} ({time.perf_counter() - t0:.0f} s)")
+    print((table or _matrix_table)(summaries))
+    print(_wrote_line(out / json_name, summaries, out, t0))
     return _exit_code(summaries)
 
 
@@ -161,6 +217,7 @@ def _exit_code(summaries) -> int:
 def cmd_run(args) -> int:
     from plants.scenarios import SCENARIOS
 
+    from .loop_settings import loop_from_args, parse_settings
     from .scenario_jobs import Job
     from .scenario_run import RunOptions
 
@@ -169,36 +226,42 @@ def cmd_run(args) -> int:
               file=sys.stderr)
         return 2
     try:
-        overrides = dict(_parse_setting(s) for s in args.set or [])
+        # --set values stay text here: they are typed by the built controller's model description
+        overrides = parse_settings(args.set)
+        loop = loop_from_args(args)
         options = RunOptions(fmi=args.fmi, interface=args.interface, mode=args.mode, stop_time=args.stop_time,
                              step=args.step, me_solver=args.me_solver, controller_parameters=overrides,
-                             tool=args.tool, coupling=args.coupling)
+                             tool=args.tool, coupling=args.coupling, bound=loop.bound, sensor_noise=loop.sensor_noise,
+                             noise_seed=loop.noise_seed)
+        _check_multiple(args.stop_time or SCENARIOS[args.scenario].stop_time,
+                        args.step or SCENARIOS[args.scenario].step)
+        _check_out(Path(args.out), args.force)
     except ValueError as err:
         print(f"rise-cbf run: {err}", file=sys.stderr)
         return 2
     return _run_jobs_and_report([Job(args.scenario, options)], args, "summary.json", keep_ssp=True)
 
 
-def _parse_setting(text: str):
-    name, sep, value = text.partition("=")
-    if not sep or not name:
-        raise ValueError(f"--set: got {text!r}, expected NAME=VALUE")
-    for convert in (int, float):
-        try:
-            return name, convert(value)
-        except ValueError:
-            pass
-    return name, {"true": True, "false": False}.get(value.lower(), value)
+def _check_multiple(stop: float, step: float, what: str = "") -> None:
+    """The horizon must be a whole number (>= 3) of steps."""
+    n = stop / step
+    if abs(n - round(n)) > 1e-6 or round(n) < 3:
+        raise ValueError(f"{what}--stop-time {stop:g} must be a multiple (>= 3) of --step {step:g}")
 
 
 def cmd_matrix(args) -> int:
     from plants.scenarios import SCENARIOS
 
+    from .loop_settings import loop_from_args, parse_settings
     from .scenario_jobs import Job
     from .scenario_run import RunOptions
 
     allowed = list(SCENARIOS)
     try:
+        overrides = parse_settings(args.set)
+        loop = loop_from_args(args)
+        if loop.noisy and "libcosim" in _scenario_names(args.tools, TOOLS):
+            loop.check_tool("libcosim")
         scenarios = _scenario_names(args.scenarios, allowed) if args.scenarios else allowed
         modes = _scenario_names(args.modes, ("rise", "robust", "model"))
         variants = _scenario_names(args.variants, ("fmi2-cs", "fmi3-cs", "fmi3-me"))
@@ -206,6 +269,10 @@ def cmd_matrix(args) -> int:
         if "libcosim" in tools and "fmi2-cs" not in variants:
             raise ValueError(f"--tools libcosim: got --variants {args.variants}, expected fmi2-cs among them "
                              "(libcosim loads FMI 1/2 co-simulation FMUs only)")
+        for name in scenarios:
+            stop = args.paper_stop_time if name == "paper" else SCENARIOS[name].stop_time
+            _check_multiple(stop, args.step or SCENARIOS[name].step, f"scenario {name}: ")
+        _check_out(Path(args.out), args.force)
     except ValueError as err:
         print(f"rise-cbf matrix: {err}", file=sys.stderr)
         return 2
@@ -222,20 +289,24 @@ def cmd_matrix(args) -> int:
                     if tool == "libcosim" and variant != "fmi2-cs":
                         continue
                     jobs.append(Job(name, RunOptions(fmi=fmi, interface=interface, mode=mode, stop_time=stop,
-                                                     tool=tool, coupling=args.coupling if tool == "fmpy" else None)))
+                                                     step=args.step, tool=tool,
+                                                     coupling=args.coupling if tool == "fmpy" else None,
+                                                     controller_parameters=overrides, bound=loop.bound,
+                                                     sensor_noise=loop.sensor_noise, noise_seed=loop.noise_seed)))
     return _run_jobs_and_report(jobs, args, "matrix.json", keep_ssp=args.keep_ssp)
 
 
 def cmd_ssp(args) -> int:
     from .engines import run_ssp
     from .engine_libcosim import LibcosimError
+    from .loop_settings import ParameterMismatch
     from .report import write_record_csv
     from .ssp_reader import SspError
 
     out = Path(args.out)
     try:
         record, system = run_ssp(Path(args.file), args.tool, args.coupling, stop_time=args.stop_time)
-    except (SspError, LibcosimError, ValueError) as err:
+    except (SspError, LibcosimError, ParameterMismatch, ValueError) as err:
         print(f"rise-cbf ssp: {args.file}: {err}", file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
@@ -290,8 +361,10 @@ def make_parser() -> argparse.ArgumentParser:
                    help=f"horizon in s (default {PAPER_STOP_TIME:g}: the spiral saturates at r = 5)")
     p.add_argument("--step", type=_positive_float, default=PAPER_STEP,
                    help=f"communication step in s (default {PAPER_STEP:g}, the paper's dt)")
-    p.add_argument("--cases", default=None, help=f"comma-separated subset of {','.join(PAPER_CASES)} (default: all)")
-    p.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per core)")
+    p.add_argument("--cases", default=None, help="comma-separated subset of dnn-rise,rise,dnn-only,robust (the "
+                                                 "paper scenario's presets; default: all)")
+    p.add_argument("--workers", type=_positive_int, default=None, help="parallel processes (default: one per core)")
+    p.add_argument("--force", action="store_true", help="overwrite the results of another run in --out")
     p.add_argument("--csv-interval", type=_positive_float, default=0.01, help="time between CSV rows in s (default 0.01)")
     p.add_argument("--tolerance", type=_positive_float, default=0.01,
                    help="||d_tilde|| level for the settle time (default 0.01, as in Sec. V-C)")
@@ -299,6 +372,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help=f"nominal tracker gain K = gain * I in 1/s (default {TRACKER_GAIN:g}; the paper gives no K)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_engine_arguments(p)
+    add_loop_arguments(p)
     p.set_defaults(func=cmd_paper)
 
     r = sub.add_parser("run", help="co-simulate one scenario of the plant library (FMI 2 or 3, CS or ME plant)")
@@ -310,24 +384,29 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--me-solver", choices=("rk4", "cvode"), default="rk4", help="model-exchange integrator")
     r.add_argument("--stop-time", type=_positive_float, default=None, help="horizon override, s")
     r.add_argument("--step", type=_positive_float, default=None, help="communication step override, s")
-    r.add_argument("--set", action="append", metavar="NAME=VALUE", help="controller parameter override (repeatable)")
     r.add_argument("--out", default="results", help="output folder (default: ./results)")
-    r.add_argument("--workers", type=int, default=1)
+    r.add_argument("--workers", type=_positive_int, default=1, help="parallel processes (default 1)")
+    r.add_argument("--force", action="store_true", help="overwrite the results of another run in --out")
     r.add_argument("--no-progress", action="store_true")
     _add_engine_arguments(r)
+    add_loop_arguments(r)
     r.set_defaults(func=cmd_run)
 
     mx = sub.add_parser("matrix", help="every scenario in every mode, FMI version and interface; matrix.json")
     mx.add_argument("--scenarios", default=None, help="comma-separated subset (default: all)")
     mx.add_argument("--paper-stop-time", type=_positive_float, default=20.0,
                     help="horizon of the paper scenario in the matrix (default 20 s; rise-cbf paper runs 50 s)")
+    mx.add_argument("--step", type=_positive_float, default=None,
+                    help="communication step of every run, s (default: each scenario's)")
     mx.add_argument("--modes", default="rise,robust,model")
     mx.add_argument("--variants", default="fmi2-cs,fmi3-cs,fmi3-me")
     mx.add_argument("--out", default="matrix", help="output folder (default: ./matrix)")
-    mx.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per core)")
+    mx.add_argument("--workers", type=_positive_int, default=None, help="parallel processes (default: one per core)")
+    mx.add_argument("--force", action="store_true", help="overwrite the results of another run in --out")
     mx.add_argument("--no-progress", action="store_true")
     mx.add_argument("--keep-ssp", action="store_true", help="keep every run's .ssp system in OUT/ssp (1.5-2.5 MB each)")
     _add_engine_arguments(mx, matrix=True)
+    add_loop_arguments(mx)
     mx.set_defaults(func=cmd_matrix)
 
     sp = sub.add_parser("ssp", help="run any SSP system (.ssp archive or folder) with fmpy or libcosim; "

@@ -856,6 +856,11 @@ def _write_model(spec: ModelSpec, loop: LoopRun, root: Path, version: str) -> di
     result = simulate_reference(model_dir, output=outputs)
     if not np.array_equal(np.asarray(result["time"], float), grid):
         raise CrossCheckError(f"{spec.name}: fmpy's communication points differ from k h, expected the exact grid")
+    # fmpy groups its result by type (Reals, then Integers); the reference keeps the model
+    # description's order (the controllers' monitor outputs mix Reals after Integers)
+    from numpy.lib import recfunctions
+
+    result = recfunctions.repack_fields(result[["time"] + list(outputs)])
     write_csv(files["ref"], result)
     back = read_csv(files["ref"])
     if not compare_results(back, result, 0.0, 0.0).bitwise:

@@ -5,6 +5,10 @@ co-simulation FMUs through :class:`harness.fmu3_instance.Fmu3Instance`, and a co
 whose harness annotation says ``interface="me"`` as an FMI 3 model-exchange FMU
 integrated by :class:`harness.me_component.ModelExchangePlant`. Every Real and Integer
 output of every component is recorded as ``"<component>.<variable>"``.
+
+After initialization every bound parameter of every component is read back from its
+instance and compared with the binding (:func:`harness.loop_settings.check_parameters`):
+a value that did not arrive is an error before the first step.
 """
 from __future__ import annotations
 
@@ -12,7 +16,8 @@ from typing import Callable, Optional
 
 from .fmu3_instance import Fmu3Instance
 from .fmu_instance import FmuInstance
-from .master import Component, Connection, CoSimulation, Record
+from .loop_settings import check_parameters
+from .master import Component, Connection, CoSimulation, Record, SensorNoise
 from .me_component import ModelExchangePlant
 from .ssp_reader import LoadedSystem, SspError
 
@@ -37,7 +42,8 @@ def open_instance(system: LoadedSystem, name: str, stop_time: float):
 
 
 def run_fmpy(system: LoadedSystem, coupling: str = "gauss-seidel", stop_time: Optional[float] = None,
-             progress: Optional[Callable[[int, int], None]] = None, pool=None) -> Record:
+             progress: Optional[Callable[[int, int], None]] = None, pool=None,
+             noise: Optional[SensorNoise] = None) -> Record:
     """Co-simulate ``system`` with the fmpy master.
 
     Parameters
@@ -52,6 +58,8 @@ def run_fmpy(system: LoadedSystem, coupling: str = "gauss-seidel", stop_time: Op
     pool : InstancePool, optional
         Take the instances from it (reset) and give them back after a completed run
         (:mod:`harness.instance_pool`); new instances, closed after the run, when None.
+    noise : SensorNoise, optional
+        Measurement noise on the connections out of one component (:mod:`harness.master`).
 
     Returns
     -------
@@ -62,18 +70,22 @@ def run_fmpy(system: LoadedSystem, coupling: str = "gauss-seidel", stop_time: Op
     stop = spec.stop_time if stop_time is None else stop_time
     instances = []
     healthy = False
+    read_back = {}
     try:
         components = []
         for comp in spec.components:
             inst = (open_instance(system, comp.name, stop) if pool is None else
                     pool.acquire(system, comp.name, stop, open_instance))
             instances.append(inst)
+            if comp.parameters:
+                read_back[comp.name] = check_parameters(comp.name, comp.parameters, inst.get_value)
             components.append(Component(inst, system.outputs(comp.name),
                                         system.outputs(comp.name, INTEGER_TYPES), integrating=comp.integrating))
         connections = [Connection(k.src, k.src_var, k.dst, k.dst_var) for k in spec.connections]
-        master = CoSimulation(components, connections, coupling=coupling)
+        master = CoSimulation(components, connections, coupling=coupling, noise=noise)
         record = master.run(stop, spec.step, start_time=spec.start_time, progress=progress)
         record.logs = {inst.name: list(inst.log.lines) for inst in instances}
+        record.parameters_read = read_back
         healthy = record.completed
         return record
     finally:

@@ -15,6 +15,14 @@ engines compare row by row.
 
 Times are integers in nanoseconds in libcosim: a step that is not a whole number of
 nanoseconds is refused.
+
+Parameters: libcosim applies the SSD's bindings itself and drops one whose type does not
+match the variable with only a warning. After the first step every bound Real and
+Integer parameter is read back (a time series of it on the same observer, stopped after
+the check) and compared with the binding; a mismatch stops the run with
+:class:`harness.loop_settings.ParameterMismatch` naming it. (Boolean and String ones are
+not read back: the observer's time series carry Real and Integer values only, and a
+last-value observer would read every variable of every FMU at every step.)
 """
 from __future__ import annotations
 
@@ -106,12 +114,16 @@ def run_libcosim(system: LoadedSystem, stop_time: Optional[float] = None,
         raise ValueError(f"stop_time - start_time = {stop - spec.start_time!r} is not a positive multiple of "
                          f"step = {spec.step!r}")
     log_output_level(CosimLogLevel.WARNING)
+    from .archive import uri_safe_tmpdir
+
     try:
-        execution = CosimExecution.from_ssp_file(str(system.folder), step_size=step_ns)
+        with uri_safe_tmpdir():  # libcosim extracts the FMUs there: pythonfmu 0.7 crashes under non-ASCII paths
+            execution = CosimExecution.from_ssp_file(str(system.folder), step_size=step_ns)
     except AssertionError:
         raise LibcosimError(f"libcosim could not load {system.source}: {_last_error()}") from None
     observer = CosimObserver.create_time_series(buffer_size=chunk + 2)
     execution.add_observer(observer)
+    bound = _observe_parameters(execution, observer, system, CosimVariableType)
     columns, reads = [], []  # reads: (column, slave index, value reference, kind, sampled)
     for kinds, vtype in ((("Real",), CosimVariableType.REAL), (INTEGER_TYPES, CosimVariableType.INTEGER)):
         for comp in spec.components:
@@ -126,10 +138,11 @@ def run_libcosim(system: LoadedSystem, stop_time: Optional[float] = None,
     samples = np.empty((n + 1, len(columns)))
     wall0 = time.perf_counter()
     done, error = 0, None
+    read_back = {}
     with FmuLogCapture() as fmu_log:
         try:
             while done < n:
-                count = min(chunk, n - done)
+                count = 1 if done == 0 else min(chunk, n - done)  # one step first: then check the parameters
                 first = 0 if done == 0 else done + 1
                 if not execution.step(count):
                     reason = _last_error().strip()
@@ -140,6 +153,8 @@ def run_libcosim(system: LoadedSystem, stop_time: Optional[float] = None,
                              f"{reason} (libcosim does not pass on the FMI status)")
                     break
                 _read_samples(observer, reads, samples, first, done + count, CosimVariableType.REAL)
+                if done == 0:
+                    read_back = check_bindings(observer, bound, CosimVariableType)
                 done += count
                 if progress is not None:
                     progress(done, n)
@@ -156,7 +171,49 @@ def run_libcosim(system: LoadedSystem, stop_time: Optional[float] = None,
     t = time_grid(spec.start_time, spec.step, rows)[:rows]
     del execution  # unloads the FMUs now, not at some later garbage collection
     return Record(t=t, columns=columns, data=data, completed=error is None, error=error, wall_s=wall,
-                  warnings={c.name: 0 for c in spec.components})
+                  warnings={c.name: 0 for c in spec.components}, parameters_read=read_back)
+
+
+def _observe_parameters(execution, observer, system: LoadedSystem, types) -> list:
+    """Start a time series on every bound Real and Integer parameter; returns
+    [(component, {name: value}, slave index, {name: (reference, variable type)})]."""
+    out = []
+    for comp in system.spec.components:
+        kinds = {v.name: v.type for v in system.descriptions[comp.name].modelVariables}
+        names = [k for k in comp.parameters if kinds.get(k) in ("Real", "Integer", "Enumeration")]
+        if not names:
+            continue
+        index = execution.slave_index_from_instance_name(comp.name)
+        refs = {v.name.decode() if isinstance(v.name, bytes) else v.name: v.reference
+                for v in execution.slave_variables(index)}
+        series = {k: (refs[k], types.REAL if kinds[k] == "Real" else types.INTEGER) for k in names}
+        for ref, vtype in series.values():
+            observer.start_time_series(index, ref, vtype)
+        out.append((comp.name, {k: comp.parameters[k] for k in names}, index, series))
+    return out
+
+
+def check_bindings(observer, bound: list, types) -> dict:
+    """Compare the parameters observed by :func:`_observe_parameters` (after the first
+    step) with their bindings, then stop their time series; ParameterMismatch naming a
+    difference. Returns {component: {parameter: value read}}."""
+    from .loop_settings import check_parameters
+
+    values = {}
+    for component, expected, index, series in bound:
+        def read(name, index=index, series=series):
+            ref, vtype = series[name]
+            read_samples = (observer.time_series_real_samples if vtype == types.REAL
+                            else observer.time_series_integer_samples)
+            _, steps, values = read_samples(index, ref, 1, 2)
+            return values[0] if len(steps) else None
+
+        try:
+            values[component] = check_parameters(component, expected, read)
+        finally:
+            for ref, vtype in series.values():
+                observer.stop_time_series(index, ref, vtype)
+    return values
 
 
 def _read_samples(observer, reads, samples: np.ndarray, first: int, last: int, vtype_real,

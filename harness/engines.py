@@ -37,21 +37,26 @@ def resolve_coupling(tool: str, coupling: Optional[str]) -> str:
 
 def run_system(system: LoadedSystem, tool: str = "fmpy", coupling: Optional[str] = None,
                stop_time: Optional[float] = None, progress: Optional[Callable[[int, int], None]] = None,
-               pool=None) -> Record:
+               pool=None, noise=None) -> Record:
     """Run a system read from SSP with ``tool`` (fmpy reuses the instances of ``pool``,
-    an :class:`harness.instance_pool.InstancePool`, when given; libcosim makes its own)."""
+    an :class:`harness.instance_pool.InstancePool`, when given; libcosim makes its own).
+    ``noise`` (a :class:`harness.master.SensorNoise`) needs fmpy: libcosim couples the FMUs
+    itself."""
     coupling = resolve_coupling(tool, coupling)
+    if noise is not None and tool != "fmpy":
+        raise ValueError(f"sensor noise: got tool {tool!r}, expected 'fmpy' (only our master can add noise to the "
+                         "values passed between the FMUs)")
     if tool == "libcosim":
         from .engine_libcosim import run_libcosim
 
         return run_libcosim(system, stop_time=stop_time, progress=progress)
     from .engine_fmpy import run_fmpy
 
-    return run_fmpy(system, coupling=coupling, stop_time=stop_time, progress=progress, pool=pool)
+    return run_fmpy(system, coupling=coupling, stop_time=stop_time, progress=progress, pool=pool, noise=noise)
 
 
 def run_ssp(path: Path, tool: str = "fmpy", coupling: Optional[str] = None, stop_time: Optional[float] = None,
-            progress: Optional[Callable[[int, int], None]] = None, pool=None) -> tuple:
+            progress: Optional[Callable[[int, int], None]] = None, pool=None, noise=None) -> tuple:
     """Read, validate and run an ``.ssp`` archive (or SSP folder).
 
     Returns
@@ -63,7 +68,7 @@ def run_ssp(path: Path, tool: str = "fmpy", coupling: Optional[str] = None, stop
     resolve_coupling(tool, coupling)  # fail before unpacking anything
     system = read_ssp(Path(path))
     try:
-        record = run_system(system, tool, coupling, stop_time, progress, pool)
+        record = run_system(system, tool, coupling, stop_time, progress, pool, noise)
     finally:
         remove_unpacked(system)
     return record, system
@@ -71,9 +76,10 @@ def run_ssp(path: Path, tool: str = "fmpy", coupling: Optional[str] = None, stop
 
 def run_spec(spec: SystemSpec, tool: str = "fmpy", coupling: Optional[str] = None,
              progress: Optional[Callable[[int, int], None]] = None, ssp_path: Optional[Path] = None,
-             pool=None) -> tuple:
-    """Write ``spec`` as SSP (to ``ssp_path`` or a temporary file), run it; (Record, LoadedSystem)."""
+             pool=None, noise=None) -> tuple:
+    """Write ``spec`` as SSP (to ``ssp_path`` or a temporary file), run it; (Record, LoadedSystem).
+    ``noise``: see :func:`run_system` (it is a run option, not written into the SSP)."""
     resolve_coupling(tool, coupling)
     with tempfile.TemporaryDirectory(prefix="rise-cbf-run-") as tmp:
         path = write_ssp(spec, Path(ssp_path) if ssp_path is not None else Path(tmp) / f"{spec.name}.ssp")
-        return run_ssp(path, tool, coupling, progress=progress, pool=pool)
+        return run_ssp(path, tool, coupling, progress=progress, pool=pool, noise=noise)

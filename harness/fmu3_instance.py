@@ -184,6 +184,11 @@ class Fmu3Access(InstanceLifecycle):
         self._poisoned = False
         self._instantiated = False
         self._unzipdir = extract_fmu(self.path)
+        from .fmu_diagnosis import guid_mismatch
+
+        mismatch = guid_mismatch(Path(self._unzipdir), self.description.guid)
+        if mismatch is not None:
+            raise FmuCallError(name, instantiate, "refused", None, [], detail=f" ({mismatch})")
         self.fmu = fmu_class(guid=self.description.guid, unzipDirectory=self._unzipdir,
                              modelIdentifier=part.modelIdentifier, instanceName=name)
         try:
@@ -243,7 +248,9 @@ class Fmu3Instance(Fmu3Access):
                    lambda: self.fmu.enterInitializationMode(startTime=start_time, stopTime=stop_time))
         for key, value in (parameters or {}).items():
             self.set_start(key, value)
-        self._call("fmi3ExitInitializationMode", self.fmu.exitInitializationMode)
+        # our FMUs refuse an invalid parameter by logging it and then refusing every step (a
+        # fatal status here would make libcosim abort): the logged error fails the call here
+        self._call_checked("fmi3ExitInitializationMode", self.fmu.exitInitializationMode)
 
     def _orphan(self) -> None:
         ORPHANED_INSTANCES.append(self)

@@ -10,6 +10,7 @@ missing module. Nothing is imported into the harness's own process.
 """
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -51,3 +52,27 @@ def import_traceback(unzipdir: Path, timeout: float = 60.0) -> str:
     except (OSError, subprocess.TimeoutExpired) as err:
         return f"(could not re-run the FMU's import to show its traceback: {err})"
     return done.stderr.strip() if done.returncode != 0 else ""
+
+
+#: The build manifest our builders put into ``resources/`` (:mod:`harness.fmu_bundle`).
+MANIFEST_FILE = "fmu_manifest.json"
+
+
+def guid_mismatch(unzipdir: Path, guid: str) -> Optional[str]:
+    """A message when the GUID (FMI 3: instantiation token) of the model description
+    differs from the one the FMU's code was built with, else None (also for FMUs
+    without a build manifest).
+
+    pythonfmu and pythonfmu3 never hand the GUID a host passes to the FMU's code, so
+    the FMU cannot check it; the harness checks, before instantiating, that the model
+    description it read (whose GUID it passes) belongs to the code in ``resources/``.
+    """
+    try:
+        manifest = json.loads((Path(unzipdir) / "resources" / MANIFEST_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    expected = manifest.get("guid") if isinstance(manifest, dict) else None
+    if expected and guid != expected:
+        return (f"model description GUID: got {guid!r}, expected {expected!r} (the GUID its resources/ were built "
+                "with): the model description and the code come from different builds")
+    return None

@@ -92,6 +92,11 @@ class FmuCallError(RuntimeError):
         lines = "\n".join(f"    {line}" for line in self.log[-20:]) or "    (the FMU logged nothing)"
         super().__init__(f"FMU '{instance}': {function} returned {status}{when}{detail}\n  last log lines:\n{lines}")
 
+    def __reduce__(self):
+        """Picklable (it crosses a process pool): rebuilt from its message and attributes,
+        not through ``__init__``, whose arguments it does not keep."""
+        return type(self).__new__, (type(self), *self.args), self.__dict__
+
 
 def instantiation_error(instance: str, function: str, err: Exception, log: Sequence[str],
                         unzipdir: str) -> FmuCallError:
@@ -151,6 +156,11 @@ class FmuInstance(InstanceLifecycle):
         self.variables = {v.name: v for v in self.description.modelVariables}
         self._experiment = (start_time, stop_time, dict(parameters or {}))
         self._unzipdir = extract_fmu(self.path)
+        from .fmu_diagnosis import guid_mismatch
+
+        mismatch = guid_mismatch(Path(self._unzipdir), self.description.guid)
+        if mismatch is not None:
+            raise FmuCallError(name, "fmi2Instantiate", "refused", None, [], detail=f" ({mismatch})")
         self.log = FmuLog()
         self._environment = next(_ENVIRONMENT_IDS)
         _LOGS_BY_ENVIRONMENT[self._environment] = self.log
@@ -192,7 +202,9 @@ class FmuInstance(InstanceLifecycle):
         self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
         for key, value in (parameters or {}).items():
             self.set_start(key, value)
-        self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
+        # our FMUs refuse an invalid parameter by logging it and then refusing every step (a
+        # fatal status here would make libcosim abort): the logged error fails the call here
+        self._call_checked("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
 
     def _call(self, function: str, thunk, time: Optional[float] = None):
         try:

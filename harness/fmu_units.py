@@ -31,7 +31,9 @@ from fmi_units import BASE_UNITS, Interval, UnitError, parse_unit, per_second
 #: Allowed ranges of the controller's gain parameters, as :class:`rise_cbf_filter.config.FilterConfig`
 #: validates them (tests/test_fmu_units.py checks that the two agree).
 GAIN_RANGES = {"alpha": "> 1", "k_d": "> 0", "beta": ">= 0", "d_bar": ">= 0", "d_ub_floor": ">= 0", "k_b": "> 0",
-               "qp_max_iter": ">= 1"}
+               "qp_max_iter": ">= 1", "lipschitz_d": ">= 0", "noise_bound": ">= 0", "barrier_curvature": ">= 0",
+               "input_delay": ">= 0 and <= 1", "monitor_floor": ">= 0", "monitor_hold": ">= 0",
+               "sampled_window": ">= 1 and <= 1000"}
 
 #: Gains whose unit is 1/s whatever the state's unit (the paper's alpha, k_d of (5)-(6) and
 #: gamma = k_b B).
@@ -81,6 +83,7 @@ def controller_annotations(system, fmi_version: int = 2) -> tuple:
     units = {name: given[name] for name in given if name in system.params or name.startswith("B[")}
     for gain in RATE_GAINS:
         units[gain] = "1/s"
+    units["monitor_hold"] = "s"
     if fmi_version == 3:
         units["time"] = "s"
     for i, state in enumerate(system.state_names):
@@ -94,8 +97,9 @@ def controller_annotations(system, fmi_version: int = 2) -> tuple:
     state_units = {given.get(s) for s in system.state_names}
     if len(state_units) == 1 and None not in state_units:
         unit = state_units.pop()
-        units["x_tilde_norm"] = unit
-        units["d_bar"] = units["d_ub_floor"] = units["d_ub"] = per_second(unit)
+        units["x_tilde_norm"] = units["noise_bound"] = units["monitor_floor"] = unit
+        units["d_bar"] = units["d_ub_floor"] = units["d_ub"] = units["d_residual"] = per_second(unit)
+        units["lipschitz_d"] = "1/s"
         units["beta"] = per_second(per_second(unit))
     input_units = {given.get(u) for u in system.input_names}
     if len(input_units) == 1 and None not in input_units:

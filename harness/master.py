@@ -23,6 +23,14 @@ applies u_{k-1} over step k and the controller sees u_nom_{k-1}: a delay of one 
 on every connection out of a sampled component. Before the first step both read every
 output once after initialization (what libcosim transfers after
 ``fmi2ExitInitializationMode``).
+
+Sensor noise (``noise=SensorNoise(sigma, seed, source)``): at the start of every step,
+before any input is set, each Real output of ``source`` that feeds a connection gets
+N(0, sigma^2) added (one draw per step and per output, from
+``numpy.random.default_rng(seed)``, in column order); every connection out of it carries
+that measured value, so all its readers see the same sensor. The source's outputs, and
+the record's columns of them, stay the true values; the measured ones are recorded as
+``measured.<variable>``. The draws are the same under both couplings.
 """
 from __future__ import annotations
 
@@ -67,6 +75,32 @@ class Connection:
     dst_var: str
 
 
+@dataclass(frozen=True)
+class SensorNoise:
+    """Seeded Gaussian noise on what one component sends to the others (module docstring).
+
+    Attributes
+    ----------
+    sigma : float
+        Standard deviation, per output value and step (> 0).
+    seed : int
+    source : str
+        The instance whose connected Real outputs are measured with noise (the plant).
+    """
+
+    sigma: float
+    seed: int = 0
+    source: str = "plant"
+
+    def __post_init__(self):
+        if not (isinstance(self.sigma, float) and np.isfinite(self.sigma) and self.sigma > 0.0):
+            raise ValueError(f"sensor noise sigma: got {self.sigma!r}, expected a finite float > 0")
+
+
+#: Rows of noise drawn at a time (the draws do not depend on it).
+NOISE_BLOCK = 4096
+
+
 @dataclass
 class Record:
     """What one run recorded.
@@ -84,6 +118,9 @@ class Record:
         Warning-status log messages per instance.
     logs : dict
         The last log lines per instance (filled by the caller that owns the instances).
+    parameters_read : dict
+        {instance: {parameter: value}}: the bound parameters as read back from each FMU
+        after initialization (filled by the engine).
     """
 
     t: np.ndarray
@@ -94,6 +131,7 @@ class Record:
     wall_s: float = 0.0
     warnings: dict = field(default_factory=dict)
     logs: dict = field(default_factory=dict)
+    parameters_read: dict = field(default_factory=dict)
 
     def column(self, name: str) -> np.ndarray:
         try:
@@ -132,10 +170,12 @@ class CoSimulation:
     coupling : str
         'gauss-seidel' (default: each component sees its predecessors' outputs of the
         same step) or 'jacobi' (every component sees the previous step's outputs).
+    noise : SensorNoise, optional
+        Measurement noise on the connections out of one component.
     """
 
     def __init__(self, components: Sequence[Component], connections: Sequence[Connection],
-                 coupling: str = "gauss-seidel"):
+                 coupling: str = "gauss-seidel", noise: Optional[SensorNoise] = None):
         if coupling not in COUPLINGS:
             raise ValueError(f"coupling: got {coupling!r}, expected one of {', '.join(COUPLINGS)}")
         self.coupling = coupling
@@ -154,7 +194,16 @@ class CoSimulation:
         self.n_real = len(self.columns)
         for c in self.components:
             self.columns += [f"{c.instance.name}.{v}" for v in c.integer_outputs]
-        self.values = np.zeros(self.n_real)
+        self.noise = noise
+        if noise is not None and noise.source not in self._by_name:
+            raise ValueError(f"sensor noise: unknown source instance '{noise.source}', expected one of {names}")
+        # the noisy outputs: the source's Real outputs that feed a connection, in column order;
+        # their measured values live after the Real outputs, and those connections read them
+        reals = self.columns[:self.n_real]
+        self._noisy = sorted({reals.index(f"{k.src}.{k.src_var}") for k in connections
+                              if noise is not None and k.src == noise.source and f"{k.src}.{k.src_var}" in reals})
+        self._buffer = np.zeros(self.n_real + len(self._noisy))
+        self.values = self._buffer[:self.n_real]
         self._out_ports, self._int_ports, self._in_ports, self._in_index = [], [], [], []
         for c, (a, b) in zip(self.components, slices):
             self._out_ports.append(c.instance.real_port(c.real_outputs, self.values[a:b]))
@@ -168,12 +217,14 @@ class CoSimulation:
                 col = f"{k.src}.{k.src_var}"
                 if col not in self.columns[:self.n_real]:
                     raise ValueError(f"connection {k}: '{k.src_var}' is not a recorded Real output of '{k.src}'")
-                index.append(self.columns.index(col))
+                j = self.columns.index(col)
+                index.append(self.n_real + self._noisy.index(j) if j in self._noisy else j)
             self._in_ports.append(c.instance.real_port([k.dst_var for k in conns]) if conns else None)
             self._in_index.append(np.array(index, dtype=np.intp))
         for k in connections:
             if k.dst not in self._by_name:
                 raise ValueError(f"connection {k}: unknown destination instance '{k.dst}'")
+        self.columns += ["measured." + self.columns[j].split(".", 1)[1] for j in self._noisy]
 
     def run(self, stop_time: float, step: float, start_time: float = 0.0,
             progress: Optional[Callable[[int, int], None]] = None, progress_every: int = 2000) -> Record:
@@ -196,7 +247,7 @@ class CoSimulation:
         t_list, h_list = t_grid.tolist(), h_grid.tolist()
         values = self.values
         n_real = self.n_real
-        take = values.take
+        take = self._buffer.take
         plans = []        # per component, in calling order: (inputs or None, do_step, sampled output get or None)
         int_reads = []    # (integer port get, first column, last column + 1)
         integrating = []  # output get of the integrating components (read last in a step)
@@ -211,6 +262,15 @@ class CoSimulation:
                 int_reads.append((ip.get, col, col + len(c.integer_outputs)))
                 col += len(c.integer_outputs)
         jacobi = self.coupling == "jacobi"
+        noisy = bool(self._noisy)
+        if noisy:
+            n_noisy = len(self._noisy)
+            measured = self._buffer[n_real:]
+            take_true, noisy_index = values.take, np.array(self._noisy, dtype=np.intp)
+            rng = np.random.default_rng(self.noise.seed)
+            sigma = self.noise.sigma
+            block = None
+            n_rec = len(self.columns) - n_noisy  # the measured values' first column
         wall0 = time.perf_counter()
         k = 0
         error = None
@@ -219,6 +279,12 @@ class CoSimulation:
                 out.get(start_time)
             for k in range(n):
                 t, h = t_list[k], h_list[k]
+                if noisy:  # this step's measurement of the source's outputs
+                    i = k % NOISE_BLOCK
+                    if i == 0:
+                        block = sigma * rng.standard_normal((min(NOISE_BLOCK, n - k), n_noisy))
+                    take_true(noisy_index, out=measured)
+                    measured += block[i]
                 if jacobi:  # all inputs from the previous step's outputs, then all steps
                     for feed, _, _ in plans:
                         if feed is not None:
@@ -241,6 +307,8 @@ class CoSimulation:
                 row[:n_real] = values
                 for get, a, b in int_reads:
                     row[a:b] = get(t)
+                if noisy:
+                    row[n_rec:] = measured
                 if integrating:
                     t_end = t + h
                     for get in integrating:

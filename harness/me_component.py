@@ -135,7 +135,9 @@ class ModelExchangePlant(Fmu3Access):
                    lambda: self.fmu.enterInitializationMode(startTime=start_time, stopTime=stop_time))
         for key, value in (parameters or {}).items():
             self.set_start(key, value)
-        self._call("fmi3ExitInitializationMode", self.fmu.exitInitializationMode)
+        # our FMUs refuse an invalid parameter by logging it and then refusing every step (a
+        # fatal status here would make libcosim abort): the logged error fails the call here
+        self._call_checked("fmi3ExitInitializationMode", self.fmu.exitInitializationMode)
         self._event_iteration(start_time)
         self._call("fmi3EnterContinuousTimeMode", self.fmu.enterContinuousTimeMode)
         self.nx = int(self._call("fmi3GetNumberOfContinuousStates", self.fmu.getNumberOfContinuousStates))

@@ -1,4 +1,8 @@
-"""The four closed loops of Sec. V, as co-simulations of the three FMUs.
+"""The paper's three FMUs of :func:`harness.build.build_all` (the hand-written PaperPlant,
+with ``f_true`` outputs) coupled as in Sec. V: a loop for the FMU tests and the
+cross-check. ``rise-cbf paper`` does not use it: it runs the four cases as presets of the
+``paper`` scenario (:data:`plants.scenarios.PAPER_PRESETS`) through
+:mod:`harness.scenario_jobs`, and the cases here are made from those presets.
 
 Data flow: plant x_k -> tracker (u_nom_k) -> controller (u_k) -> plant (x_{k+1}).
 Each case is written as an SSP system (:func:`paper_system`) and run from that file by
@@ -12,6 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
+from plants.scenarios import PAPER_PRESETS
+
 from .engines import run_spec
 from .master import Record
 from .system_structure import ComponentSpec, ConnectionSpec, SystemSpec
@@ -24,6 +30,22 @@ STATE_NAMES = ("x[1]", "x[2]")
 CONTROLLER_REALS = ("u[1]", "u[2]", "x_hat[1]", "x_hat[2]", "d_hat[1]", "d_hat[2]", "f_hat[1]", "f_hat[2]",
                     "B[1]", "B[2]", "B[3]", "B[4]", "d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack")
 CONTROLLER_INTEGERS = ("qp_status", "n_active", "fault", "qp_events")
+#: The online monitor's outputs (issue 10), in controllers built since; recorded when present.
+MONITOR_REALS = ("d_residual",)
+MONITOR_INTEGERS = ("guarantee", "monitor_trips")
+
+
+def controller_outputs(fmu) -> tuple:
+    """(Real outputs, Integer outputs) to record from a controller FMU (a path or an fmpy
+    ModelDescription): :data:`CONTROLLER_REALS` / :data:`CONTROLLER_INTEGERS` plus the
+    monitor's outputs the FMU has. (The engines record every output of the model
+    description; this is for loops that read the controller by hand.)"""
+    from fmpy import read_model_description
+
+    md = fmu if hasattr(fmu, "modelVariables") else read_model_description(str(fmu), validate=False)
+    outputs = {v.name for v in md.modelVariables if v.causality == "output"}
+    return (CONTROLLER_REALS + tuple(n for n in MONITOR_REALS if n in outputs),
+            CONTROLLER_INTEGERS + tuple(n for n in MONITOR_INTEGERS if n in outputs))
 
 
 @dataclass(frozen=True)
@@ -56,32 +78,14 @@ class PaperCase:
         return p
 
 
-PAPER_CASES = {
-    "dnn-rise": PaperCase("dnn-rise", "rise", True, 1.5, "DNN + RISE observer bound"),
-    "rise": PaperCase("rise", "rise", False, 6.0, "RISE observer alone (f_hat = 0)"),
-    "dnn-only": PaperCase("dnn-only", "model", True, 1.5, "DNN alone, no RISE terms"),
-    "robust": PaperCase("robust", "robust", False, 6.0, "worst-case bound d_bar, no observer"),
-}
+def _case(preset) -> PaperCase:
+    p = dict(preset.controller_parameters)
+    return PaperCase(preset.name, p.pop("mode"), bool(p.pop("secondary_model")), float(p.pop("beta")),
+                     preset.description, p)
 
 
-def parse_cases(text: Optional[str]) -> list:
-    """``"a,b"`` -> [PaperCase, ...]; all four when text is None or empty."""
-    if not text:
-        return list(PAPER_CASES.values())
-    cases = []
-    for name in (s.strip() for s in text.split(",")):
-        if name not in PAPER_CASES:
-            raise ValueError(f"case: got {name!r}, expected one of {', '.join(PAPER_CASES)}")
-        cases.append(PAPER_CASES[name])
-    return cases
-
-
-def controller_parameter_values(case: PaperCase) -> dict:
-    """Every controller parameter the case runs with (FMU start values plus overrides)."""
-    values = {"alpha": 8.0, "k_d": 2.0, "beta": 1.5, "d_bar": 3.0, "d_ub_floor": 0.01, "k_b": 10.0, "c": 1.0,
-              "mode": "rise", "bound_form": "floored", "secondary_model": True}
-    values.update(case.parameters())
-    return values
+#: The four cases, made from the ``paper`` scenario's presets (one definition of them).
+PAPER_CASES = {name: _case(preset) for name, preset in PAPER_PRESETS.items()}
 
 
 def paper_system(case: PaperCase, fmus: dict, stop_time: float = PAPER_STOP_TIME, step: float = PAPER_STEP,
@@ -103,7 +107,7 @@ def paper_system(case: PaperCase, fmus: dict, stop_time: float = PAPER_STOP_TIME
 def run_paper_case(case: PaperCase, fmus: dict, stop_time: float = PAPER_STOP_TIME, step: float = PAPER_STEP,
                    plant_parameters: Optional[dict] = None, tracker_parameters: Optional[dict] = None,
                    progress: Optional[Callable[[int, int], None]] = None, tool: str = "fmpy",
-                   coupling: Optional[str] = None, ssp_path: Optional[Path] = None) -> Record:
+                   coupling: Optional[str] = None, ssp_path: Optional[Path] = None, noise=None) -> Record:
     """Write the case's system as SSP, read it back and run it with ``tool``.
 
     Parameters
@@ -122,6 +126,8 @@ def run_paper_case(case: PaperCase, fmus: dict, stop_time: float = PAPER_STOP_TI
         'gauss-seidel' (fmpy's default: the paper's loop) or 'jacobi' (libcosim's only).
     ssp_path : Path, optional
         Where to keep the ``.ssp`` (a temporary file when None).
+    noise : harness.master.SensorNoise, optional
+        Measurement noise on what the plant sends to the tracker and the controller (fmpy only).
     """
     spec = paper_system(case, fmus, stop_time, step, plant_parameters, tracker_parameters)
-    return run_spec(spec, tool, coupling, progress, ssp_path)[0]
+    return run_spec(spec, tool, coupling, progress, ssp_path, noise=noise)[0]

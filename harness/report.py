@@ -9,7 +9,6 @@ from typing import Sequence
 
 import numpy as np
 
-from .evaluate import disturbance_signals
 from .master import Record
 
 
@@ -25,14 +24,19 @@ def write_record_csv(record: Record, path: Path, every: int = 1, extra_names=(),
     return Path(path)
 
 
-def write_csv(record: Record, path: Path, every: int = 1, signals: dict = None) -> Path:
-    """Trajectories, one row every ``every`` samples, plus ||d_tilde|| and d.
+def write_csv(record: Record, path: Path, every: int = 1, *, signals: dict) -> Path:
+    """Trajectories, one row every ``every`` samples, plus ||d_tilde||, d and, when the
+    signals have it (``b_true``), B at the plant's true state as ``B_true[i]``.
 
-    ``signals`` (d, d_tilde) default to the paper's (:func:`disturbance_signals`)."""
-    sig = signals or disturbance_signals(record)
+    ``signals``: d and d_tilde (:func:`harness.scenario_run.scenario_signals`)."""
+    sig = signals
     n = sig["d"].shape[1]
     extra_names = [f"d[{i + 1}]" for i in range(n)] + [f"d_tilde[{i + 1}]" for i in range(n)] + ["d_tilde_norm"]
-    extra = np.column_stack([sig["d"], sig["d_tilde"], np.linalg.norm(sig["d_tilde"], axis=1)])
+    columns = [sig["d"], sig["d_tilde"], np.linalg.norm(sig["d_tilde"], axis=1)]
+    if sig.get("b_true") is not None and len(sig["b_true"]) == len(record.t):
+        extra_names += [f"B_true[{i + 1}]" for i in range(sig["b_true"].shape[1])]
+        columns.append(sig["b_true"])
+    extra = np.column_stack(columns)
     return write_record_csv(record, path, every, extra_names, extra)
 
 
@@ -71,14 +75,15 @@ def plot_trajectory(record: Record, summary: dict, path: Path) -> Path:
     return Path(path)
 
 
-def plot_identification(record: Record, summary: dict, path: Path, max_points: int = 20000,
-                        signals: dict = None) -> Path:
-    """||d_tilde(t)|| against ||d_tilde(0)|| exp(-lambda t), log axis, with the floor."""
+def plot_identification(record: Record, summary: dict, path: Path, max_points: int = 20000, *,
+                        signals: dict) -> Path:
+    """||d_tilde(t)|| against ||d_tilde(0)|| exp(-lambda t), log axis, with the floor
+    (``signals``: d_tilde and ||x_tilde||, :func:`harness.scenario_run.scenario_signals`)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    sig = signals or disturbance_signals(record)
+    sig = signals
     stride = max(1, len(record.t) // max_points)
     t = record.t[::stride]
     norm = np.linalg.norm(sig["d_tilde"], axis=1)
@@ -154,8 +159,8 @@ def _fmt(v, spec=".3g"):
 
 
 TABLE_COLUMNS = (
-    ("case", "case", "s"), ("mode", "mode", "s"), ("DNN", "secondary_model", "s"), ("beta", "beta", ".3g"),
-    ("max B", "max_barrier", ".4f"), ("at t", "t_max_barrier", ".2f"), ("safe", "safe", "s"),
+    ("case", "case", "s"), ("mode", "mode", "s"), ("bound", "bound", "s"), ("DNN", "secondary_model", "s"),
+    ("beta", "beta", ".3g"), ("max B", "max_barrier", "+.3e"), ("at t", "t_max_barrier", ".2f"), ("safe", "safe", "s"),
     ("|dt(0)|", "dtilde0", ".3g"), ("floor", "dtilde_floor", ".2e"), ("env.ratio", "worst_envelope_ratio", ".3g"),
     ("settle", "settle_time", ".3g"), ("ident.", "identified", "s"), ("c1", "c1", ".3g"), ("c2", "c2", ".3g"),
     ("beta req", "beta_required", ".3g"), ("(7) met", "gain_condition_met", "s"), ("QP fails", "qp_failures", "s"),

@@ -1,7 +1,7 @@
-"""Run tasks in parallel processes with one shared progress bar; the paper cases' task.
+"""Run tasks in parallel processes with one shared progress bar.
 
-:func:`run_in_processes` is the one pool loop of the harness (``rise-cbf paper`` here,
-``rise-cbf run`` and ``matrix`` in :mod:`harness.scenario_jobs`)."""
+:func:`run_in_processes` is the one pool loop of the harness (``rise-cbf paper``, ``run``
+and ``matrix`` through :mod:`harness.scenario_jobs`)."""
 from __future__ import annotations
 
 import multiprocessing as mp
@@ -10,12 +10,7 @@ import signal
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 from typing import Optional, Sequence
-
-from plants.paper_system import TRACKER_GAIN
-
-from .paper_cases import PAPER_CASES, PaperCase
 
 _PROGRESS = None  # shared array of completed steps, one slot per case (set in each worker)
 _STOP = None  # shared flag: the user pressed Ctrl-C in the parent (set in each worker)
@@ -26,6 +21,58 @@ INTERRUPTED = "interrupted by the user"
 
 class RunNotStarted(RuntimeError):
     """A task that was still queued when the user interrupted the runs."""
+
+
+class TaskError(RuntimeError):
+    """An exception a task raised that cannot cross the process boundary as itself (it
+    does not pickle, or loses its message on the way): its type's name and its message.
+
+    Attributes
+    ----------
+    type_name : str
+        The name of the original exception's type.
+    message : str
+        ``str()`` of the original exception.
+    """
+
+    def __init__(self, type_name: str, message: str):
+        self.type_name, self.message = type_name, message
+        super().__init__(message)
+
+    def __reduce__(self):
+        return TaskError, (self.type_name, self.message)
+
+
+def portable_error(err: BaseException) -> BaseException:
+    """``err`` itself when a pickle round trip keeps its type and message, else a
+    :class:`TaskError` with both."""
+    import pickle
+
+    try:
+        back = pickle.loads(pickle.dumps(err))
+        if type(back) is type(err) and str(back) == str(err):
+            return err
+    except Exception:  # noqa: BLE001 - any failure to pickle or unpickle: send the text
+        pass
+    return TaskError(type(err).__name__, str(err))
+
+
+def error_text(err: BaseException) -> str:
+    """``"TypeName: message"`` of a task's exception (the original type for a :class:`TaskError`)."""
+    name = err.type_name if isinstance(err, TaskError) else type(err).__name__
+    return f"{name}: {err}"
+
+
+def _call_portably(task, slot, *args):
+    """``task(slot, *args)`` in a worker, its exception made :func:`portable_error` (an
+    exception the parent cannot unpickle would break the whole pool and lose its message)."""
+    try:
+        return task(slot, *args)
+    except Exception as err:  # noqa: BLE001 - re-raised, in a form that survives the pool
+        portable = portable_error(err)
+        if portable is err:
+            raise
+        raise portable from None
 
 
 def _init_worker(progress, stop):
@@ -66,6 +113,8 @@ def run_in_processes(task, arguments: Sequence[tuple], total_steps: int, workers
     running ones stop at their next progress report and return what they recorded (their
     files are written); a second Ctrl-C abandons them.
     """
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers: got {workers!r}, expected an integer >= 1 (or None: one per core)")
     workers = max(1, min(len(arguments), workers or os.cpu_count() or 1))
     ctx = mp.get_context("spawn")  # a clean interpreter per worker: pythonfmu FMUs share the host's
     progress = ctx.Array("q", len(arguments), lock=False)
@@ -79,7 +128,7 @@ def run_in_processes(task, arguments: Sequence[tuple], total_steps: int, workers
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                                initargs=(progress, stop))
     try:
-        futures = [pool.submit(task, i, *args) for i, args in enumerate(arguments)]
+        futures = [pool.submit(_call_portably, task, i, *args) for i, args in enumerate(arguments)]
         while not all(f.done() for f in futures):
             try:
                 time.sleep(0.5)
@@ -111,53 +160,3 @@ def run_in_processes(task, arguments: Sequence[tuple], total_steps: int, workers
         else:
             outcomes.append((f.result(), None))
     return outcomes
-
-
-def run_case_to_files(slot: int, case_name: str, fmus: dict, stop_time: float, step: float, out_dir: str,
-                      csv_interval: float, tolerance: float, tracker_gain: float, tool: str = "fmpy",
-                      coupling: Optional[str] = None) -> dict:
-    """Run one case from its SSP (kept as ``ssp/paper-<case>.ssp``), write ``<case>.csv``
-    and its plots, return its summary."""
-    from .evaluate import evaluate_case
-    from .paper_cases import run_paper_case
-    from .report import plot_identification, plot_trajectory, write_csv
-
-    case = PAPER_CASES[case_name]
-    out = Path(out_dir)
-
-    from .engines import resolve_coupling
-
-    ssp = out / "ssp" / f"paper-{case.name}.ssp"
-    record = run_paper_case(case, fmus, stop_time=stop_time, step=step, progress=progress_callback(slot),
-                            tracker_parameters={"gain": tracker_gain}, tool=tool, coupling=coupling, ssp_path=ssp)
-    summary = evaluate_case(case, record, step, stop_time, tolerance=tolerance)
-    summary.update(tracker_gain=float(tracker_gain), tool=tool, coupling=resolve_coupling(tool, coupling),
-                   ssp=str(ssp.relative_to(out)))
-    if len(record.t) >= 3:
-        write_csv(record, out / f"{case.name}.csv", every=max(1, int(round(csv_interval / step))))
-        summary["plots"] = [plot_trajectory(record, summary, out / f"{case.name}_trajectory.png").name,
-                            plot_identification(record, summary, out / f"{case.name}_dtilde.png").name]
-        summary["csv"] = f"{case.name}.csv"
-    summary["fmu_log_tail"] = {k: v[-10:] for k, v in record.logs.items() if v}
-    return summary
-
-
-def run_cases(cases: Sequence[PaperCase], fmus: dict, stop_time: float, step: float, out_dir: Path,
-              workers: Optional[int] = None, csv_interval: float = 0.01, tolerance: float = 0.01,
-              show_progress: bool = True, tracker_gain: float = TRACKER_GAIN, tool: str = "fmpy",
-              coupling: Optional[str] = None) -> list:
-    """Run the cases in up to ``workers`` processes (default: one per core); summaries in case order."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fmu_paths = {k: str(v) for k, v in fmus.items()}
-    outcomes = run_in_processes(run_case_to_files, [(c.name, fmu_paths, stop_time, step, str(out_dir), csv_interval,
-                                                     tolerance, tracker_gain, tool, coupling) for c in cases],
-                                int(round(stop_time / step)) * len(cases), workers, show_progress)
-    summaries = []
-    for case, (result, error) in zip(cases, outcomes):
-        if isinstance(error, RunNotStarted):
-            result = {"case": case.name, "mode": case.mode, "completed": False, "error": str(error)}
-        elif error is not None:
-            raise error
-        summaries.append(result)
-    return summaries

@@ -8,7 +8,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .runner import RunNotStarted, progress_callback, run_in_processes
+from .runner import RunNotStarted, error_text, progress_callback, run_in_processes
 from .scenario_run import RunOptions
 
 
@@ -32,7 +32,14 @@ class Job:
         solver = f"-{o.me_solver}" if o.interface == "me" else ""
         engine = "" if o.tool == "fmpy" else f"_{o.tool}"
         engine += "_jacobi" if (o.tool == "fmpy" and o.coupling == "jacobi") else ""
+        if o.preset is not None:  # the paper's cases: <case>.csv, <case>_trajectory.png, ... as before
+            return f"{o.preset}{engine}"
         return f"{self.scenario}_{mode}_fmi{o.fmi}_{o.interface}{solver}{engine}"
+
+    @property
+    def ssp_name(self) -> str:
+        """The kept SSP's name: the label, prefixed by the scenario for a preset (``paper-rise``)."""
+        return f"{self.scenario}-{self.label}" if self.options.preset is not None else self.label
 
     def steps(self) -> int:
         from plants.scenarios import SCENARIOS
@@ -43,17 +50,18 @@ class Job:
 
 def run_job_to_files(slot: int, job: Job, fmus: dict, out_dir: str, csv_interval: float, keep_ssp: bool) -> dict:
     """Run one job from its SSP (kept as ``ssp/<label>.ssp`` when ``keep_ssp``), write
-    ``<label>.csv``, ``<label>_states.png``, ``<label>_dtilde.png``."""
+    ``<label>.csv``, ``<label>_states.png`` (``<label>_trajectory.png``, the paper's
+    figure, for a preset of a scenario with a tracker), ``<label>_dtilde.png``."""
     from plants.plant_model import resolve_model
     from plants.scenarios import SCENARIOS
     from rise_cbf_filter.system import load_description
 
-    from .report import plot_identification, plot_scenario, write_csv
+    from .report import plot_identification, plot_scenario, plot_trajectory, write_csv
     from .scenario_run import run_scenario, scenario_signals
 
     scenario = SCENARIOS[job.scenario]
     out = Path(out_dir)
-    ssp = out / "ssp" / f"{job.label}.ssp" if keep_ssp else None
+    ssp = out / "ssp" / f"{job.ssp_name}.ssp" if keep_ssp else None
     record, summary = run_scenario(scenario, fmus, job.options, progress=progress_callback(slot), ssp_path=ssp)
     summary["label"] = job.label
     if ssp is not None:
@@ -61,11 +69,15 @@ def run_job_to_files(slot: int, job: Job, fmus: dict, out_dir: str, csv_interval
     if len(record.t) >= 3:
         system = load_description(scenario.description)
         model = resolve_model(scenario.plant_ref)
-        sig = scenario_signals(system, model, record, {})
+        sig = scenario_signals(system, model, record, summary.get("description_parameters") or {})
         step = job.options.step or scenario.step
         write_csv(record, out / f"{job.label}.csv", every=max(1, int(round(csv_interval / step))), signals=sig)
-        summary["plots"] = [plot_scenario(record.t, sig["x"], sig["b"], model.state_names, summary,
-                                          out / f"{job.label}_states.png").name,
+        if job.options.preset is not None and "tracker.xd[1]" in record.columns:
+            states = plot_trajectory(record, summary, out / f"{job.label}_trajectory.png")
+        else:
+            states = plot_scenario(record.t, sig["x"], sig["b"], model.state_names, summary,
+                                   out / f"{job.label}_states.png")
+        summary["plots"] = [states.name,
                             plot_identification(record, summary, out / f"{job.label}_dtilde.png", signals=sig).name]
         summary["csv"] = f"{job.label}.csv"
     summary["fmu_log_tail"] = {k: v[-10:] for k, v in record.logs.items() if v}
@@ -87,22 +99,45 @@ def build_job_fmus(jobs: Sequence[Job], fmu_dir: Path) -> dict:
     return built
 
 
+def check_jobs(jobs: Sequence[Job], fmus: dict) -> None:
+    """Make every job's system (controller parameters typed by its FMU, bound, noise,
+    coupling) without running anything: a bad ``--set`` fails here, before any run.
+
+    Raises
+    ------
+    harness.loop_settings.SettingError
+        (FMUs that do not fit, CouplingError, are left to the job: its row reports it.)
+    """
+    from plants.scenarios import SCENARIOS
+
+    from .scenario_run import CouplingError, scenario_system
+
+    for job in jobs:
+        try:
+            scenario_system(SCENARIOS[job.scenario], fmus[(job.scenario, job.options.fmi)], job.options)
+        except CouplingError:
+            pass
+
+
 def run_jobs(jobs: Sequence[Job], out_dir: Path, workers: Optional[int] = None, csv_interval: float = 0.01,
              show_progress: bool = True, keep_ssp: bool = False) -> list:
-    """Build the FMUs once, then run every job in up to ``workers`` processes (spawned)."""
+    """Build the FMUs once, check every job (:func:`check_jobs`), then run them in up to
+    ``workers`` processes (spawned)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fmus = build_job_fmus(jobs, out_dir / "fmus")
+    check_jobs(jobs, fmus)
     outcomes = run_in_processes(run_job_to_files, [(job, fmus[(job.scenario, job.options.fmi)], str(out_dir),
                                                     csv_interval, keep_ssp) for job in jobs],
                                 sum(j.steps() for j in jobs), workers, show_progress)
     summaries = []
     for job, (summary, error) in zip(jobs, outcomes):
         if error is not None:  # one failed run must not sink the matrix; report it
-            summary = {"label": job.label, "scenario": job.scenario, "case": job.scenario, "mode": job.options.mode,
+            summary = {"label": job.label, "scenario": job.scenario, "case": job.options.preset or job.scenario,
+                       "mode": job.options.mode,
                        "fmi": job.options.fmi, "interface": job.options.interface, "tool": job.options.tool,
                        "completed": False,
-                       "error": str(error) if isinstance(error, RunNotStarted) else f"{type(error).__name__}: {error}",
+                       "error": str(error) if isinstance(error, RunNotStarted) else error_text(error),
                        "options": asdict(job.options)}
         summaries.append(summary)
     compare_engines(summaries, out_dir)

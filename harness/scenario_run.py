@@ -3,8 +3,10 @@
 harness), and evaluate it with the same verdicts as the paper.
 
 The scenario's nominal law is the description's built-in one, so the loop has two
-components: controller (sampled) then plant (integrating). The paper scenario keeps its
-tracker FMU (:mod:`harness.paper_cases`).
+components: controller (sampled) then plant (integrating). The paper scenario's
+description has none: its nominal comes from the spiral tracker FMU, which steps first.
+A run may name one of the scenario's presets (``RunOptions.preset``; ``rise-cbf paper``
+runs the paper's four cases so).
 """
 from __future__ import annotations
 
@@ -25,6 +27,8 @@ from fmpy import read_model_description
 from .build_plants import build_plant_fmu
 from .build_system import build_controller_fmu
 from .engines import TOOLS, resolve_coupling, run_spec
+from .loop_settings import LoopSettings, controller_parameters, fmu_parameters, monitor_summary, settings_summary, \
+    true_barrier
 from .master import Record
 from .system_structure import ComponentSpec, ConnectionSpec, SystemSpec
 from .verdicts import as_dict, gain_verdict, identification_verdict, qp_health, safety_verdict
@@ -57,11 +61,23 @@ class RunOptions:
     substeps : int
         RK4 substeps per communication step (plant CS 'rk4' integrator and ME 'rk4').
     controller_parameters : dict, optional
-        Further controller overrides (e.g. {"beta": 0.0}).
+        Further controller overrides (e.g. {"beta": 0.0}, or ``--set`` texts {"beta": "2"}),
+        typed by the controller FMU's model description.
     tool : str
         'fmpy' or 'libcosim' (FMI 2 co-simulation only).
     coupling : str, optional
         'gauss-seidel' or 'jacobi'; each tool's default when None (see :mod:`harness.engines`).
+    bound : str, optional
+        The controller's ``bound_form`` ('floored', 'theorem', 'sampled'); the scenario's when None.
+    sensor_noise : float
+        Standard deviation of the Gaussian noise on what the plant sends (0: none; fmpy only).
+    noise_seed : int
+    preset : str, optional
+        One of the scenario's presets (:class:`plants.scenario.Preset`), e.g. the paper's 'rise'.
+    tracker_parameters : dict, optional
+        Parameters of the tracker FMU (scenarios without a built-in nominal law), e.g. {"gain": 5.0}.
+    tolerance : float
+        ||d_tilde|| level for the settle time and the identification verdict.
     """
 
     fmi: int = 2
@@ -74,6 +90,17 @@ class RunOptions:
     controller_parameters: Optional[dict] = None
     tool: str = "fmpy"
     coupling: Optional[str] = None
+    bound: Optional[str] = None
+    sensor_noise: float = 0.0
+    noise_seed: int = 0
+    preset: Optional[str] = None
+    tracker_parameters: Optional[dict] = None
+    tolerance: float = 0.01
+
+    @property
+    def loop(self) -> LoopSettings:
+        """The bound and noise options (:class:`harness.loop_settings.LoopSettings`)."""
+        return LoopSettings(self.bound, self.sensor_noise, self.noise_seed)
 
     def __post_init__(self):
         if self.tool not in TOOLS:
@@ -88,6 +115,19 @@ class RunOptions:
             raise ValueError(f"interface: got {self.interface!r}, expected 'cs' or 'me'")
         if self.interface == "me" and self.fmi != 3:
             raise ValueError("interface 'me': got fmi 2, expected fmi 3 (the FMI 2 plants are co-simulation only)")
+        self.loop.check_tool(self.tool)
+        if not (isinstance(self.tolerance, (int, float)) and self.tolerance > 0):
+            raise ValueError(f"tolerance: got {self.tolerance!r}, expected a number > 0")
+
+
+def scenario_preset(scenario: Scenario, name: Optional[str]):
+    """The scenario's :class:`plants.scenario.Preset` called ``name`` (None for None)."""
+    if name is None:
+        return None
+    if name not in scenario.presets:
+        raise ValueError(f"preset: got {name!r}, expected one of {', '.join(scenario.presets) or '(none)'} "
+                         f"(the presets of scenario {scenario.name})")
+    return scenario.presets[name]
 
 
 def build_scenario_fmus(scenario: Scenario, fmu_dir: Path, fmi: int) -> dict:
@@ -148,8 +188,13 @@ def scenario_system(scenario: Scenario, fmus: dict, options: RunOptions) -> Syst
     """
     system = load_description(scenario.description)
     model = resolve_model(scenario.plant_ref)
-    ctl_params = dict(scenario.controller_parameters)
-    ctl_params.update(options.controller_parameters or {})
+    preset = scenario_preset(scenario, options.preset)
+    types, starts = fmu_parameters(fmus["controller"])
+    base = dict(scenario.controller_parameters)
+    base.update(preset.controller_parameters if preset is not None else {})
+    ctl_params = controller_parameters(base, options.controller_parameters or {},
+                                       options.loop, types, starts, resolve_coupling(options.tool, options.coupling),
+                                       len(model.state_names), Path(fmus["controller"]).name)
     if options.mode:
         ctl_params["mode"] = options.mode
     plant_params = dict(scenario.plant_parameters)
@@ -157,6 +202,7 @@ def scenario_system(scenario: Scenario, fmus: dict, options: RunOptions) -> Syst
         plant_params.update({f"x0[{i + 1}]": float(v) for i, v in enumerate(scenario.x0)})
     if options.interface == "cs":
         plant_params.update(integrator="rk4", substeps=options.substeps)
+        plant_params.update(preset.plant_parameters if preset is not None else {})
     check_coupling(fmu_variables(fmus["controller"], "controller"), fmu_variables(fmus["plant"], "plant"),
                    model.state_names, model.input_names)
     components = [
@@ -171,14 +217,16 @@ def scenario_system(scenario: Scenario, fmus: dict, options: RunOptions) -> Syst
             raise CouplingError("controller 'controller' has u_nom inputs: got no tracker FMU, expected "
                                 "fmus['tracker'] (the description has no built-in nominal law)")
         nominal = [f"u_nom[{i + 1}]" for i in range(system.m)]
-        components.insert(0, ComponentSpec("tracker", Path(fmus["tracker"])))
+        components.insert(0, ComponentSpec("tracker", Path(fmus["tracker"]), dict(options.tracker_parameters or {})))
         connections += [ConnectionSpec("plant", v, "tracker", v) for v in model.state_names]
         connections += [ConnectionSpec("tracker", v, "controller", v) for v in nominal]
     stop = options.stop_time or scenario.stop_time
     step = options.step or scenario.step
-    return SystemSpec(f"{scenario.name}-{ctl_params.get('mode', 'default')}-fmi{options.fmi}-{options.interface}",
-                      tuple(components), tuple(connections), stop_time=stop, step=step,
-                      description=f"rise-cbf scenario {scenario.name}")
+    name = f"{scenario.name}-{ctl_params.get('mode', 'default')}-fmi{options.fmi}-{options.interface}"
+    what = f"rise-cbf scenario {scenario.name}"
+    if preset is not None:
+        name, what = f"{scenario.name}-{preset.name}", f"{what}, preset {preset.name}: {preset.description}"
+    return SystemSpec(name, tuple(components), tuple(connections), stop_time=stop, step=step, description=what)
 
 
 def run_scenario(scenario: Scenario, fmus: dict, options: RunOptions,
@@ -189,22 +237,42 @@ def run_scenario(scenario: Scenario, fmus: dict, options: RunOptions,
     summary dict)."""
     system = load_description(scenario.description)
     model = resolve_model(scenario.plant_ref)
+    preset = scenario_preset(scenario, options.preset)
     spec = scenario_system(scenario, fmus, options)
-    record, loaded = run_spec(spec, options.tool, options.coupling, progress, ssp_path, pool)
+    record, loaded = run_spec(spec, options.tool, options.coupling, progress, ssp_path, pool,
+                              noise=options.loop.noise())
     values = loaded.parameter_values("controller")
+    read_back = record.parameters_read.get("controller", {})
+    values.update(read_back)  # what the FMU ran with (a binding that did not arrive stops the run)
     gains = {k: values[k] for k in GAIN_NAMES}
-    summary = evaluate_scenario(scenario, system, model, record, gains, spec.step, spec.stop_time)
+    params = {k: values[k] for k in system.params if k in values}
+    summary = evaluate_scenario(scenario, system, model, record, gains, spec.step, spec.stop_time,
+                                tolerance=options.tolerance, params=params,
+                                derivative_spacing=preset.derivative_spacing if preset is not None else None)
+    if preset is not None:
+        summary.update(case=preset.name, preset=preset.name, description=preset.description,
+                       paper=dict(preset.reference))
+    if any(c.name == "tracker" for c in spec.components):
+        tracker = loaded.parameter_values("tracker")
+        summary["tracker_gain"] = float(tracker["gain"]) if "gain" in tracker else None
     summary.update(scenario=scenario.name, fmi=options.fmi, interface=options.interface,
                    me_solver=options.me_solver if options.interface == "me" else None, tool=options.tool,
                    coupling=resolve_coupling(options.tool, options.coupling))
+    summary.update(settings_summary(options.loop, values, spec.step))
+    summary["description_parameters"] = params
+    summary["parameters_read_back"] = dict(read_back)
     return record, summary
 
 
 def scenario_signals(system, model, record: Record, params: dict) -> dict:
-    """x, B, d (the plant's ground truth, relative to the description's drift), d_tilde, ||x_tilde||."""
+    """x, B (the description's barrier at the plant's true state, ``b_true`` too), the
+    controller's ``B[i]`` outputs (``b_measured``: at the state it used), d (the plant's
+    ground truth, relative to the description's drift), d_tilde, ||x_tilde||."""
     n = system.n
     x = np.stack([record.column(f"plant.{v}") for v in model.state_names], axis=1)
-    b = np.stack([c for name, c in zip(record.columns, record.data.T) if name.startswith("controller.B[")], axis=1)
+    b_measured = np.stack([c for name, c in zip(record.columns, record.data.T) if name.startswith("controller.B[")],
+                          axis=1)
+    b = true_barrier(record, system, model.state_names, params)
     d_true = record.columns_like("plant.d_true", n)
     d_hat = record.columns_like("controller.d_hat", n)
     f_hat = record.columns_like("controller.f_hat", n)
@@ -215,30 +283,44 @@ def scenario_signals(system, model, record: Record, params: dict) -> dict:
                                                        np.asarray(system.secondary_model(t, xk, p)))
                       for t, xk in zip(record.t, x)]) if system.drift is not None else np.zeros_like(f_hat)
     d = d_true - (f_hat - drift)
-    return {"x": x, "b": b, "d": d, "d_tilde": d - d_hat, "x_tilde_norm": record.column("controller.x_tilde_norm")}
+    return {"x": x, "b": b, "b_true": b, "b_measured": b_measured, "d": d, "d_tilde": d - d_hat,
+            "x_tilde_norm": record.column("controller.x_tilde_norm")}
 
 
 def evaluate_scenario(scenario, system, model, record: Record, gains: dict, step: float, stop: float,
-                      tolerance: float = 0.01) -> dict:
-    """The verdicts of one scenario run as a flat dict (the paper's keys plus conservativeness)."""
+                      tolerance: float = 0.01, params: Optional[dict] = None,
+                      derivative_spacing: Optional[float] = None) -> dict:
+    """The verdicts of one scenario run as a flat dict (the paper's keys plus conservativeness).
+
+    Safety is judged on the description's barrier at the plant's recorded state, with the
+    description's ``params`` of the run (its defaults when None). c1 and c2 come from
+    central differences over ``derivative_spacing`` s (``min(0.01, 10 step)`` when None).
+    ``secondary_model`` is whether the description has one and, when it has a
+    ``secondary_model`` parameter (the paper's), whether that is on."""
     rate = convergence_rate(gains["alpha"], gains["k_d"])
-    summary = {"case": scenario.name, "mode": gains["mode"], "secondary_model": system.secondary_model is not None,
+    secondary = system.secondary_model is not None and bool((params or {}).get("secondary_model", True))
+    summary = {"case": scenario.name, "mode": gains["mode"], "secondary_model": secondary,
                "beta": float(gains["beta"]), "alpha": float(gains["alpha"]), "k_d": float(gains["k_d"]),
-               "d_bar": float(gains["d_bar"]), "k_b": float(gains["k_b"]), "step": float(step),
+               "d_bar": float(gains["d_bar"]), "k_b": float(gains["k_b"]),
+               "d_ub_floor": float(gains["d_ub_floor"]), "step": float(step),
                "stop_time": float(stop), "steps": int(len(record.t)), "completed": record.completed,
                "error": record.error, "wall_s": round(float(record.wall_s), 3),
                "us_per_step": round(1e6 * record.wall_s / max(1, len(record.t)), 2)}
     if len(record.t) < 3:
         return summary
-    sig = scenario_signals(system, model, record, {})
+    sig = scenario_signals(system, model, record, params or {})
     summary.update(as_dict(
         safety_verdict(record.t, sig["b"]),
         identification_verdict(record.t, sig["d_tilde"], sig["x_tilde_norm"], rate, tolerance),
         gain_verdict(record.t, sig["d"], gains["alpha"], gains["k_d"], gains["beta"],
-                     observer_runs=gains["mode"] == "rise", spacing=min(0.01, 10 * step)),
+                     observer_runs=gains["mode"] == "rise",
+                     spacing=min(0.01, 10 * step) if derivative_spacing is None else derivative_spacing),
         qp_health(record.column("controller.qp_status"), record.column("controller.qp_residual"),
                   record.column("controller.slack")),
     ))
     summary["closest_approach"] = float(-np.max(sig["b"]))
+    summary["max_barrier_measured"] = float(np.max(sig["b_measured"]))
+    summary.update(monitor_summary(record))
     summary["mean_du_norm"] = float(np.mean(record.column("controller.du_norm")))
+    summary["controller_warnings"] = int(record.warnings.get("controller", 0))
     return summary

@@ -46,8 +46,14 @@ def _q(tag: str) -> str:
     return f"{{{NS[prefix]}}}{local}"
 
 
-def format_value(value) -> tuple:
-    """(SSP type, attribute text) of a parameter value; floats round-trip exactly."""
+def format_value(value, fmi_type: str = None) -> tuple:
+    """(SSP type, attribute text) of a parameter value; floats round-trip exactly.
+
+    With the variable's ``fmi_type``, a number bound to a Real variable is written as
+    ssv:Real (``beta=2`` as 2.0): libcosim drops an Integer binding for a Real variable.
+    """
+    if SSP_TYPES.get(fmi_type) == "Real" and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return "Real", repr(float(value))
     if isinstance(value, bool):
         return "Boolean", "true" if value else "false"
     if isinstance(value, int):
@@ -66,12 +72,13 @@ def _component_element(parent, comp, archive_name: str, md) -> None:
             c = ET.SubElement(connectors, _q("ssd:Connector"), name=v.name, kind=v.causality)
             ET.SubElement(c, _q(f"ssc:{SSP_TYPES[v.type]}"))
     if comp.parameters:
+        types = {v.name: v.type for v in md.modelVariables}
         binding = ET.SubElement(ET.SubElement(el, _q("ssd:ParameterBindings")), _q("ssd:ParameterBinding"))
         pset = ET.SubElement(ET.SubElement(binding, _q("ssd:ParameterValues")), _q("ssv:ParameterSet"),
                              version="1.0", name=f"{comp.name}-parameters")
         params = ET.SubElement(pset, _q("ssv:Parameters"))
         for key, value in comp.parameters.items():
-            kind, text = format_value(value)
+            kind, text = format_value(value, types.get(key))
             ET.SubElement(ET.SubElement(params, _q("ssv:Parameter"), name=key), _q(f"ssv:{kind}"), value=text)
     annotations = ET.SubElement(el, _q("ssd:Annotations"))
     ann = ET.SubElement(annotations, _q("ssc:Annotation"), type=HARNESS_ANNOTATION)

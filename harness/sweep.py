@@ -8,7 +8,8 @@ How a sweep runs
    names and values are checked against the FMUs' model descriptions before any cluster
    starts.
 2. A ``LocalCluster`` (``processes=True``, one thread per worker) is started, or the client
-   connects to ``--scheduler tcp://host:port``. The FMUs' bytes are scattered to every
+   connects to ``--scheduler tls://host:port`` (Dask's TLS security; plain ``tcp://`` only
+   to this machine unless ``--allow-insecure-remote``: :mod:`harness.sweep_security`). The FMUs' bytes are scattered to every
    worker (``broadcast=True``, content-addressed by SHA-256), so the workers need no
    shared disk, only this package installed (the scheduler too: it unpickles the task
    graph); each worker writes every FMU once into its own cache folder
@@ -85,11 +86,13 @@ class ClusterError(RuntimeError):
 CLUSTER_TIMEOUT = 60
 
 
-def _connect(address: str):
+def _connect(address: str, security=None):
+    """A client of the scheduler at ``address`` (``security``: a :class:`distributed.Security`
+    for tls://, see :mod:`harness.sweep_security`)."""
     from distributed import Client
 
     try:
-        return Client(address, timeout=f"{CLUSTER_TIMEOUT}s")
+        return Client(address, timeout=f"{CLUSTER_TIMEOUT}s", security=security)
     except (OSError, TimeoutError) as err:
         raise ClusterError(f"--scheduler: got {address!r}, which did not answer within {CLUSTER_TIMEOUT} s "
                            f"({type(err).__name__}: {err}), expected a running dask scheduler") from None
@@ -135,7 +138,8 @@ def ship_fmus(client, fmus: dict) -> dict:
 
 def run_sweep(spec: SweepSpec, out_dir: Path, client=None, scheduler: Optional[str] = None,
               workers: Optional[int] = None, show_progress: bool = True,
-              log: Optional[Callable[[str], None]] = None) -> dict:
+              log: Optional[Callable[[str], None]] = None, security=None,
+              allow_insecure_remote: bool = False) -> dict:
     """Run every point of ``spec`` on a dask cluster and write the outputs.
 
     Parameters
@@ -145,8 +149,13 @@ def run_sweep(spec: SweepSpec, out_dir: Path, client=None, scheduler: Optional[s
         Where ``sweep.csv``, ``sweep.json``, the plots and ``fmus/`` go.
     client : distributed.Client, optional
         An existing client (left open). Otherwise one is made for ``scheduler`` (an address
-        such as ``tcp://host:8786``) or for a new :func:`start_local_cluster` of ``workers``
-        processes, and closed at the end.
+        such as ``tls://host:8786``, connected with ``security``) or for a new
+        :func:`start_local_cluster` of ``workers`` processes, and closed at the end.
+    security : distributed.Security, optional
+        For a ``tls://`` scheduler (:func:`harness.sweep_security.scheduler_security`).
+    allow_insecure_remote : bool
+        Accept a plain ``tcp://`` scheduler that is not on this machine (refused otherwise,
+        with :class:`harness.sweep_security.SchedulerSecurityError`, before anything runs).
     show_progress : bool
         A tqdm bar over the completed points (on a terminal).
     log : callable, optional
@@ -166,6 +175,10 @@ def run_sweep(spec: SweepSpec, out_dir: Path, client=None, scheduler: Optional[s
     ClusterError
         The scheduler does not answer, or has no worker within :data:`CLUSTER_TIMEOUT`.
     """
+    if scheduler and client is None and security is None:
+        from .sweep_security import scheduler_security
+
+        security = scheduler_security(scheduler, allow_insecure_remote=allow_insecure_remote)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -183,7 +196,7 @@ def run_sweep(spec: SweepSpec, out_dir: Path, client=None, scheduler: Optional[s
             from distributed import Client
 
             if scheduler:
-                client = own_client = _connect(scheduler)
+                client = own_client = _connect(scheduler, security)
             else:
                 cluster = start_local_cluster(workers)
                 client = own_client = Client(cluster)
@@ -356,9 +369,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                                                                   "scenario's)")
     p.add_argument("--step", type=float, default=None, help="communication step of every point, s (default: each "
                                                             "scenario's)")
+    from .loop_settings import add_loop_arguments
+
+    add_loop_arguments(p, set_option=False, unset_default=True)  # --bound, --sensor-noise, --noise-seed
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="an existing dask scheduler (tcp://host:8786); it and its workers need this package "
-                        "installed, not a shared disk. Default: a LocalCluster")
+                   help="an existing dask scheduler: tls://host:8786 with the --tls-* options (or tcp:// to this "
+                        "machine; tcp:// elsewhere needs --allow-insecure-remote); it and its workers need this "
+                        "package installed, not a shared disk. Default: a LocalCluster")
+    from .sweep_security import add_security_arguments
+
+    add_security_arguments(p)
     p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core)")
     p.add_argument("--out", default="sweep", help="output folder (default: ./sweep)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -371,17 +391,28 @@ def spec_from_args(args) -> SweepSpec:
     data = read_spec_file(Path(args.spec)) if args.spec else None
     return build_spec(data, args.vary, kind="random" if args.random else None, scenarios=args.scenarios,
                       modes=args.modes, tools=args.tools, fmi=args.fmi, interfaces=args.interfaces,
-                      samples=args.samples, seed=args.seed, stop_time=args.stop_time, step=args.step)
+                      samples=args.samples, seed=args.seed, stop_time=args.stop_time, step=args.step,
+                      bound=args.bound, sensor_noise=args.sensor_noise, noise_seed=args.noise_seed)
 
 
 def main(args) -> int:
     """``rise-cbf sweep``: 0 when every point completed, 1 when some failed, 2 for a bad spec."""
+    from .sweep_security import SchedulerSecurityError, scheduler_security
+
     try:
         if args.workers is not None and args.workers < 1:
             raise SpecError(f"--workers: got {args.workers}, expected an integer >= 1")
+        # before anything is built: a remote scheduler over plain TCP runs anyone's code
+        security = None
+        if args.scheduler:
+            security = scheduler_security(args.scheduler, args.tls_ca_file, args.tls_cert, args.tls_key,
+                                          args.allow_insecure_remote)
+        elif args.tls_ca_file or args.tls_cert or args.tls_key or args.allow_insecure_remote:
+            raise SpecError("--tls-ca-file, --tls-cert, --tls-key, --allow-insecure-remote: got them without "
+                            "--scheduler, expected them only with a --scheduler address")
         spec = spec_from_args(args)
         n = len(spec.points())
-    except SpecError as err:
+    except (SpecError, SchedulerSecurityError) as err:
         print(f"rise-cbf sweep: {err}", file=sys.stderr)
         return 2
     _, skipped = spec.combinations()
@@ -391,7 +422,8 @@ def main(args) -> int:
           "parameters against them")
     try:
         result = run_sweep(spec, Path(args.out), scheduler=args.scheduler, workers=args.workers,
-                           show_progress=not args.no_progress, log=print)
+                           show_progress=not args.no_progress, log=print, security=security,
+                           allow_insecure_remote=args.allow_insecure_remote)
     except (SpecError, ClusterError) as err:
         print(f"rise-cbf sweep: {err}", file=sys.stderr)
         return 2

@@ -10,8 +10,9 @@ from typing import Optional, Sequence
 
 #: The verdict keys every row carries (None where a run produced no verdict).
 VERDICT_KEYS = ("safe", "max_barrier", "closest_approach", "identified", "dtilde_floor", "worst_envelope_ratio",
-                "settle_time", "gain_condition_met", "beta_required", "c1", "c2", "qp_failures", "completed", "error",
-                "wall_s", "us_per_step")
+                "settle_time", "gain_condition_met", "beta_required", "c1", "c2", "qp_failures", "bound", "noise_bound",
+                "input_delay", "max_barrier_measured", "mean_d_ub", "max_d_ub", "mean_d_residual", "max_d_residual",
+                "monitor_trips", "guarantee_lost_fraction", "completed", "error", "wall_s", "us_per_step")
 #: Columns that identify a point (before the varied parameters).
 POINT_KEYS = ("point", "scenario", "mode", "tool", "fmi", "interface", "sample", "step", "stop_time")
 #: Columns written after the verdicts: how the task ran.

@@ -13,6 +13,10 @@ Axis names
 ----------
 ``step``, ``stop_time``
     The communication step and the horizon, s (run options).
+``sensor_noise``
+    The standard deviation of the sensor noise (a run option, >= 0; fmpy only: see
+    :mod:`harness.loop_settings`). The bound form is the controller parameter
+    ``bound_form`` (``--vary bound_form=floored,sampled``), or ``--bound`` for every point.
 ``x0``
     The whole initial state: ``x0=0.2,0.1`` is one vector, ``x0=0.2,0.1;0.3,0.1`` (or
     ``(0.2,0.1),(0.3,0.1)``) two. ``x0[i]`` (1-based) varies one component like any scalar.
@@ -64,10 +68,10 @@ import numpy as np
 KINDS = ("grid", "random")
 MODES = ("rise", "robust", "model")
 #: Axes that set run options rather than FMU parameters.
-RUN_AXES = ("step", "stop_time")
+RUN_AXES = ("step", "stop_time", "sensor_noise")
 #: Keys of a specification file.
 SPEC_KEYS = ("kind", "scenarios", "modes", "tools", "fmi", "interfaces", "samples", "seed", "stop_time", "step",
-             "vary")
+             "bound", "sensor_noise", "noise_seed", "vary")
 _X0_COMPONENT = re.compile(r"^x0\[([1-9][0-9]*)\]$")
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\[[0-9]+\])?$")
 
@@ -275,9 +279,11 @@ def axis_from_value(name: str, value: Any, kind: str = "grid") -> Axis:
         raise SpecError(f"{what}: got no values, expected at least one")
     axis = Axis(name=name, scenario=scenario, **fields_)
     if axis.name in RUN_AXES:
+        noise = axis.name == "sensor_noise"
         for v in ([axis.low, axis.high] if axis.is_range else axis.values):
-            if isinstance(v, bool) or not isinstance(v, float) or v <= 0:
-                raise SpecError(f"{what}: got {v!r}, expected a number > 0 (seconds)")
+            if isinstance(v, bool) or not isinstance(v, float) or v < 0 or (v == 0 and not noise):
+                raise SpecError(f"{what}: got {v!r}, expected " + ("a standard deviation >= 0" if noise else
+                                                                   "a number > 0 (seconds)"))
     return axis
 
 
@@ -374,6 +380,11 @@ class SweepSpec:
         Seed of a random sweep.
     stop_time, step : float, optional
         Fixed horizon and step (each scenario's own when None; an axis overrides them).
+    bound : str, optional
+        The controller's ``bound_form`` for every point (each scenario's own when None).
+    sensor_noise : float
+        Sensor noise of every point (an axis overrides it; see :mod:`harness.loop_settings`).
+    noise_seed : int
     """
 
     scenarios: tuple
@@ -387,9 +398,20 @@ class SweepSpec:
     seed: int = 0
     stop_time: Optional[float] = None
     step: Optional[float] = None
+    bound: Optional[str] = None
+    sensor_noise: float = 0.0
+    noise_seed: int = 0
 
     def __post_init__(self):
+        from .loop_settings import LoopSettings, SettingError
         from .scenario_run import FMI_VERSIONS, INTERFACES
+
+        if isinstance(self.sensor_noise, int) and not isinstance(self.sensor_noise, bool):
+            object.__setattr__(self, "sensor_noise", float(self.sensor_noise))
+        try:
+            LoopSettings(self.bound, self.sensor_noise, self.noise_seed)
+        except SettingError as err:
+            raise SpecError(str(err)) from None
 
         if self.kind not in KINDS:
             raise SpecError(f"kind: got {self.kind!r}, expected one of {', '.join(KINDS)}")
@@ -448,7 +470,7 @@ class SweepSpec:
         valid, skipped = [], []
         for mode, tool, fmi, interface in itertools.product(self.modes, self.tools, self.fmi, self.interfaces):
             try:
-                RunOptions(fmi=fmi, interface=interface, mode=mode, tool=tool)
+                RunOptions(fmi=fmi, interface=interface, mode=mode, tool=tool, sensor_noise=self.sensor_noise)
             except ValueError as err:
                 skipped.append(((mode, tool, fmi, interface), str(err)))
                 continue
@@ -492,6 +514,11 @@ class SweepSpec:
                         point["sample"] = row["sample"]
                     point["step"] = self.step or sc.step
                     point["stop_time"] = self.stop_time or sc.stop_time
+                    if self.bound is not None:
+                        point["bound"] = self.bound
+                    if self.sensor_noise > 0 or any(a.name == "sensor_noise" for a in axes):
+                        point["sensor_noise"] = self.sensor_noise
+                        point["noise_seed"] = self.noise_seed
                     point.update({k: v for k, v in row.items() if k != "sample"})
                     points.append(point)
         return points
@@ -510,7 +537,8 @@ class SweepSpec:
                 "tools": list(self.tools), "fmi": list(self.fmi), "interfaces": list(self.interfaces),
                 "samples": self.samples if self.kind == "random" else None,
                 "seed": self.seed if self.kind == "random" else None, "stop_time": self.stop_time,
-                "step": self.step, "axes": [a.to_dict() for a in self.axes]}
+                "step": self.step, "bound": self.bound, "sensor_noise": self.sensor_noise,
+                "noise_seed": self.noise_seed, "axes": [a.to_dict() for a in self.axes]}
 
 
 def read_spec_file(path: Path) -> dict:
@@ -561,7 +589,7 @@ def build_spec(data: Optional[Mapping] = None, vary: Iterable[str] = (), **overr
         ``NAME=VALUES`` texts (:func:`parse_axis`).
     **overrides
         ``kind``, ``scenarios``, ``modes``, ``tools``, ``fmi``, ``interfaces``, ``samples``,
-        ``seed``, ``stop_time``, ``step``.
+        ``seed``, ``stop_time``, ``step``, ``bound``, ``sensor_noise``, ``noise_seed``.
     """
     data = dict(data or {})
     unknown = [k for k in overrides if k not in SPEC_KEYS or k == "vary"]
@@ -582,9 +610,9 @@ def build_spec(data: Optional[Mapping] = None, vary: Iterable[str] = (), **overr
     if "scenarios" not in data:
         raise SpecError(f"scenarios: got none, expected --scenarios NAME[,NAME...] (or 'scenarios' in the spec "
                         f"file) from {', '.join(_scenario_names())}")
-    fixed = {k: data[k] for k in ("modes", "tools", "fmi", "interfaces", "samples", "seed", "stop_time", "step")
-             if k in data}
-    for key in ("samples", "seed"):
+    fixed = {k: data[k] for k in ("modes", "tools", "fmi", "interfaces", "samples", "seed", "stop_time", "step",
+                                  "bound", "sensor_noise", "noise_seed") if k in data}
+    for key in ("samples", "seed", "noise_seed"):
         if key in fixed and isinstance(fixed[key], float) and fixed[key].is_integer():
             fixed[key] = int(fixed[key])
     return SweepSpec(scenarios=data["scenarios"], kind=kind, axes=tuple(axes.values()), **fixed)

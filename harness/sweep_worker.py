@@ -108,7 +108,9 @@ class SweepWorker:
                                            plant_parameters={**scenario.plant_parameters, **run["plant"]})
         options = RunOptions(fmi=point["fmi"], interface=point["interface"], mode=point["mode"],
                              stop_time=point["stop_time"], step=point["step"],
-                             controller_parameters=dict(run["controller"]), tool=point["tool"])
+                             controller_parameters=dict(run["controller"]), tool=point["tool"],
+                             bound=point.get("bound"), sensor_noise=float(point.get("sensor_noise") or 0.0),
+                             noise_seed=int(point.get("noise_seed") or 0))
         _, summary = run_scenario(scenario, self.fmu_paths(files), options, pool=self.engine_state)
         row = dict(point)
         for key in GAIN_KEYS:

@@ -1,20 +1,26 @@
 """Registering vector variables (FMI structured names ``x[1]``, ``x[2]``, ...) on a pythonfmu slave."""
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.variables import Real
 
 
 #: pythonfmu 0.7's C++ loader drops one reference to the slave module's globals dict and to
-#: every value in it on each instantiation; held references compensate (see
-#: rise_cbf_filter.system_controller_fmu, which has the same guard).
-_MODULE_REFS = []
+#: every value in it on each instantiation; extra references compensate (see
+#: rise_cbf_filter.pythonfmu_guard, which has the same guard).
+_incref = ctypes.pythonapi.Py_IncRef
+_incref.argtypes = [ctypes.py_object]
+_incref.restype = None
 
 
 def hold_module_refs(module_globals: dict) -> None:
-    """Hold one reference to the module dict and its values for the next instantiation."""
-    _MODULE_REFS.append((module_globals, tuple(module_globals.values())))
+    """One extra reference to the module dict and to each of its values (Py_IncRef)."""
+    _incref(module_globals)
+    for value in list(module_globals.values()):
+        _incref(value)
 
 
 def register_vector(slave, name: str, owner, attribute: str, causality, description: str, size: int,

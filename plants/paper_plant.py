@@ -12,6 +12,7 @@ import math
 import sys
 
 import numpy as np
+from fmi_guard import Fmi2HostSafety, FmuRefusal
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer, String
@@ -22,10 +23,11 @@ from plants.paper_system import N_INPUTS, N_STATES, f_k, f_k_values, rk4_step
 INTEGRATORS = ("euler", "rk4")
 
 
-class PaperPlant(Fmi2Slave):
+class PaperPlant(Fmi2HostSafety, Fmi2Slave):
     """xdot = f_k(x) + u, f_k = (cos x1 sin x2 tanh x2 + sech^2 x1, sech^2 x1)."""
 
     author = "rise-cbf-fmu"
+    fmi_status = {"error": Fmi2Status.error, "warning": Fmi2Status.warning, "info": Fmi2Status.ok}
     description = "Sec. V plant of Isaly et al.: xdot = f_k(x) + u, outputs x and the true f_k(x)"
 
     def __init__(self, **kwargs):
@@ -49,14 +51,14 @@ class PaperPlant(Fmi2Slave):
 
     def exit_initialization_mode(self):
         if self.integrator not in INTEGRATORS:
-            self.log(f"invalid parameter 'integrator': got {self.integrator!r}, expected one of {INTEGRATORS}", Fmi2Status.error)
-            raise ValueError(f"integrator: got {self.integrator!r}")
+            self._fmi_log("error", f"invalid parameter 'integrator': got {self.integrator!r}, expected one of {INTEGRATORS}")
+            raise FmuRefusal(f"integrator: got {self.integrator!r}")
         if int(self.substeps) < 1:
-            self.log(f"invalid parameter 'substeps': got {self.substeps!r}, expected an integer >= 1", Fmi2Status.error)
-            raise ValueError(f"substeps: got {self.substeps!r}")
+            self._fmi_log("error", f"invalid parameter 'substeps': got {self.substeps!r}, expected an integer >= 1")
+            raise FmuRefusal(f"substeps: got {self.substeps!r}")
         if not np.all(np.isfinite(self._x0)):
-            self.log(f"invalid parameter 'x0': got {self._x0.tolist()}, expected finite values", Fmi2Status.error)
-            raise ValueError("x0 not finite")
+            self._fmi_log("error", f"invalid parameter 'x0': got {self._x0.tolist()}, expected finite values")
+            raise FmuRefusal("x0 not finite")
         self._x[:] = self._x0
         self._f = f_k(self._x)
         self._f_of = self._x
@@ -68,7 +70,7 @@ class PaperPlant(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         if not all(map(math.isfinite, self._u.tolist())):
             i = int(np.argmin(np.isfinite(self._u)))
-            self.log(f"input 'u[{i + 1}]' is {self._u[i]!r} at t = {current_time:.6g}: expected a finite number", Fmi2Status.error)
+            self._fmi_log("error", f"input 'u[{i + 1}]' is {float(self._u[i])!r} at t = {current_time:.6g}: expected a finite number")
             return False
         if self.integrator == "euler":
             # euler_step(x, u, h) = x + h (f_k(x) + u), element by element; f_k(x) is the

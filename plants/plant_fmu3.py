@@ -11,6 +11,10 @@ class with a regular expression over the script's source that requires
 (both in its builder and in the FMU's C++ loader), so ``class X(PlantSlave3):``
 alone builds nothing.
 
+It imports pythonfmu3 and the FMI-free :mod:`plants.plant_core`, never pythonfmu: the
+host needs what the model imports (numpy) and nothing else. Host safety as in
+:mod:`plants.plant_fmu2` (:mod:`fmi_guard`).
+
 The variables are those of :class:`plants.plant_fmu2.PlantSlave2` (same names,
 parameters, start values and validation), plus what FMI 3 model exchange needs:
 the independent variable ``time`` and one derivative ``der(<state>)`` per state
@@ -35,14 +39,18 @@ from __future__ import annotations
 import math
 from typing import ClassVar, List
 
+from fmi_guard import Fmi3HostSafety, FmuRefusal
 from pythonfmu3 import (CoSimulation, Fmi3Causality, Fmi3Initial, Fmi3SlaveBase, Fmi3Status, Fmi3Variability,
                         Float64, Int32, ModelExchange, String)
 
-from plants.plant_fmu2 import GROUND_TRUTH_DESCRIPTION, PlantCore
+from plants.plant_core import GROUND_TRUTH_DESCRIPTION, PlantCore
 from plants.plant_model import resolve_model
 
+#: Log levels -> pythonfmu3's statuses.
+_STATUS = {"error": Fmi3Status.error, "warning": Fmi3Status.warning, "info": Fmi3Status.ok}
 
-class PlantSlave3(Fmi3SlaveBase, ModelExchange, CoSimulation):
+
+class PlantSlave3(Fmi3HostSafety, Fmi3SlaveBase, ModelExchange, CoSimulation):
     """FMI 3 model-exchange and co-simulation slave of the PlantModel named by ``model_ref``.
 
     Subclasses set ``model_ref = "module.path:ATTRIBUTE"`` (and must list
@@ -51,6 +59,7 @@ class PlantSlave3(Fmi3SlaveBase, ModelExchange, CoSimulation):
 
     #: ``"module.path:ATTRIBUTE"`` of the PlantModel; set by each concrete FMU class.
     model_ref: ClassVar[str] = ""
+    fmi_status = _STATUS
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -115,8 +124,8 @@ class PlantSlave3(Fmi3SlaveBase, ModelExchange, CoSimulation):
     def exit_initialization_mode(self) -> None:
         error = self.core.parameter_error()
         if error is not None:
-            self.log(error, Fmi3Status.error)
-            raise ValueError(error)
+            self._fmi_log("error", error)
+            raise FmuRefusal(error)
         self.core.initialize()
 
     # --- model exchange ---
@@ -126,7 +135,7 @@ class PlantSlave3(Fmi3SlaveBase, ModelExchange, CoSimulation):
         core = self.core
         error = core.input_error(core.t)
         if error is not None:
-            self.log(error, Fmi3Status.error)
+            self._fmi_log("error", error)
             return [math.nan] * core.model.n
         return [float(v) for v in core.derivatives()]
 
@@ -138,6 +147,6 @@ class PlantSlave3(Fmi3SlaveBase, ModelExchange, CoSimulation):
         if error is None:
             error = core.advance(current_time, step_size)
         if error is not None:
-            self.log(error, Fmi3Status.error)
+            self._fmi_log("error", error)
             return False
         return True

@@ -9,6 +9,36 @@ DESCRIPTIONS_DIR = Path(__file__).resolve().parent / "descriptions"
 
 
 @dataclass(frozen=True)
+class Preset:
+    """A named configuration of a scenario (the paper's four cases are presets of ``paper``).
+
+    Attributes
+    ----------
+    name : str
+        CLI name, e.g. ``dnn-rise``.
+    description : str
+        One line for reports and plot titles.
+    controller_parameters : dict
+        Controller parameter overrides of the preset (on top of the scenario's).
+    plant_parameters : dict
+        Plant parameters of a co-simulation plant (e.g. ``{"integrator": "euler"}``: the
+        paper's explicit Euler step), on top of the harness's RK4 default.
+    reference : dict
+        Published figures the results are shown beside (``summary["paper"]``).
+    derivative_spacing : float, optional
+        Spacing of the central differences behind c1 and c2, s (the evaluator's
+        ``min(0.01, 10 h)`` when None).
+    """
+
+    name: str
+    description: str
+    controller_parameters: dict
+    plant_parameters: dict = field(default_factory=dict)
+    reference: dict = field(default_factory=dict)
+    derivative_spacing: Optional[float] = None
+
+
+@dataclass(frozen=True)
 class Scenario:
     """Everything ``rise-cbf run NAME`` needs.
 
@@ -32,6 +62,9 @@ class Scenario:
     negative_controls : dict
         {label: controller parameter overrides} that must be flagged (unsafe,
         unconverged or conservative) for this plant; used by the tests and the matrix.
+    presets : dict
+        {name: :class:`Preset`}: named configurations (``rise-cbf paper`` runs the
+        ``paper`` scenario's).
     """
 
     name: str
@@ -44,3 +77,4 @@ class Scenario:
     controller_parameters: dict = field(default_factory=dict)
     summary: str = ""
     negative_controls: dict = field(default_factory=dict)
+    presets: dict = field(default_factory=dict)

@@ -18,7 +18,7 @@ boundary, so 'model' mode is safe there; beta = 0 converges wherever d drifts sl
 """
 from __future__ import annotations
 
-from plants.scenario import DESCRIPTIONS_DIR, Scenario
+from plants.scenario import DESCRIPTIONS_DIR, Preset, Scenario
 
 #: How each negative-control label must be flagged.
 EXPECTED_FLAGS = {"model-only": "unsafe", "beta-zero": "unidentified", "robust": "conservative"}
@@ -26,6 +26,24 @@ EXPECTED_FLAGS = {"model-only": "unsafe", "beta-zero": "unidentified", "robust":
 MODEL_ONLY = {"mode": "model"}
 BETA_ZERO = {"beta": 0.0}
 ROBUST = {"mode": "robust"}
+
+#: The paper's explicit Euler plant step (the generic plant FMU's ``integrator``).
+_EULER = {"integrator": "euler"}
+
+#: The four closed loops of Sec. V as presets of the ``paper`` scenario (``rise-cbf paper``),
+#: with the figures the paper reports beside which ours are shown. Gains not given here
+#: are the controller FMU's start values (the description's ``FilterConfig``).
+PAPER_PRESETS = {
+    "dnn-rise": Preset("dnn-rise", "DNN + RISE observer bound", {"mode": "rise", "secondary_model": True, "beta": 1.5},
+                       dict(_EULER), {"max_barrier": -0.001, "c1": 0.54, "c2": 4.02, "beta_required": 1.19}, 0.01),
+    "rise": Preset("rise", "RISE observer alone (f_hat = 0)", {"mode": "rise", "secondary_model": False, "beta": 6.0},
+                   dict(_EULER), {"max_barrier": None, "c1": 2.2, "c2": 15.0, "beta_required": 4.7}, 0.01),
+    "dnn-only": Preset("dnn-only", "DNN alone, no RISE terms", {"mode": "model", "secondary_model": True, "beta": 1.5},
+                       dict(_EULER), {"max_barrier": 0.26}, 0.01),
+    "robust": Preset("robust", "worst-case bound d_bar, no observer",
+                     {"mode": "robust", "secondary_model": False, "beta": 6.0}, dict(_EULER), {"max_barrier": -0.2},
+                     0.01),
+}
 
 SCENARIOS: dict[str, Scenario] = {
     # The paper's Sec. V example. Its description has no built-in nominal: the nominal
@@ -36,6 +54,7 @@ SCENARIOS: dict[str, Scenario] = {
         stop_time=50.0, step=1e-4, x0=(0.0, 0.0),
         summary="Sec. V of the paper: xdot = f_k(x) + u, square |x_i| <= 1, DNN + RISE, spiral tracker nominal",
         negative_controls={"model-only": dict(MODEL_ONLY), "robust": dict(ROBUST)},
+        presets=PAPER_PRESETS,
     ),
     "acc": Scenario(
         name="acc", plant_ref="plants.acc:ACC_PLANT", description=DESCRIPTIONS_DIR / "acc.py",

@@ -11,6 +11,7 @@ import math
 import sys
 
 import numpy as np
+from fmi_guard import Fmi2HostSafety, FmuRefusal
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Real
@@ -19,10 +20,11 @@ from plants.fmu_variables import hold_module_refs, register_vector, vector_get_r
 from plants.paper_system import N_INPUTS, N_STATES, TRACKER_GAIN, nominal_and_desired
 
 
-class SpiralTracker(Fmi2Slave):
+class SpiralTracker(Fmi2HostSafety, Fmi2Slave):
     """Tracks the desired spiral of Sec. V with the true dynamics f_k."""
 
     author = "rise-cbf-fmu"
+    fmi_status = {"error": Fmi2Status.error, "warning": Fmi2Status.warning, "info": Fmi2Status.ok}
     description = "Nominal spiral tracker of Sec. V: u_nom = xd_dot - f_k(x) - K (x - xd)"
 
     def __init__(self, **kwargs):
@@ -40,8 +42,8 @@ class SpiralTracker(Fmi2Slave):
 
     def exit_initialization_mode(self):
         if not (np.isfinite(self.gain) and self.gain > 0.0):
-            self.log(f"invalid parameter 'gain': got {self.gain!r}, expected gain > 0", Fmi2Status.error)
-            raise ValueError(f"gain: got {self.gain!r}")
+            self._fmi_log("error", f"invalid parameter 'gain': got {self.gain!r}, expected gain > 0")
+            raise FmuRefusal(f"gain: got {self.gain!r}")
 
     # one Python call per fmi2GetReal / fmi2SetReal, not one getter per variable
     get_real = vector_get_real
@@ -50,7 +52,7 @@ class SpiralTracker(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         if not all(map(math.isfinite, self._x.tolist())):
             i = int(np.argmin(np.isfinite(self._x)))
-            self.log(f"input 'x[{i + 1}]' is {self._x[i]!r} at t = {current_time:.6g}: expected a finite number", Fmi2Status.error)
+            self._fmi_log("error", f"input 'x[{i + 1}]' is {float(self._x[i])!r} at t = {current_time:.6g}: expected a finite number")
             return False
         self._u_nom, self._xd = nominal_and_desired(current_time, self._x, self.gain)
         return True

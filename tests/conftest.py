@@ -21,3 +21,13 @@ def scenario_fmus(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("scenario_fmus")
     return {(name, fmi): build_scenario_fmus(SCENARIOS[name], out, fmi) for name in SCENARIOS for fmi in (2, 3)}
+
+
+@pytest.fixture(scope="session")
+def paper_scenario_fmus(tmp_path_factory):
+    """{role: path} of the ``paper`` scenario's FMI 2 FMUs (controller, generic plant with
+    ``d_true`` outputs, tracker): what ``rise-cbf paper`` runs; built once per session."""
+    from harness.scenario_run import build_scenario_fmus
+    from plants.scenarios import SCENARIOS
+
+    return build_scenario_fmus(SCENARIOS["paper"], tmp_path_factory.mktemp("paper_scenario_fmus"), 2)

@@ -3,23 +3,24 @@
 The spiral reaches the boundary of S at t = 10 s (r = 0.1 t), so 12 s at the paper's
 h = 1e-4 is the shortest run in which the constraints matter.
 """
-import numpy as np
 import pytest
 
-from harness.evaluate import evaluate_case
-from harness.paper_cases import PAPER_CASES, run_paper_case
+from harness.scenario_run import RunOptions, run_scenario, scenario_signals
 from harness.verdicts import gain_verdict
-from harness.evaluate import disturbance_signals
+from plants.plant_model import resolve_model
+from plants.scenarios import SCENARIOS
+from rise_cbf_filter.system import load_description
 
 STOP, STEP = 12.0, 1e-4
+PAPER = SCENARIOS["paper"]
 
 
 @pytest.fixture(scope="module")
-def runs(fmus):
+def runs(paper_scenario_fmus):
+    """Two of the paper's cases as ``rise-cbf paper`` runs them (presets of the paper scenario)."""
     out = {}
     for name in ("dnn-rise", "dnn-only"):
-        rec = run_paper_case(PAPER_CASES[name], fmus, stop_time=STOP, step=STEP)
-        out[name] = (rec, evaluate_case(PAPER_CASES[name], rec, STEP, STOP))
+        out[name] = run_scenario(PAPER, paper_scenario_fmus, RunOptions(preset=name, stop_time=STOP, step=STEP))
     return out
 
 
@@ -46,7 +47,8 @@ def test_negative_control_dnn_only_is_flagged_unsafe(runs):
 
 def test_negative_control_beta_too_small_fails_7(runs):
     rec, s = runs["dnn-rise"]
-    d = disturbance_signals(rec)["d"]
+    d = scenario_signals(load_description(PAPER.description), resolve_model(PAPER.plant_ref), rec,
+                         s["description_parameters"])["d"]
     small = gain_verdict(rec.t, d, 8.0, 2.0, beta=0.1)
     large = gain_verdict(rec.t, d, 8.0, 2.0, beta=100.0)
     assert small.gain_condition_met is False and large.gain_condition_met is True

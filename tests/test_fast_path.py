@@ -140,8 +140,8 @@ def numpy_step(filt, qp, obs, t0, t, x, u_nom, h):
     cfg = filt.config
     f = filt.known_drift(t, x) if filt.known_drift is not None else np.zeros(filt.n)
     g = filt.input_gain(t, x) if filt.input_gain is not None else np.eye(filt.n)
-    b = filt.barrier.value(x)
-    jac = filt.barrier.jacobian(x)
+    b = filt.barrier.value(t, x)
+    jac = filt.barrier.jacobian(t, x)
     if cfg.mode is Mode.RISE:
         if not obs.started:
             obs.start(x)

@@ -18,6 +18,7 @@ from harness.build import PAPER_DESCRIPTION
 from harness.build_system import build_controller_fmu
 from harness.fmu3_instance import Fmu3Instance
 from harness.fmu_instance import FmuInstance
+from rise_cbf_filter.controller_core import STATE_VERSION
 from harness.paper_cases import CONTROLLER_INTEGERS, CONTROLLER_REALS
 from plants.paper_system import euler_step
 from rise_cbf_filter import FilterConfig, build_paper_filter
@@ -157,7 +158,7 @@ def test_serialized_state_restored_into_a_fresh_instance(fmus, source, target):
         c.free_state(state)
         x_saved = loop.x.copy()
         reference = loop.run(300, 300)
-    assert data[:1] == b"{" and json.loads(data.decode("utf-8"))["rise_cbf_controller"]["version"] == 1
+    assert data[:1] == b"{" and json.loads(data.decode("utf-8"))["rise_cbf_controller"]["version"] == STATE_VERSION
     with CLASSES[target](fmus[target], "fresh", {"mode": "robust", "secondary_model": False}) as fresh:
         fresh.set_state(fresh.deserialize_state(data))
         assert fresh.get_value("mode") == "rise" and fresh.get_value("beta") == 3.0
@@ -266,6 +267,6 @@ def test_incompatible_state_refused_with_a_clear_message(tmp_path):
     with pytest.raises(ValueError, match=r"FMU state: got system 'Acc' with \(n, m, r\) = \[2, 1, 1\], "
                                          r"expected 'RiseCbf' with \[2, 2, 4\]"):
         cores["paper"].set_state(cores["acc"].get_state())
-    with pytest.raises(ValueError, match="FMU state: got version None, expected 1"):
+    with pytest.raises(ValueError, match=f"FMU state: got version None, expected {STATE_VERSION}"):
         cores["paper"].set_state({"x_hat[1]": 0.0})
     json.dumps(cores["paper"].get_state(), allow_nan=False)     # strict JSON

@@ -31,12 +31,14 @@ REAL = ("Real", "Float64")
 #: Real variables of the controllers that have no unit, and why: the QP's residual and slack mix
 #: constraint rows of different units; beta, d_bar, d_ub_floor, d_ub and x_tilde_norm bound norms of
 #: the whole state, which have a unit only where every state has the same one (robot: m).
-QP_ONLY = {"qp_residual", "slack"}
-MIXED_STATE = {"beta", "d_bar", "d_ub_floor", "d_ub", "x_tilde_norm"}
+QP_ONLY = {"qp_residual", "slack", "barrier_curvature"}  # and grad B's Lipschitz bound: B's unit per x's squared
+MIXED_STATE = {"beta", "d_bar", "d_ub_floor", "d_ub", "x_tilde_norm", "noise_bound", "monitor_floor", "d_residual",
+               "lipschitz_d"}
 CONTROLLER_UNITLESS = {"acc": MIXED_STATE | QP_ONLY, "robot": QP_ONLY, "timevarying": MIXED_STATE | QP_ONLY,
                        "linear": MIXED_STATE | QP_ONLY, "pendulum": MIXED_STATE | QP_ONLY}
 #: The paper gives x and u no unit: only time (FMI 3) and the rate gains have one.
-PAPER_UNITS = {"controller": {"alpha", "k_d", "k_b", "time"}, "plant": {"time"}, "tracker": {"gain"}}
+PAPER_UNITS = {"controller": {"alpha", "k_d", "k_b", "time", "monitor_hold"}, "plant": {"time"},
+               "tracker": {"gain"}}
 
 #: Spot checks written out by hand (not computed by the code under test).
 EXPECTED = {
@@ -128,13 +130,19 @@ def test_interval():
 
 def test_gain_ranges_agree_with_filter_config():
     """GAIN_RANGES states what FilterConfig enforces: the bound itself only when it is inclusive."""
-    assert set(GAIN_RANGES) == {"alpha", "k_d", "beta", "d_bar", "d_ub_floor", "k_b", "qp_max_iter"}
+    assert set(GAIN_RANGES) == {"alpha", "k_d", "beta", "d_bar", "d_ub_floor", "k_b", "qp_max_iter", "lipschitz_d",
+                                "noise_bound", "barrier_curvature", "input_delay", "monitor_floor", "monitor_hold",
+                                "sampled_window"}
     for name, text in GAIN_RANGES.items():
         interval = Interval.parse(text)
         bound = interval.lower
-        assert interval.upper is None
-        integer = name == "qp_max_iter"
-        FilterConfig(**{name: int(bound) + 1 if integer else bound + 0.5})
+        integer = name in ("qp_max_iter", "input_delay", "sampled_window")
+        if interval.upper is not None:
+            FilterConfig(**{name: int(interval.upper) if integer else interval.upper})
+            with pytest.raises(ConfigError, match=name):
+                FilterConfig(**{name: int(interval.upper) + 1 if integer else interval.upper + 1e-9})
+        else:
+            FilterConfig(**{name: int(bound) + 1 if integer else bound + 0.5})
         with pytest.raises(ConfigError, match=name):
             FilterConfig(**{name: int(bound) - 1 if integer else bound - 1e-9})
         if interval.lower_open:

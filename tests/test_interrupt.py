@@ -47,7 +47,7 @@ def test_ctrl_c_in_paper_keeps_finished_work_and_names_what_did_not_start(tmp_pa
     out = tmp_path / "paper"
     code, stdout, stderr = _interrupt_when(
         ["paper", "--stop-time", "50", "--cases", "rise,robust,dnn-only", "--workers", "2", "--out", str(out),
-         "--no-progress"], lambda: (out / "ssp" / "paper-rise.ssp").is_file())
+         "--no-progress"], lambda: all((out / "ssp" / f"paper-{c}.ssp").is_file() for c in ("rise", "robust")))
     assert code == 130, stderr
     rise, robust, dnn_only = json.loads((out / "summary.json").read_text())
     for s in (rise, robust):  # running when interrupted: partial, verdicts on what was recorded

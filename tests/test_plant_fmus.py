@@ -114,8 +114,13 @@ def test_names_do_not_clash_between_versions(plant_fmus):
     modules = set()
     for version, path in plant_fmus.items():
         with zipfile.ZipFile(path) as z:
-            modules.add(z.read("resources/slavemodule.txt").decode())
-            assert "resources/plants/plant_fmu2.py" in z.namelist()
+            module = z.read("resources/slavemodule.txt").decode()
+            # the build's tag follows the prefix: two builds never share a slave module
+            prefix, _, tag = module.rpartition("_")
+            modules.add(prefix)
+            assert len(tag) == 12 and f"resources/_rcfmu_{tag}.py" in z.namelist()  # its private namespace
+            assert f"resources/plants/plant_fmu{version}.py" in z.namelist()
+            assert "resources/plants/plant_core.py" in z.namelist()
     assert modules == {slave_module_name("PaperPlant", 2), slave_module_name("PaperPlant", 3)}
     assert model_identifier("PaperPlant", 3) == "PaperPlantFmi3"
     with pytest.raises(ValueError, match="fmi_version: got 4"):

@@ -84,7 +84,8 @@ def test_remark_7_infeasible_names_the_worst_point():
     """A pump that can only fill cannot hold the top mark against a symmetric d_bar."""
     system = load_description(TANK)
     system.input_lower = np.array([0.0])
-    with pytest.raises(DescriptionError, match=r"Remark 7 feasibility: K_UB\(x\) is empty at x = \[1\.9"):
+    # the worst point is the top mark itself, h = h_max = 2 (the search reaches B = 0; random samples stop short)
+    with pytest.raises(DescriptionError, match=r"Remark 7 feasibility: K_UB\(x\) is empty at x = \[(2|1\.9\d*)\]"):
         validate_description(system, n_samples=200)
 
 

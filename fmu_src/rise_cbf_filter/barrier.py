@@ -7,34 +7,45 @@ import numpy as np
 
 
 class Barrier:
-    """A vector CBF candidate B: R^n -> R^r given by callables.
+    """A vector CBF candidate B: R x R^n -> R^r given by callables ``(t, x)``.
 
     Parameters
     ----------
     n, r : int
         State dimension and number of barrier components.
     value : callable
-        ``value(x) -> ndarray (r,)``, B(x).
+        ``value(t, x) -> ndarray (r,)``, B(t, x).
     jacobian : callable
-        ``jacobian(x) -> ndarray (r, n)``, row i is grad B_i(x)^T.
+        ``jacobian(t, x) -> ndarray (r, n)``, row i is grad_x B_i(t, x)^T.
     names : sequence of str, optional
         One name per component (for logs and reports).
+    time_derivative : callable, optional
+        ``time_derivative(t, x) -> ndarray (r,)``, the partial derivative dB/dt of a
+        barrier that moves. None (default) means B does not depend on t; the CBF
+        condition then has no dB/dt term.
     """
 
-    def __init__(self, n: int, r: int, value: Callable, jacobian: Callable, names=None):
+    def __init__(self, n: int, r: int, value: Callable, jacobian: Callable, names=None,
+                 time_derivative: Callable = None):
         self.n, self.r = int(n), int(r)
         self._value, self._jacobian = value, jacobian
+        self.time_derivative = time_derivative
         self.names = list(names) if names is not None else [f"B[{i + 1}]" for i in range(self.r)]
         if len(self.names) != self.r:
             raise ValueError(f"names: got {len(self.names)} names, expected {self.r}")
 
-    def value(self, x: np.ndarray) -> np.ndarray:
-        """B(x), shape (r,)."""
-        return self._value(x)
+    @property
+    def time_varying(self) -> bool:
+        """True when B depends on t (a time derivative was given)."""
+        return self.time_derivative is not None
 
-    def jacobian(self, x: np.ndarray) -> np.ndarray:
-        """J_B(x), shape (r, n)."""
-        return self._jacobian(x)
+    def value(self, t: float, x: np.ndarray) -> np.ndarray:
+        """B(t, x), shape (r,)."""
+        return self._value(t, x)
+
+    def jacobian(self, t: float, x: np.ndarray) -> np.ndarray:
+        """J_B(t, x) = dB/dx, shape (r, n)."""
+        return self._jacobian(t, x)
 
 
 class BoxBarrier(Barrier):
@@ -59,9 +70,9 @@ class BoxBarrier(Barrier):
         jac = np.array(rows)
         jac.setflags(write=False)
         self._jac = jac
-        super().__init__(n, 2 * n, self._box_value, lambda x: self._jac, names)
+        super().__init__(n, 2 * n, self._box_value, lambda t, x: self._jac, names)
 
-    def _box_value(self, x: np.ndarray) -> np.ndarray:
+    def _box_value(self, t: float, x: np.ndarray) -> np.ndarray:
         return self._jac @ x - self.c
 
 

@@ -49,6 +49,27 @@ class BoundForm(str, Enum):
     FLOORED = "floored"
     #: Sec. III-B: d_UB(t) = 2 d_bar exp(-lambda t)
     THEOREM = "theorem"
+    #: our sampled-data extension (docs/sampled_bound.md): d_UB_k measured from the last
+    #: state increment, ||d_m - d_hat_k|| + 2 L_d ||x_k - x_{k-1}|| + model variation + noise
+    SAMPLED = "sampled"
+
+
+class ObserverIntegrator(str, Enum):
+    """How the observer (5)-(6) is advanced over one sample."""
+
+    #: explicit Euler, as the paper's simulation (stable only for h below
+    #: :func:`rise_cbf_filter.observer.euler_step_limit`; larger steps are refused)
+    EULER = "euler"
+    #: pole-matched: the error dynamics' linear part has the eigenvalues exp(s_i h) of the
+    #: continuous flow, stable at every h (docs/sampled_bound.md)
+    MATCHED = "matched"
+
+
+#: Fields that are not real numbers (validated on their own).
+_NON_REAL = ("mode", "bound_form", "qp_max_iter", "input_delay", "observer_integrator", "sampled_window")
+
+#: Largest ``sampled_window`` (each step costs O(W)).
+MAX_WINDOW = 1000
 
 
 def _parse_enum(enum_cls, name: str, value):
@@ -61,6 +82,11 @@ def _parse_enum(enum_cls, name: str, value):
 
 #: Gains a running filter may change (FMU variability "tunable"); all others are fixed.
 TUNABLE = ("beta", "d_bar", "d_ub_floor", "k_b")
+
+#: Input delays (in samples) the filter can account for: 0 (Gauss-Seidel coupling, the
+#: input computed at t_k acts over [t_k, t_k+1)) and 1 (Jacobi coupling: it acts one
+#: sample later, over [t_k+1, t_k+2)).
+INPUT_DELAYS = (0, 1)
 
 
 @dataclass(frozen=True)
@@ -91,6 +117,30 @@ class FilterConfig:
         OSQP iteration budget of one solve, >= 1 (the slack-relaxed QP of a failed
         step gets 5 times it). A budget too small to converge makes steps
         ``INACCURATE`` or ``FAILED``, never silently optimal.
+    lipschitz_d : float
+        L_d >= 0, a declared Lipschitz bound of d on S (||d(x) - d(y)|| <= L_d ||x - y||);
+        used by the 'sampled' bound form only.
+    noise_bound : float
+        epsilon >= 0, a bound on ||x_measured - x_true||; used by the 'sampled' form.
+    barrier_curvature : float
+        L_dB >= 0, a Lipschitz bound of every grad B_i on S (0 for a B linear in x, as the
+        paper's square); the 'sampled' form's inter-sample margin.
+    input_delay : int
+        Samples between computing u and its application at the plant: 0 (Gauss-Seidel
+        coupling) or 1 (Jacobi coupling, libcosim). With 1 the observer integrates the
+        input that was applied and the 'sampled' form imposes the constraint where the
+        input will act (a one-step prediction).
+    observer_integrator : ObserverIntegrator or str
+        'euler' (the paper's; steps beyond its stability limit are refused) or 'matched'.
+    monitor_floor : float
+        >= 0, the floor of the online monitor's envelope of ||x_tilde|| (Remark 6): the
+        monitor trips when ||x_tilde(t)|| > max(d_bar exp(-lambda t), monitor_floor).
+    monitor_hold : float
+        >= 0, seconds: after a trip the bound falls back to d_bar (chi = d_bar ||grad B||,
+        Assumption 3 alone) for this long; 0 = no fallback (the monitor only reports).
+    sampled_window : int
+        W in 1 .. MAX_WINDOW, the intervals the 'sampled' form averages its measured
+        disturbance over (1: the last interval; more divides the noise term 2 eps / h by W).
 
     Notes
     -----
@@ -110,10 +160,18 @@ class FilterConfig:
     bound_form: BoundForm = BoundForm.FLOORED
     residual_tol: float = 1e-8
     qp_max_iter: int = 20000
+    lipschitz_d: float = 0.0
+    noise_bound: float = 0.0
+    barrier_curvature: float = 0.0
+    input_delay: int = 0
+    observer_integrator: ObserverIntegrator = ObserverIntegrator.EULER
+    monitor_floor: float = 1e-3
+    monitor_hold: float = 0.0
+    sampled_window: int = 1
 
     def __post_init__(self):
         for f in fields(self):
-            if f.name in ("mode", "bound_form", "qp_max_iter"):
+            if f.name in _NON_REAL:
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -121,6 +179,8 @@ class FilterConfig:
             object.__setattr__(self, f.name, float(value))
         object.__setattr__(self, "mode", _parse_enum(Mode, "mode", self.mode))
         object.__setattr__(self, "bound_form", _parse_enum(BoundForm, "bound_form", self.bound_form))
+        object.__setattr__(self, "observer_integrator",
+                           _parse_enum(ObserverIntegrator, "observer_integrator", self.observer_integrator))
         if self.alpha <= 1.0:
             raise ConfigError("alpha", self.alpha, "alpha > 1 (lambda = min(alpha - 1, k_d)/2 must be > 0)")
         if self.k_d <= 0.0:
@@ -141,11 +201,22 @@ class FilterConfig:
         if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
             raise ConfigError("qp_max_iter", self.qp_max_iter, "an integer qp_max_iter >= 1")
         object.__setattr__(self, "qp_max_iter", int(n))
-
-    @property
-    def uses_observer(self) -> bool:
-        """True when the RISE observer runs (mode 'rise')."""
-        return self.mode is Mode.RISE
+        for name in ("lipschitz_d", "noise_bound", "barrier_curvature", "monitor_floor", "monitor_hold"):
+            if getattr(self, name) < 0.0:
+                raise ConfigError(name, getattr(self, name), f"{name} >= 0")
+        delay = self.input_delay
+        if isinstance(delay, float) and delay.is_integer():
+            delay = int(delay)
+        if isinstance(delay, bool) or not isinstance(delay, numbers.Integral) or delay not in INPUT_DELAYS:
+            raise ConfigError("input_delay", self.input_delay,
+                              "0 (Gauss-Seidel coupling) or 1 (Jacobi coupling: the input acts one sample later)")
+        object.__setattr__(self, "input_delay", int(delay))
+        w = self.sampled_window
+        if isinstance(w, float) and w.is_integer():
+            w = int(w)
+        if isinstance(w, bool) or not isinstance(w, numbers.Integral) or not 1 <= w <= MAX_WINDOW:
+            raise ConfigError("sampled_window", self.sampled_window, f"an integer 1 <= sampled_window <= {MAX_WINDOW}")
+        object.__setattr__(self, "sampled_window", int(w))
 
     @property
     def rate(self) -> float:

@@ -59,7 +59,7 @@ EVENT_LOG_EVERY = 1000
 SCALARS = ("d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack")
 
 #: Version of the :meth:`ControllerCore.get_state` layout.
-STATE_VERSION = 1
+STATE_VERSION = 2
 
 GAINS = (
     ("alpha", "observer gain alpha of (5), > 1"),
@@ -70,8 +70,26 @@ GAINS = (
     ("k_b", "gamma(x) = k_b B(x), > 0"),
 )
 
+#: The parameters of the sampled-data extension, the observer integrator and the online
+#: monitor (registered after every variable of version 0.1): (name, kind, description).
+SAMPLED_PARAMETERS = (
+    ("lipschitz_d", "real", "L_d >= 0, a Lipschitz bound of d on S (bound_form 'sampled')"),
+    ("noise_bound", "real", "bound >= 0 of ||x_measured - x_true|| (bound_form 'sampled')"),
+    ("barrier_curvature", "real", "Lipschitz bound >= 0 of grad B_i on S, the inter-sample margin of a nonlinear "
+                                  "B (bound_form 'sampled'; 0 for a linear B)"),
+    ("input_delay", "integer", "samples between computing u and its application: 0 (Gauss-Seidel coupling) or 1 "
+                               "(Jacobi coupling, e.g. libcosim); the observer integrates the applied input"),
+    ("observer_integrator", "string", "'euler' (the paper's; steps beyond its stability limit are refused) or "
+                                      "'matched' (stable at every step)"),
+    ("monitor_floor", "real", "floor >= 0 of the monitor's envelope max(d_bar exp(-lambda t), floor) of ||x_tilde||"),
+    ("monitor_hold", "real", "seconds >= 0 the bound falls back to d_bar after the monitor trips (0: no fallback)"),
+    ("sampled_window", "integer", "intervals 1 .. 1000 the sampled bound averages its measured disturbance over (1: "
+                                  "the last; more divides the noise term 2 noise_bound / h by it)"),
+)
+
 #: Names of the filter's configuration fields that the FMU exposes as parameters.
-CONFIG_PARAMETERS = tuple(name for name, _ in GAINS) + ("mode", "bound_form", "qp_max_iter")
+CONFIG_PARAMETERS = (tuple(name for name, _ in GAINS) + ("mode", "bound_form", "qp_max_iter")
+                     + tuple(name for name, _, _ in SAMPLED_PARAMETERS))
 
 
 def nominal_name(input_name: str) -> str:
@@ -130,6 +148,9 @@ class ControllerCore:
         cfg = s.config
         self.gains = {name: getattr(cfg, name) for name, _ in GAINS}
         self.gains.update(mode=cfg.mode.value, bound_form=cfg.bound_form.value, qp_max_iter=cfg.qp_max_iter)
+        for name, _, _ in SAMPLED_PARAMETERS:
+            value = getattr(cfg, name)
+            self.gains[name] = value.value if hasattr(value, "value") else value
         self.params = dict(s.params)
         # every Real input and output in one array, in the order of :meth:`variables`; the
         # named arrays are views into it, and one step writes all its outputs in one go
@@ -146,7 +167,9 @@ class ControllerCore:
         self._outputs = self.io[self._io_start["u"]:]  # u, x_hat, d_hat, f_hat, b, then SCALARS
         #: io index of every Real variable stored in ``io``, by FMU variable name
         self.io_index = {}
-        self.integers = dict(qp_status=int(QPStatus.OPTIMAL), n_active=0, fault=int(Fault.NONE), qp_events=0)
+        self.integers = dict(qp_status=int(QPStatus.OPTIMAL), n_active=0, fault=int(Fault.NONE), qp_events=0,
+                             guarantee=0 if cfg.mode.value == "model" else 1, monitor_trips=0)
+        self.monitor_reals = {"d_residual": 0.0}
         self.has_nominal_input = s.nominal is None
         self.filter = None
         self.time = 0.0
@@ -175,7 +198,8 @@ class ControllerCore:
         out.append(self._parameter(self.gains, "mode", "string",
                                    "'rise' (observer bound), 'robust' (d_bar bound), 'model' (known drift only)"))
         out.append(self._parameter(self.gains, "bound_form", "string",
-                                   "'floored' (Sec. V) or 'theorem' (2 d_bar exp(-lambda t), Sec. III-B)"))
+                                   "'floored' (Sec. V), 'theorem' (2 d_bar exp(-lambda t), Sec. III-B) or 'sampled' "
+                                   "(measured from the state increment, docs/sampled_bound.md)"))
         for key, value in s.params.items():
             kind = "boolean" if isinstance(value, bool) else "integer" if isinstance(value, int) else \
                 "string" if isinstance(value, str) else "real"
@@ -215,6 +239,18 @@ class ControllerCore:
         out.append(self._parameter(self.gains, "qp_max_iter", "integer",
                                    "OSQP iteration budget of one QP solve, >= 1 (the relaxed QP of a failed step gets "
                                    "5 times it)"))
+        # the sampled-data extension and the online monitor (Remark 6), appended last
+        for name, kind, desc in SAMPLED_PARAMETERS:
+            out.append(self._parameter(self.gains, name, kind, desc))
+        reals = self.monitor_reals
+        out.append(VariableSpec("d_residual", "real", "output", "||d_m - d_hat||: the disturbance measured from the "
+                                "last state increment against the estimate (Remark 6 monitor)",
+                                lambda: reals["d_residual"], None))
+        for name, desc in (("guarantee", "1 while ||x_tilde|| <= max(d_bar exp(-lambda t), monitor_floor), its "
+                                         "Theorem 1 envelope (mode 'robust': 1; 'model': 0)"),
+                           ("monitor_trips", "how often the monitor has tripped (guarantee 1 -> 0)")):
+            out.append(VariableSpec(name, "integer", "output", desc, lambda k=name: self.integers[k], None,
+                                    "discrete"))
         return out
 
     def _parameter(self, store, key, kind, description):
@@ -276,7 +312,9 @@ class ControllerCore:
         """
         self.filter = self.system.build_filter(self.params, self._config())
         self._built_with = self._fixed_values()
-        self.integers.update(qp_events=0, fault=int(Fault.NONE))
+        self.integers.update(qp_events=0, fault=int(Fault.NONE), guarantee=self.filter.monitor.guarantee,
+                             monitor_trips=0)
+        self.monitor_reals["d_residual"] = 0.0
         self._refused.clear()
         self._event_summary = self._no_events()
 
@@ -336,6 +374,10 @@ class ControllerCore:
         self._outputs[:] = u + x_hat + d_hat + f + b + [d_ub, du_norm, x_tilde_norm, residual, slack]
         ints["qp_status"] = int(status)
         ints["n_active"] = n_active
+        monitor = self.filter.monitor
+        ints["guarantee"] = monitor.guarantee
+        ints["monitor_trips"] = monitor.trips
+        self.monitor_reals["d_residual"] = self.filter.d_residual
         if status is QPStatus.OPTIMAL:
             ints["fault"] = 0  # Fault.NONE
             return True, []
@@ -389,6 +431,7 @@ class ControllerCore:
             "arrays": {name: getattr(self, name).tolist() for name in ("x", "u_nom", "u", "x_hat", "d_hat", "f_hat",
                                                                          "b")},
             "scalars": {k: float(v) for k, v in self.scalars.items()},
+            "monitor_reals": dict(self.monitor_reals),
             "integers": {k: int(v) for k, v in self.integers.items()},
             "time": float(self.time), "refused": list(self._refused), "events": dict(self._event_summary),
             "filter": self.filter.get_state() if self.filter is not None else None,
@@ -426,6 +469,7 @@ class ControllerCore:
         scalars.update(state["scalars"])
         self.io[self._scalar_start:] = [float(scalars[k]) for k in SCALARS]
         self.integers.update(state["integers"])
+        self.monitor_reals.update(state["monitor_reals"])
         self.time = float(state["time"])
         self._refused[:] = state["refused"]
         self._event_summary = dict(state["events"])

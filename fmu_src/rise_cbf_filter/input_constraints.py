@@ -19,11 +19,11 @@ class InputConstraints:
         """Number of general linear rows (box bounds excluded)."""
         return 0
 
-    def rows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def rows(self, x: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(A_u(x), b_u(x)) with shapes (k, m) and (k,)."""
         return np.zeros((0, self.m)), np.zeros(0)
 
-    def box(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def box(self, x: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) bounds on u, shape (m,) each; +-inf where unbounded."""
         return np.full(self.m, -np.inf), np.full(self.m, np.inf)
 
@@ -44,7 +44,7 @@ class BoxInputConstraints(InputConstraints):
         super().__init__(lower.shape[0])
         self.lower, self.upper = lower, upper
 
-    def box(self, x):
+    def box(self, x, t=0.0):
         return self.lower, self.upper
 
 
@@ -65,5 +65,5 @@ class LinearInputConstraints(InputConstraints):
     def n_rows(self):
         return self.a_u.shape[0]
 
-    def rows(self, x):
+    def rows(self, x, t=0.0):
         return self.a_u, self.b_u

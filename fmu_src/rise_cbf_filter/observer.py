@@ -10,6 +10,16 @@ with x_hat(0) = x(0). At the sample times t_k = k h, the estimate is read from t
 measured x_k; then x_hat and the integral advance by one explicit Euler step of length h
 with u_k held, as the paper's simulation integrates.
 
+Step size. With F = f + g u and d frozen over a sample, the errors e = (x_tilde,
+d_tilde) of the Euler form obey e_{k+1} = (I + h A) e_k (per state component) with
+A = [[-alpha, 1], [-1, -k_d]], whose eigenvalues s solve s^2 + (alpha + k_d) s +
+alpha k_d + 1 = 0. Explicit Euler is stable only while |1 + h s| < 1 for both
+(:func:`euler_step_limit`: h < 0.255 s for the paper's alpha = 8, k_d = 2); beyond it
+x_tilde grows without bound. The ``matched`` integrator replaces the two products
+alpha h and (k_d alpha + 1) h by coefficients (:func:`matched_coefficients`) that give
+the error dynamics the eigenvalues exp(s h) of the continuous flow, stable at every h;
+to first order in h they are the Euler ones (docs/sampled_bound.md).
+
 Speed: the state is held as Python floats (lists of n), and every update is written
 out element by element in the order the numpy form evaluated it, so the results are
 bit for bit those of the array form (element-wise IEEE operations are the same in
@@ -26,6 +36,54 @@ import numpy as np
 #: Bound under which math.hypot(dx..., di...) proves that numpy's sum of squares of the
 #: new state cannot overflow (the exact check runs only above it).
 _NO_OVERFLOW = 1e150
+
+
+def error_eigenvalues(alpha: float, k_d: float) -> tuple:
+    """The eigenvalues s_1, s_2 of the observer's error dynamics A = [[-alpha, 1], [-1, -k_d]].
+
+    Returns
+    -------
+    tuple of complex
+        Roots of s^2 + (alpha + k_d) s + (alpha k_d + 1) = 0 (real parts < 0 for
+        alpha, k_d > 0).
+    """
+    tr = alpha + k_d
+    disc = complex((alpha - k_d) ** 2 - 4.0)
+    root = disc ** 0.5
+    return (-tr + root) / 2.0, (-tr - root) / 2.0
+
+
+def euler_step_limit(alpha: float, k_d: float) -> float:
+    """The largest h for which explicit Euler of the observer's error dynamics is stable.
+
+    |1 + h s| < 1 for an eigenvalue s with Re s < 0 holds iff h < -2 Re(s) / |s|^2; the
+    limit is the smaller of the two.
+    """
+    return min(-2.0 * s.real / (s.real * s.real + s.imag * s.imag) for s in error_eigenvalues(alpha, k_d))
+
+
+def euler_spectral_radius(alpha: float, k_d: float, h: float) -> float:
+    """max |1 + h s_i|: the Euler error dynamics' growth factor per step (> 1: unstable)."""
+    return max(abs(1.0 + h * s) for s in error_eigenvalues(alpha, k_d))
+
+
+def matched_coefficients(alpha: float, k_d: float, h: float) -> tuple:
+    """(a_x, c_i): the coefficients that replace alpha h and (k_d alpha + 1) h.
+
+    The update x_hat += h (F + d_hat) + a_x x_tilde, integral += c_i x_tilde +
+    h beta dir(x_tilde) gives the error dynamics [[1 - a_x, h], [-(c_i - k_d a_x), 1 - k_d h]]
+    (an Euler plant, d frozen); choosing trace and determinant equal to those of
+    exp(h A) gives it the eigenvalues exp(s_i h) of the continuous flow:
+    1 - a_x = tr - (1 - k_d h), c_i = k_d a_x - ((1 - a_x)(1 - k_d h) - det) / h.
+    To first order in h, a_x = alpha h and c_i = (k_d alpha + 1) h (the Euler form).
+    """
+    s1, s2 = error_eigenvalues(alpha, k_d)
+    tr = float((np.exp(s1 * h) + np.exp(s2 * h)).real)
+    det = float(np.exp((s1 + s2).real * h))
+    phi11 = tr - (1.0 - k_d * h)
+    phi21 = (phi11 * (1.0 - k_d * h) - det) / h
+    a_x = 1.0 - phi11
+    return float(a_x), float(k_d * a_x - phi21)
 
 
 def direction(v: np.ndarray) -> np.ndarray:
@@ -55,6 +113,8 @@ class RiseObserver:
         State dimension.
     alpha, k_d, beta : float
         The gains of (5)-(6).
+    integrator : str
+        'euler' (default, the paper's) or 'matched' (:func:`matched_coefficients`).
 
     Notes
     -----
@@ -65,11 +125,15 @@ class RiseObserver:
     state (assigning to their elements changes nothing; use :meth:`set_state`).
     """
 
-    def __init__(self, n: int, alpha: float, k_d: float, beta: float):
+    def __init__(self, n: int, alpha: float, k_d: float, beta: float, integrator: str = "euler"):
         self.n = int(n)
         self.alpha = float(alpha)
         self.k_d = float(k_d)
         self.beta = float(beta)
+        if integrator not in ("euler", "matched"):
+            raise ValueError(f"integrator: got {integrator!r}, expected 'euler' or 'matched'")
+        self.integrator = integrator
+        self._matched = None  # (h, a_x, c_i) of the last step size (matched integrator)
         zeros = [0.0] * self.n
         self._xh, self._int, self._d0 = list(zeros), list(zeros), list(zeros)
         self._xt, self._dh = list(zeros), list(zeros)
@@ -161,6 +225,8 @@ class RiseObserver:
 
     def advance_list(self, known_rate: list, h: float) -> bool:
         """:meth:`advance` with ``known_rate`` a list of n floats."""
+        if self.integrator == "matched":
+            return self._advance_matched(known_rate, h)
         alpha, beta = self.alpha, self.beta
         c = self.k_d * alpha + 1.0
         xt = self._xt
@@ -171,6 +237,26 @@ class RiseObserver:
             di = [(e * c + (e / norm) * beta) * h + i for e, i in zip(xt, self._int)]
         else:
             di = [(e * c + 0.0) * h + i for e, i in zip(xt, self._int)]  # beta dir(0) = +0, added
+        if not math.hypot(*dx, *di) < _NO_OVERFLOW and not self._finite_squares(dx, di):
+            return False
+        self._xh, self._int = dx, di
+        return True
+
+    def _advance_matched(self, known_rate: list, h: float) -> bool:
+        """The pole-matched update: x_hat += h (rate + d_hat) + a_x x_tilde,
+        integral += c_i x_tilde + h beta dir(x_tilde)."""
+        cached = self._matched
+        if cached is None or cached[0] != h:
+            cached = self._matched = (h, *matched_coefficients(self.alpha, self.k_d, h))
+        _, a_x, c_i = cached
+        xt = self._xt
+        dx = [((r + d) * h + e * a_x) + xh for r, d, e, xh in zip(known_rate, self._dh, xt, self._xh)]
+        norm = math.sqrt(self._xt_sq)
+        bh = self.beta * h
+        if norm != 0.0:
+            di = [(e * c_i + (e / norm) * bh) + i for e, i in zip(xt, self._int)]
+        else:
+            di = [e * c_i + i for e, i in zip(xt, self._int)]
         if not math.hypot(*dx, *di) < _NO_OVERFLOW and not self._finite_squares(dx, di):
             return False
         self._xh, self._int = dx, di

@@ -5,20 +5,26 @@ to every value in it on each instantiation (measured with sys.getrefcount). A mo
 whose dict or values reach zero is freed while sys.modules still holds it: the next
 instance then fails ("module has no attribute ...") or a later GC crashes. Holding one
 extra reference to each, at import and again at every instantiation, keeps the counts
-from falling; the cost is one small tuple per instance. Harmless where a loader does
+from falling; it is taken with Py_IncRef (no memory per instance). Harmless where a loader does
 not drop references (pythonfmu3). ``plants/fmu_variables.py`` carries the same guard
 for the plant FMUs, which do not bundle this package.
 """
 from __future__ import annotations
 
+import ctypes
 import sys
 
-_MODULE_REFS = []
+_incref = ctypes.pythonapi.Py_IncRef
+_incref.argtypes = [ctypes.py_object]
+_incref.restype = None
 
 
 def hold_module_refs(module_globals: dict) -> None:
-    """Hold one reference to the module dict and its values for the next instantiation."""
-    _MODULE_REFS.append((module_globals, tuple(module_globals.values())))
+    """One extra reference to the module dict and to each of its values (Py_IncRef: no
+    memory per instantiation, where holding a tuple of them grew the process)."""
+    _incref(module_globals)
+    for value in list(module_globals.values()):
+        _incref(value)
 
 
 def hold_refs_of_class_module(cls) -> None:

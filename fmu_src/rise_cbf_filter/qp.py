@@ -217,7 +217,10 @@ class SafetyQP:
         self._ws_x = np.zeros(self.m)
         self._ws_y = np.zeros(self.n_rows)
 
-        self._solver = osqp.OSQP()
+        # the builtin algebra, always: OSQP() without it tries to import osqp_cuda and osqp_mkl
+        # on every construction (each failed import scans all of sys.path), and a host with
+        # one of them installed would get other bits
+        self._solver = osqp.OSQP(algebra="builtin")
         self._solver.setup(sp.csc_matrix(2.0 * np.eye(self.m)), self._q, _dense_csc(self.n_rows, self.m),
                            self._lower, np.zeros(self.n_rows), **dict(OSQP_SETTINGS, max_iter=self.max_iter))
         # relaxed QP in (u, s): rows [A_bar -I; A_u 0; I 0 (box); 0 I (s >= 0)]
@@ -233,7 +236,7 @@ class SafetyQP:
         self._zr_y = np.zeros(self.n_rows + self.r)
         self._lr = np.r_[self._lower, np.zeros(self.r)]
         self._ur = np.r_[np.zeros(self.n_rows), np.full(self.r, np.inf)]
-        self._relaxed = osqp.OSQP()
+        self._relaxed = osqp.OSQP(algebra="builtin")
         self._relaxed.setup(p_relaxed, self._qr, self._ar_pattern, self._lr, self._ur,
                             **dict(RELAXED_SETTINGS, max_iter=RELAXED_ITER_FACTOR * self.max_iter))
         # the compiled solvers, driven directly (the Python wrapper's update/solve cost ~15 us more)

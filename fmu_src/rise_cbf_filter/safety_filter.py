@@ -12,7 +12,11 @@ the same step may be retried; the FMU turns it into a failed ``doStep`` and a
 * a step size that is not a finite h > 0, or a sample time t that does not continue
   the previous step (t = t_prev + h_prev, to 1e-3 h_prev) (:class:`StepTimingError`);
   a step size that changes from one step to the next is fine: the observer integrates
-  with the h given;
+  with the h given; in mode 'rise' with the Euler observer, a step at or beyond the
+  observer's stability limit (:func:`~rise_cbf_filter.observer.euler_step_limit`:
+  h >= 0.255 s at alpha = 8, k_d = 2), and with the 'sampled' bound a step with
+  k_b h > 1 (the sampled CBF condition B_{k+1} <= (1 - k_b h) B_k no longer keeps
+  B <= 0) (:class:`StepTimingError`);
 * a computed value that is NaN, infinite or beyond what the QP solver can be trusted
   with (the drift, input gain, barrier or its Jacobian of the description, chi, the
   observer's estimate, or an observer update that would overflow)
@@ -33,10 +37,12 @@ from typing import Callable, Optional
 import numpy as np
 
 from .barrier import Barrier, LinearGamma
-from .bounds import disturbance_bound
-from .config import TUNABLE, ConfigError, FilterConfig, Mode
+from .bounds import disturbance_bound, sampled_bound
+from .config import TUNABLE, BoundForm, ConfigError, FilterConfig, Mode, ObserverIntegrator
+from .increment import IncrementMeter
 from .input_constraints import InputConstraints
-from .observer import RiseObserver
+from .monitor import GuaranteeMonitor
+from .observer import RiseObserver, euler_spectral_radius, euler_step_limit
 from .qp import QPDataError, QPStatus, SafetyQP
 
 #: Largest accepted magnitude of an input (state or nominal control).
@@ -49,7 +55,7 @@ _FAST_INPUT_LIMIT = INPUT_LIMIT * (1.0 - 1e-9)
 TIME_TOLERANCE = 1e-3
 
 #: Version of the :meth:`SafetyFilter.get_state` layout.
-STATE_VERSION = 1
+STATE_VERSION = 2
 
 
 class Fault(IntEnum):
@@ -157,6 +163,13 @@ def _first_bad(v, limit: float = math.inf):
     return idx, float(a[idx])
 
 
+def _gain_times(g, u: list) -> list:
+    """g u as a list (g None: the identity)."""
+    if g is None:
+        return list(u)
+    return (np.asarray(g) @ np.asarray(u, dtype=float)).tolist()
+
+
 @dataclass
 class FilterStep:
     """Everything one step produces (the FMU's outputs).
@@ -174,6 +187,9 @@ class FilterStep:
     residual : float        worst QP constraint violation of u
     slack : float           largest slack of the relaxed QP (0 when OPTIMAL)
     x_tilde_norm : float    ||x - x_hat|| (measurable, Remark 6)
+    d_residual : float      ||d_m - d_hat||, the measured residual (0 at the first step)
+    guarantee : int         1 while ||x_tilde|| is inside its Theorem 1 envelope
+    monitor_trips : int     how often the monitor has tripped
     """
 
     u: np.ndarray
@@ -188,6 +204,9 @@ class FilterStep:
     residual: float
     slack: float
     x_tilde_norm: float
+    d_residual: float = 0.0
+    guarantee: int = 1
+    monitor_trips: int = 0
 
 
 class SafetyFilter:
@@ -227,7 +246,16 @@ class SafetyFilter:
         self.qp = SafetyQP(self.m, barrier.r, k=k, box=bool(has_box), residual_tol=config.residual_tol,
                            max_iter=config.qp_max_iter)
         self.gamma = LinearGamma(config.k_b)
-        self.observer = RiseObserver(self.n, config.alpha, config.k_d, config.beta)
+        self.observer = RiseObserver(self.n, config.alpha, config.k_d, config.beta,
+                                     integrator=config.observer_integrator.value)
+        self.monitor = GuaranteeMonitor(config, self.n)
+        # fixed once built (bound_form, mode and the barrier are not tunable)
+        self._sampled = config.bound_form is BoundForm.SAMPLED and config.mode is Mode.RISE
+        self._time_varying = barrier.time_varying
+        # the Euler observer's stability limit, checked before each step (mode 'rise')
+        self._euler_limit = (euler_step_limit(config.alpha, config.k_d)
+                             if config.mode is Mode.RISE and config.observer_integrator is ObserverIntegrator.EULER
+                             else math.inf)
         self._zeros_n = np.zeros(self.n)
         self._zeros_n_list = [0.0] * self.n
         self._du_buf = np.zeros(self.m)
@@ -235,14 +263,25 @@ class SafetyFilter:
         self._t0 = None
         self._t_next = None
         self._h_prev = None
+        self._clear_history()
+
+    def _clear_history(self) -> None:
+        # the last samples for the measured disturbance d_m (increment.py), and the last
+        # computed input u_k-1 (applied over [t_k, t_k+1) under a one-sample delay; before
+        # the first step the plant holds u = 0, the outputs' start values)
+        self.meter = IncrementMeter(self.n, self.config.sampled_window)
+        self._u_prev = [0.0] * self.m
+        self.d_residual = 0.0
 
     def reset(self) -> None:
         """Back to the state before the first step (x_hat is set from the next x)."""
         self.observer.started = False
+        self.monitor.reset()
         self.qp.reset()
         self._t0 = None
         self._t_next = None
         self._h_prev = None
+        self._clear_history()
 
     # --- gains ----------------------------------------------------------------------
     def set_gains(self, **changes) -> FilterConfig:
@@ -273,6 +312,7 @@ class SafetyFilter:
         self.config = cfg
         self.observer.beta = cfg.beta
         self.gamma.k_b = cfg.k_b
+        self.monitor.config = cfg
         return cfg
 
     # --- checks ---------------------------------------------------------------------
@@ -299,6 +339,18 @@ class SafetyFilter:
             raise StepTimingError(f"step size: got {h!r} at t = {t!r}, expected a finite h > 0", t)
         if not math.isfinite(t):
             raise StepTimingError(f"sample time: got t = {t!r}, expected a finite number", t)
+        if h >= self._euler_limit:
+            cfg = self.config
+            raise StepTimingError(
+                f"step size: got h = {h!r} at t = {t!r} with alpha = {cfg.alpha:g}, k_d = {cfg.k_d:g} (alpha h = "
+                f"{cfg.alpha * h:.4g}): the Euler observer (5)-(6) is unstable for h >= {self._euler_limit:.4g} "
+                f"(its error grows by {euler_spectral_radius(cfg.alpha, cfg.k_d, h):.3g} per step); expected "
+                f"h < {self._euler_limit:.4g}, or observer_integrator = 'matched' (stable at every h)", t)
+        if self.config.bound_form is BoundForm.SAMPLED and self.config.k_b * h > 1.0:
+            raise StepTimingError(
+                f"step size: got h = {h!r} at t = {t!r} with k_b = {self.config.k_b:g} (k_b h = "
+                f"{self.config.k_b * h:.4g}): the sampled bound needs k_b h <= 1 (B_k+1 <= (1 - k_b h) B_k keeps "
+                "B <= 0 only then); expected a smaller step or k_b", t)
         expected = self._t_next
         if expected is not None and not abs(t - expected) <= TIME_TOLERANCE * self._h_prev:
             raise StepTimingError(
@@ -349,7 +401,9 @@ class SafetyFilter:
          x_tilde_norm) = self.step_lists(t, x, u_nom, h)
         return FilterStep(u=u, x_hat=np.array(x_hat), d_hat=np.array(d_hat), f_known=np.array(f),
                           d_ub=d_ub, b=np.array(b), status=status, n_active=n_active,
-                          du_norm=du_norm, residual=residual, slack=slack, x_tilde_norm=x_tilde_norm)
+                          du_norm=du_norm, residual=residual, slack=slack, x_tilde_norm=x_tilde_norm,
+                          d_residual=self.d_residual, guarantee=self.monitor.guarantee,
+                          monitor_trips=self.monitor.trips)
 
     def step_lists(self, t: float, x: np.ndarray, u_nom: np.ndarray, h: float) -> tuple:
         """:meth:`step` without the :class:`FilterStep`: what the controller FMU copies out.
@@ -386,46 +440,100 @@ class SafetyFilter:
         t0 = t if self._t0 is None else self._t0
         f = self.known_drift(t, x) if self.known_drift is not None else self._zeros_n
         g = self.input_gain(t, x) if self.input_gain is not None else None
-        b = self.barrier.value(x)
-        jac = self.barrier.jacobian(x)
-        norms, a_bar, a_bar_constant = self._jacobian_terms(jac, g, mode)
-        bl = np.asarray(b, dtype=float).tolist()
         fl = np.asarray(f, dtype=float).tolist()
-
+        meter = self.meter
+        measured = not meter.empty
+        delay = cfg.input_delay
+        # the input the plant applies over [t_k, t_k+1) when it is already known (a delay)
+        u_now = self._u_prev if delay else None
         obs = self.observer
         started = obs.started
         d_bar = cfg.d_bar
+        sampled = self._sampled
         if mode is Mode.RISE:
             if not started:
                 obs.start(x)
             d_hat = obs.estimate_list(xl)
-            d_ub = disturbance_bound(t - t0, d_bar, cfg.rate, cfg.bound_form, cfg.d_ub_floor)
-            gd = (jac @ np.array(d_hat)).tolist()
-            # np.minimum(d_bar |grad B_i|, grad B_i^T d_hat + d_UB |grad B_i|): the second on a
-            # tie (what numpy's minimum returns, also for +0 / -0), NaN if either is NaN
-            chi_values = []
-            for nrm, gdi in zip(norms, gd):
-                lo_, hi_ = d_bar * nrm, gdi + d_ub * nrm
-                chi_values.append(lo_ if (lo_ < hi_ or lo_ != lo_) else hi_)
-        elif mode is Mode.ROBUST:
+            s_xt = obs.x_tilde_sq
+            x_tilde_norm = math.sqrt(s_xt) if s_xt < math.inf else math.hypot(*obs.x_tilde)
+        else:
             d_hat = self._zeros_n_list
+            x_tilde_norm = 0.0
+        # ||d_m - d_hat_k||, d_m the disturbance measured from the state increments
+        # (increment.py: over the last interval, exact for an Euler plant, or a window)
+        if measured:
+            u_last = meter.last_input()
+            residual_w, reach, last_step, variation, span, v_new = meter.measure(
+                xl, fl, u_last if g is None else _gain_times(g, u_last), d_hat)
+            d_residual = residual_w
+        else:
+            d_residual, v_new = 0.0, None
+        monitor = self.monitor
+        if x_tilde_norm <= cfg.monitor_floor and monitor.guarantee and t >= monitor.hold_until:
+            guarantee, trips, fallback = 1, monitor.trips, False  # inside the envelope's floor (mode rise)
+        else:
+            guarantee, trips, fallback = monitor.check(t, t - t0, x_tilde_norm)
+        e_k = None
+        if sampled:
+            if not measured:
+                e_k = d_bar  # ||d(x_0) - 0|| <= d_bar: nothing measured yet
+            else:
+                e_k = sampled_bound(d_residual, reach, last_step, variation, span, cfg.lipschitz_d, cfg.noise_bound)
+        # where the constraint is imposed: at x_k, or, when the input acts one sample later
+        # and the bound is the sampled one, at the one-step prediction of x_k+1
+        tq, xq, fq, gq = t, x, f, g
+        if sampled and delay:
+            rate = [fi + gi + di for fi, gi, di in zip(fl, _gain_times(g, u_now), d_hat)]
+            xq = np.array([xi + h * ri for xi, ri in zip(xl, rate)])
+            tq = t + h
+            fq = self.known_drift(tq, xq) if self.known_drift is not None else self._zeros_n
+            gq = self.input_gain(tq, xq) if self.input_gain is not None else None
+            spread = h * e_k  # ||x_k+1 - prediction|| <= h e_k (Euler plant)
+            e_k = e_k + cfg.lipschitz_d * (math.hypot(*[a - c for a, c in zip(xq.tolist(), xl)]) + spread) \
+                + cfg.k_b * spread
+        b = self.barrier.value(tq, xq)
+        jac = self.barrier.jacobian(tq, xq)
+        norms, a_bar, a_bar_constant = self._jacobian_terms(jac, gq, mode)
+        bl = np.asarray(b, dtype=float).tolist()
+        if mode is Mode.RISE:
+            if sampled:
+                d_ub = min(e_k, d_bar + math.hypot(*d_hat))  # never above what d_bar alone gives
+            else:
+                d_ub = disturbance_bound(t - t0, d_bar, cfg.rate, cfg.bound_form, cfg.d_ub_floor)
+            if fallback:
+                d_ub = d_bar
+                chi_values = [d_bar * nrm for nrm in norms]
+            else:
+                gd = (jac @ np.array(d_hat)).tolist()
+                # np.minimum(d_bar |grad B_i|, grad B_i^T d_hat + d_UB |grad B_i|): the second on a
+                # tie (what numpy's minimum returns, also for +0 / -0), NaN if either is NaN
+                chi_values = []
+                for nrm, gdi in zip(norms, gd):
+                    lo_, hi_ = d_bar * nrm, gdi + d_ub * nrm
+                    chi_values.append(lo_ if (lo_ < hi_ or lo_ != lo_) else hi_)
+            if sampled:
+                chi_values = self._sampled_margins(chi_values, norms, last_step if measured else None,
+                                                   self._h_prev if measured else h, h)
+        elif mode is Mode.ROBUST:
             d_ub = d_bar
             chi_values = [d_bar * nrm for nrm in norms]
         else:
-            d_hat = self._zeros_n_list
             d_ub = 0.0
             chi_values = None
-        jf = (jac @ f).tolist()
+        jf = (jac @ fq).tolist()
         k_b = self.gamma.k_b
         if chi_values is None:
             b_bar = [(-(k_b * bi) - fi) - 0.0 for bi, fi in zip(bl, jf)]
         else:
             b_bar = [(-(k_b * bi) - fi) - ci for bi, fi, ci in zip(bl, jf, chi_values)]
+        if self._time_varying:
+            db_dt = np.asarray(self.barrier.time_derivative(tq, xq), dtype=float).tolist()
+            b_bar = [bb - dt for bb, dt in zip(b_bar, db_dt)]
         ic = self.input_constraints
         try:
             if ic is not None:
-                a_u, b_u = ic.rows(x)
-                lower, upper = ic.box(x)
+                a_u, b_u = ic.rows(xq, tq)
+                lower, upper = ic.box(xq, tq)
                 res = self.qp.solve_lists(u_nom, ul, a_bar, b_bar, a_u, b_u, lower, upper,
                                           a_bar_constant=a_bar_constant)
             else:
@@ -433,19 +541,20 @@ class SafetyFilter:
         except QPDataError as err:
             obs.started = started
             chi_arr = 0.0 if chi_values is None else np.array(chi_values)
-            raise self._diagnose(t, x, err, f, self._g_identity if g is None else g, b, jac, chi_arr,
+            raise self._diagnose(t, xq, err, fq, self._g_identity if gq is None else gq, b, jac, chi_arr,
                                  np.array(d_hat)) from None
         u, u_list, status, residual, n_active, slack = res[0], res[1], res[2], res[3], res[4], res[5]
+        # the input the plant applies over [t_k, t_k+1): u_k, or u_k-1 under a one-sample delay
+        applied, applied_list = (u, u_list) if not delay else (np.array(u_now), u_now)
+        if g is None:
+            # I @ u is u itself, unless an entry is a zero (numpy's product then decides its sign)
+            gu = applied_list if all(applied_list) else (self._g_identity @ applied).tolist()
+        else:
+            gu = (g @ applied).tolist()
+        known_rate = [fi + gi for fi, gi in zip(fl, gu)]
         if mode is Mode.RISE:
             x_hat = list(obs._xh)
-            s = obs.x_tilde_sq
-            x_tilde_norm = math.sqrt(s) if s < math.inf else math.hypot(*obs._xt)
-            if g is None:
-                # I @ u is u itself, unless an entry is a zero (numpy's product then decides its sign)
-                gu = u_list if all(u_list) else (self._g_identity @ u).tolist()
-            else:
-                gu = (g @ u).tolist()
-            if not obs.advance_list([fi + gi for fi, gi in zip(fl, gu)], h):
+            if not obs.advance_list(known_rate, h):
                 obs.started = started
                 raise ComputedValueError("the observer update x_hat + h (f + g u + d_hat + alpha x_tilde)", math.inf,
                                          t, x, detail=f" (h = {h!r}: it overflows; the QP's warm start is that of "
@@ -455,6 +564,11 @@ class SafetyFilter:
         self._t0 = t0
         self._t_next = t + h
         self._h_prev = h
+        meter.push(xl, h, known_rate, list(applied_list), v_new)
+        self._u_prev = u_list
+        if guarantee != monitor.guarantee or not guarantee:
+            monitor.commit(t, guarantee, trips)
+        self.d_residual = d_residual
         du = [a - c for a, c in zip(u_list, ul)]
         if any(du):
             buf = self._du_buf
@@ -465,6 +579,29 @@ class SafetyFilter:
             du_norm = 0.0  # numpy's ||0||: every product and sum is +0
         return (u, u_list, x_hat, d_hat, fl, bl, float(d_ub), status, n_active, du_norm, residual, slack,
                 x_tilde_norm)
+
+    def _sampled_margins(self, chi_values: list, norms: list, last_step, h_prev: float, h: float) -> list:
+        """chi of the sampled form plus what the sampled loop needs beyond the bound.
+
+        * noise: B is evaluated at the measured state, within eps of the true one, so
+          the condition is tightened by k_b eps ||grad B_i|| (B_i(x_true) <= B_i(x_meas) +
+          eps ||grad B_i||);
+        * inter-sample: B_i(x_k+1) <= B_i(x_k) + grad B_i^T dx + L_dB ||dx||^2 / 2, so a
+          nonlinear B needs L_dB ||dx||^2 / (2 h) more, with ||dx|| estimated by the last
+          increment ``last_step`` (of an interval of ``h_prev``) scaled to this step, plus
+          the noise on it; 0 for a linear B (barrier_curvature = 0), where the Euler step
+          is exact.
+        """
+        cfg = self.config
+        eps = cfg.noise_bound
+        extra_grad = cfg.k_b * eps
+        curvature = 0.0
+        if cfg.barrier_curvature > 0.0 and last_step is not None:
+            step = (last_step + 2.0 * eps) * (h / h_prev)
+            curvature = 0.5 * cfg.barrier_curvature * step * step / h
+        if extra_grad == 0.0 and curvature == 0.0:
+            return chi_values
+        return [c + extra_grad * nrm + curvature for c, nrm in zip(chi_values, norms)]
 
     def _jacobian_terms(self, jac: np.ndarray, g, mode: Mode) -> tuple:
         """(row norms |grad B_i| as a list, A_bar = J g, A_bar constant?) for this Jacobian.
@@ -510,8 +647,11 @@ class SafetyFilter:
         cfg = self.config
         config = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
         config["mode"], config["bound_form"] = cfg.mode.value, cfg.bound_form.value
+        config["observer_integrator"] = cfg.observer_integrator.value
         return {"version": STATE_VERSION, "config": config, "observer": self.observer.get_state(),
-                "qp": self.qp.get_state(), "t0": self._t0, "t_next": self._t_next, "h_prev": self._h_prev}
+                "qp": self.qp.get_state(), "t0": self._t0, "t_next": self._t_next, "h_prev": self._h_prev,
+                "meter": self.meter.get_state(), "u_prev": list(self._u_prev), "d_residual": self.d_residual,
+                "monitor": self.monitor.get_state()}
 
     def set_state(self, state: dict) -> None:
         """Restore a state produced by :meth:`get_state` of a filter with the same fixed gains.
@@ -537,3 +677,7 @@ class SafetyFilter:
         self._t0 = state["t0"]
         self._t_next = state["t_next"]
         self._h_prev = state["h_prev"]
+        self.meter.set_state(state["meter"])
+        self._u_prev = [float(v) for v in state["u_prev"]]
+        self.d_residual = float(state["d_residual"])
+        self.monitor.set_state(state["monitor"])

@@ -16,7 +16,6 @@ the problem and, where it applies, the worst sampled point.
 """
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
@@ -26,6 +25,7 @@ from fmi_units import UnitError, check_annotations
 
 from .barrier import Barrier
 from .config import ConfigError, FilterConfig
+from .feasibility import MARGIN_CAP, Remark7Margin, SearchSettings, search_worst_margin  # noqa: F401
 from .input_constraints import InputConstraints
 from .safety_filter import SafetyFilter
 
@@ -33,9 +33,6 @@ from .safety_filter import SafetyFilter
 class DescriptionError(ValueError):
     """A system description that cannot work, with what was got and what was expected."""
 
-
-#: Cap on the Remark 7 margin (the LP is unbounded when the inputs are).
-MARGIN_CAP = 1e6
 
 #: Relative step of the central finite differences used to check (and, for
 #: ``jacobian="finite-difference"``, compute) the barrier Jacobian.
@@ -101,6 +98,13 @@ class SystemDescription:
         ``{parameter name: range}`` of numeric parameters, a :class:`fmi_units.Interval`
         or its text (``"> 0"``, ``">= 0 and <= 1"``); :meth:`bound_params` refuses a
         value outside it and the FMU's model description states it.
+    time_varying_barrier : bool
+        True when B depends on t (a barrier that moves): the filter then adds dB/dt to
+        the CBF condition, dB/dt + grad B (f + g u) + chi <= -gamma. False (default):
+        :func:`validate_description` checks that B does not change with t.
+    barrier_time_derivative : callable, optional
+        ``(t, x, params) -> (r,)``, dB/dt of a time-varying barrier; None: central
+        differences in t.
     """
 
     name: str
@@ -127,6 +131,8 @@ class SystemDescription:
     description: str = ""
     units: dict = field(default_factory=dict)
     ranges: dict = field(default_factory=dict)
+    time_varying_barrier: bool = False
+    barrier_time_derivative: Optional[Callable] = None
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.isidentifier():
@@ -140,6 +146,12 @@ class SystemDescription:
         if self.input_gain is None and self.n != self.m:
             raise DescriptionError(f"input_gain: got None with n = {self.n}, m = {self.m}, expected g(t, x, params) "
                                    "(None means g = I, which needs n == m)")
+        if not isinstance(self.time_varying_barrier, bool):
+            raise DescriptionError(f"time_varying_barrier: got {self.time_varying_barrier!r}, expected True or False")
+        if self.barrier_time_derivative is not None and not (callable(self.barrier_time_derivative)
+                                                            and self.time_varying_barrier):
+            raise DescriptionError(f"barrier_time_derivative: got {self.barrier_time_derivative!r}, expected a "
+                                   "callable (t, x, params) -> (r,), given with time_varying_barrier=True")
         if isinstance(self.barrier_jacobian, str) and self.barrier_jacobian not in ("complex-step", "finite-difference"):
             raise DescriptionError(f"barrier_jacobian: got {self.barrier_jacobian!r}, expected a callable, "
                                    "'complex-step' or 'finite-difference'")
@@ -216,6 +228,15 @@ class SystemDescription:
             return complex_step_jacobian(lambda z: self.barrier(t, z, params), x)
         return central_difference_jacobian(lambda z: self.barrier_value(z, params, t), x)
 
+    def time_derivative(self, x: np.ndarray, params: dict, t: float = 0.0) -> np.ndarray:
+        """dB/dt(t, x), shape (r,): the description's ``barrier_time_derivative``, or central
+        differences in t (step 1e-6 max(1, |t|)) when it gives none."""
+        method = self.barrier_time_derivative
+        if callable(method):
+            return np.asarray(method(t, x, params), dtype=float).ravel()
+        dt = FD_STEP * max(1.0, abs(t))
+        return (self.barrier_value(x, params, t + dt) - self.barrier_value(x, params, t - dt)) / (2.0 * dt)
+
     def known_drift(self, t: float, x: np.ndarray, params: dict) -> np.ndarray:
         f = np.zeros(self.n) if self.drift is None else np.asarray(self.drift(t, x, params), dtype=float)
         if self.secondary_model is not None:
@@ -233,7 +254,8 @@ class SystemDescription:
         p = self.bound_params(params)
         r = len(self.barrier_value(self.sample_center, p))
         value, jacobian, known_drift = self._bound_callbacks(p)
-        barrier = Barrier(self.n, r, value, jacobian, names=self.barrier_names)
+        time_derivative = (lambda t, x: self.time_derivative(x, p, t)) if self.time_varying_barrier else None
+        barrier = Barrier(self.n, r, value, jacobian, names=self.barrier_names, time_derivative=time_derivative)
         constraints = _DescribedInputConstraints(self, p) if self.has_input_constraints else None
         return SafetyFilter(config or self.config, barrier, self.m, known_drift=known_drift,
                             input_gain=(lambda t, x: self.gain(t, x, p)) if self.input_gain is not None else None,
@@ -248,18 +270,18 @@ class SystemDescription:
         """
         barrier = self.barrier
 
-        def value(x):
-            b = np.asarray(barrier(0.0, x, p), dtype=float)
+        def value(t, x):
+            b = np.asarray(barrier(t, x, p), dtype=float)
             return b if b.ndim == 1 else b.ravel()
 
         method = self.barrier_jacobian
         if callable(method):
-            def jacobian(x):
-                j = np.asarray(method(0.0, x, p), dtype=float)
+            def jacobian(t, x):
+                j = np.asarray(method(t, x, p), dtype=float)
                 return j if j.ndim == 2 else np.atleast_2d(j)
         else:
-            def jacobian(x):
-                return self.jacobian(x, p)
+            def jacobian(t, x):
+                return self.jacobian(x, p, t)
 
         drift, secondary = self.drift, self.secondary_model
         if drift is None and secondary is None:
@@ -313,13 +335,13 @@ class _DescribedInputConstraints(InputConstraints):
     def n_rows(self):
         return self._k
 
-    def rows(self, x):
+    def rows(self, x, t=0.0):
         if self.system.input_rows is None:
             return np.zeros((0, self.m)), np.zeros(0)
-        a_u, b_u = self.system.input_rows(0.0, x, self.params)
+        a_u, b_u = self.system.input_rows(t, x, self.params)
         return np.atleast_2d(np.asarray(a_u, dtype=float)), np.asarray(b_u, dtype=float).ravel()
 
-    def box(self, x):
+    def box(self, x, t=0.0):
         return self.system.input_lower, self.system.input_upper
 
 
@@ -359,10 +381,17 @@ class ValidationReport:
     jacobian_max_error : float
         Largest |J - J_fd| / max(1, |J_fd|) over the samples.
     feasibility_margin : float
-        min over samples of the largest uniform margin s (capped at MARGIN_CAP) with which
-        K_UB(x) is met (s >= 0: feasible; the cap means unbounded); see Remark 7.
+        min over the points searched (the samples, the boundary of S, local searches; see
+        :func:`rise_cbf_filter.feasibility.search_worst_margin`) of the largest uniform
+        margin s (capped at MARGIN_CAP) with which K_UB(x) is met (s >= 0: feasible; the
+        cap means unbounded); see Remark 7.
     worst_point : list of float
-        The sample attaining it.
+        The point attaining it, shape (n,).
+    found_by : str
+        How the worst point was found, e.g. ``"random sample 17 of 300"`` or ``"local
+        search (Nelder-Mead) from boundary point 5 of 192 (B[2] = 0)"``.
+    n_feasibility_points : int
+        Points at which the Remark 7 margin was evaluated (all stages of the search).
     """
 
     r: int
@@ -370,6 +399,8 @@ class ValidationReport:
     jacobian_max_error: float
     feasibility_margin: float
     worst_point: list
+    found_by: str = ""
+    n_feasibility_points: int = 0
 
 
 def _fmt(x):
@@ -398,18 +429,46 @@ def sample_safe_set(system: SystemDescription, params: dict, n_samples: int, see
     return np.array(out)
 
 
+def _check_time_dependence(system: SystemDescription, p: dict, x0: np.ndarray) -> None:
+    """A barrier that changes with t must say so (time_varying_barrier), or its dB/dt
+    would be left out of the CBF condition; a declared one must give a finite dB/dt."""
+    rng = np.random.default_rng(1)
+    points = [x0] + list(rng.uniform(system.sample_lower, system.sample_upper, size=(4, system.n)))
+    if system.time_varying_barrier:
+        for x in points:
+            for t in (0.0, 1.0):
+                db = system.time_derivative(x, p, t)
+                if db.shape != (system.r,) or not np.all(np.isfinite(db)):
+                    raise DescriptionError(f"barrier time derivative at t = {t:g}, x = {_fmt(x)}: got {_fmt(db)}, "
+                                           f"expected {system.r} finite values")
+        return
+    for x in points:
+        b0 = system.barrier_value(x, p, 0.0)
+        if not np.all(np.isfinite(b0)):
+            continue  # a non-finite B is reported by the sampling of S, with its own message
+        for t in (0.5, 1.0, 10.0, 100.0):
+            bt = system.barrier_value(x, p, t)
+            if not np.array_equal(bt, b0):
+                raise DescriptionError(
+                    f"barrier at x = {_fmt(x)}: got B(t = {t:g}) = {_fmt(bt)} != B(t = 0) = {_fmt(b0)}, expected "
+                    "a barrier that does not depend on t, or time_varying_barrier=True in the description (then "
+                    "dB/dt enters the CBF condition)")
+
+
 def validate_description(system: SystemDescription, params: Optional[dict] = None, n_samples: int = 500,
-                         seed: int = 0, jacobian_rtol: float = 1e-5) -> ValidationReport:
+                         seed: int = 0, jacobian_rtol: float = 1e-5,
+                         search: Optional[SearchSettings] = None) -> ValidationReport:
     """Check a description before any simulation; raise DescriptionError naming the problem.
 
     Checks: shapes of every callback at the sample box's centre; B finite and
     differentiable (the Jacobian finite and equal to central differences to
     ``jacobian_rtol``) on ``n_samples`` points of S; and Remark 7, K_UB(x) =
-    {u in Psi(x) : grad B_i^T (f + g u) + d_bar ||grad B_i|| <= -gamma_i(x)} nonempty at
-    every sample, by a linear program that maximises a uniform margin s <= MARGIN_CAP.
+    {u in Psi(x) : grad B_i^T (f + g u) + d_bar ||grad B_i|| <= -gamma_i(x)} nonempty on S
+    (at t = 0), by a linear program that maximises a uniform margin s <= MARGIN_CAP at each
+    point of a worst-case search (:func:`rise_cbf_filter.feasibility.search_worst_margin`:
+    the samples, the boundary of S, local searches from the worst points, a refinement;
+    ``search`` sets its budget, default :data:`~rise_cbf_filter.feasibility.DEFAULT_SEARCH`).
     """
-    from scipy.optimize import linprog
-
     p = system.bound_params(params)
     n, m = system.n, system.m
     x0 = system.sample_center
@@ -438,6 +497,7 @@ def validate_description(system: SystemDescription, params: Optional[dict] = Non
             raise DescriptionError(f"{name} at x = {_fmt(x0)}: raised {type(err).__name__}: {err}{hint}") from None
         if value.shape != shape:
             raise DescriptionError(f"{name} at x = {_fmt(x0)}: got shape {value.shape}, expected {shape}")
+    _check_time_dependence(system, p, x0)
     k = 0
     if system.input_rows is not None:
         a_u, b_u = system.input_rows(0.0, x0, p)
@@ -449,9 +509,7 @@ def validate_description(system: SystemDescription, params: Optional[dict] = Non
 
     samples = sample_safe_set(system, p, n_samples, seed)
     cfg = system.config
-    worst_err, worst_margin, worst_x = 0.0, math.inf, samples[0]
-    bounds = [(lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None)
-              for lo, hi in zip(system.input_lower, system.input_upper)] + [(None, MARGIN_CAP)]
+    worst_err = 0.0
     for x in samples:
         jac = system.jacobian(x, p)
         if not np.all(np.isfinite(jac)):
@@ -463,32 +521,40 @@ def validate_description(system: SystemDescription, params: Optional[dict] = Non
             raise DescriptionError(f"barrier Jacobian at x = {_fmt(x)}: got {jac.tolist()}, expected the central "
                                    f"differences {fd.tolist()} (relative error {err:.3g} > {jacobian_rtol:g})")
         worst_err = max(worst_err, err)
+
+    # Remark 7 at t = 0: the margin LP at every point the worst-case search visits
+    def barrier(x):
         b = system.barrier_value(x, p)
+        if not np.all(np.isfinite(b)):
+            raise DescriptionError(f"barrier at x = {_fmt(x)}: got {_fmt(b)}, expected finite values")
+        return b
+
+    def point_data(x):
+        jac = system.jacobian(x, p)
+        if not np.all(np.isfinite(jac)):
+            raise DescriptionError(f"barrier Jacobian at x = {_fmt(x)}: got {jac.tolist()}, expected finite values "
+                                   "(B must be differentiable on S)")
         f = system.known_drift(0.0, x, p)
         g = system.gain(0.0, x, p)
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(g))):
             raise DescriptionError(f"drift or input_gain at x = {_fmt(x)}: got non-finite values, expected finite")
-        norms = np.linalg.norm(jac, axis=1)
-        # K_UB rows: (J g) u + s <= -k_b B - J f - d_bar |grad B_i|; maximise s
-        a_ub = np.hstack([jac @ g, np.ones((r, 1))])
-        b_ub = -cfg.k_b * b - jac @ f - cfg.d_bar * norms
-        if k:
-            a_u, b_u = system.input_rows(0.0, x, p)
-            a_ub = np.vstack([a_ub, np.hstack([np.atleast_2d(a_u), np.zeros((k, 1))])])
-            b_ub = np.r_[b_ub, np.asarray(b_u, dtype=float).ravel()]
-        c = np.zeros(m + 1)
-        c[-1] = -1.0
-        res = linprog(c, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
-        margin = -res.fun if res.status == 0 else -math.inf
-        if margin < worst_margin:
-            worst_margin, worst_x = margin, x
-    if worst_margin < 0.0:
+        rows = system.input_rows(0.0, x, p) if k else None
+        b_dot = system.time_derivative(x, p, 0.0) if system.time_varying_barrier else None
+        return jac, barrier(x), f, g, rows, b_dot
+
+    margin = Remark7Margin(point_data, cfg.k_b, cfg.d_bar, system.input_lower, system.input_upper)
+    found = search_worst_margin(margin, barrier, system.sample_lower, system.sample_upper, samples,
+                                settings=search if search is not None else SearchSettings(), seed=seed,
+                                screen=margin.upper_bound, state_names=system.state_names)
+    if found.margin < 0.0:
         raise DescriptionError(
-            f"Remark 7 feasibility: K_UB(x) is empty at x = {_fmt(worst_x)} (best uniform margin "
-            f"{worst_margin:.4g}), expected a u in Psi(x) with grad B_i^T (f + g u) + d_bar ||grad B_i|| <= "
-            f"-k_b B_i(x) for every i at every point of S: raise the input limits or k_b, or lower d_bar")
+            f"Remark 7 feasibility: K_UB(x) is empty at x = {_fmt(found.point)} (best uniform margin "
+            f"{found.margin:.4g}, found by {found.found_by}; {found.n_evaluated} points searched), expected a u in "
+            f"Psi(x) with grad B_i^T (f + g u) + d_bar ||grad B_i|| <= -k_b B_i(x) for every i at every point of S: "
+            f"raise the input limits or k_b, or lower d_bar")
     return ValidationReport(r=r, n_samples=len(samples), jacobian_max_error=worst_err,
-                            feasibility_margin=float(worst_margin), worst_point=[float(v) for v in worst_x])
+                            feasibility_margin=float(found.margin), worst_point=[float(v) for v in found.point],
+                            found_by=found.found_by, n_feasibility_points=found.n_evaluated)
 
 
 def load_description(path, resources=None) -> SystemDescription:
@@ -511,7 +577,10 @@ def load_description(path, resources=None) -> SystemDescription:
         raise DescriptionError(f"description file: got {str(path)!r}, expected an existing .py file")
     # a unique module name per file: several FMUs may load different descriptions in one process
     name = "rise_cbf_description_" + hashlib.sha1(str(path).encode()).hexdigest()[:12]
-    spec = importlib.util.spec_from_file_location(name, path)
+    # inside an FMU this module is loaded by the build's private importer (fmi_namespace):
+    # the description is loaded by it too, so that its imports of this package are the FMU's own
+    loader = type(__loader__)(name, str(path)) if getattr(__loader__, "private_namespace", None) else None
+    spec = importlib.util.spec_from_file_location(name, path, loader=loader)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     describe = getattr(module, "describe", None)

@@ -19,6 +19,14 @@ Timing semantics: at ``doStep(t, h)`` the filter reads the inputs x(t), u_nom(t)
 before the call, computes the safe input u(t) and holds it over [t, t + h); the
 observer then advances to t + h. Call it before the plant within a step (Gauss-Seidel).
 
+Host safety (:mod:`fmi_guard`, the first base class): no Python exception ever reaches
+pythonfmu's C++ layer unguarded. A step is refused rather than failed fatally (also for
+an exception, KeyboardInterrupt or SystemExit raised in the description: ``fault`` = 7,
+and an interrupt is handed back to the host as KeyboardInterrupt); an initialization or
+state refusal is fatal, as pythonfmu offers nothing else, but leaves the instance safe
+to call again and to free. Messages are %-escaped (pythonfmu hands them to the host's
+printf-style logger) and errors reach the host even with loggingOn = False.
+
 Failures (the policy is :mod:`rise_cbf_filter.controller_core`'s): a refused step
 (NaN, inf or |v| > 1e100 input, bad step size or time, non-finite computed value,
 exception in the description, a parameter set refused since the last step) makes
@@ -52,8 +60,10 @@ from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
+from fmi_guard import Fmi2HostSafety, FmuRefusal
 from rise_cbf_filter.controller_core import ConfigError, ControllerCore, DescriptionError
 from rise_cbf_filter.pythonfmu_guard import hold_refs_of_class_module
+from rise_cbf_filter.safety_filter import Fault
 
 
 
@@ -71,10 +81,11 @@ CAPABILITIES = {"canHandleVariableCommunicationStepSize": "true", "canGetAndSetF
 _STATE_KEY = "rise_cbf_controller"
 
 
-class SystemControllerSlave(Fmi2Slave):
+class SystemControllerSlave(Fmi2HostSafety, Fmi2Slave):
     """Adaptive CBF safety filter with a RISE disturbance observer, for a described system."""
 
     author = "rise-cbf-fmu"
+    fmi_status = _LEVEL
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -174,18 +185,23 @@ class SystemControllerSlave(Fmi2Slave):
         return root
 
     def _log_one(self, level, text):
-        self.log(text, _LEVEL[level])
+        self._fmi_log(level, text)
 
     def _log_all(self, messages):
         for level, text in messages:
-            self.log(text, _LEVEL[level])
+            self._fmi_log(level, text)
+
+    def _fmi_step_refused(self, err):
+        # an exception the core let through (KeyboardInterrupt, SystemExit raised in the
+        # description, or a Ctrl-C): the step is not taken, as for any other exception
+        self._core.integers["fault"] = int(Fault.EXCEPTION)
 
     def exit_initialization_mode(self):
         try:
             self._core.initialize()
         except (ConfigError, DescriptionError) as err:
-            self.log(f"invalid {err}", Fmi2Status.error)
-            raise
+            self._fmi_log("error", f"invalid {err}")
+            raise FmuRefusal(str(err)) from None
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         ok, messages = self._core.step(current_time, step_size)
@@ -202,6 +218,6 @@ class SystemControllerSlave(Fmi2Slave):
     def _set_fmu_state(self, state):
         try:
             self._core.set_state(state[_STATE_KEY] if isinstance(state, dict) and _STATE_KEY in state else state)
-        except (ValueError, KeyError, TypeError) as err:
-            self.log(f"fmi2SetFMUstate: {err}", Fmi2Status.error)
-            raise
+        except (ValueError, KeyError, TypeError, AttributeError) as err:
+            self._fmi_log("error", f"fmi2SetFMUstate: {err}")
+            raise FmuRefusal(str(err)) from None

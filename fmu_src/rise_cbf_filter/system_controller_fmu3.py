@@ -10,7 +10,9 @@ fmi3Warning, which this facade returns for a step whose QP was not optimal
 ``class <name>Controller(SystemControllerSlave3, Fmi3SlaveBase)``: pythonfmu3 finds the
 slave class by a regular expression that needs ``Fmi3SlaveBase`` literally among the
 bases. pythonfmu3 0.3.4 writes ``canHandleVariableCommunicationStepSize`` from a
-leftover loop variable; :meth:`to_xml` sets every capability explicitly.
+leftover loop variable; :meth:`to_xml` sets every capability explicitly. Host safety
+as in the FMI 2 facade (:mod:`fmi_guard`): no exception reaches pythonfmu3's C++ layer
+unguarded.
 """
 from __future__ import annotations
 
@@ -19,8 +21,10 @@ from pathlib import Path
 from pythonfmu3 import Boolean, CoSimulation, Fmi3Causality, Fmi3Initial, Fmi3SlaveBase, Fmi3Status, \
     Fmi3StepResult, Fmi3Variability, Float64, Int32, String
 
+from fmi_guard import Fmi3HostSafety, FmuRefusal
 from rise_cbf_filter.controller_core import ConfigError, ControllerCore, DescriptionError
 from rise_cbf_filter.pythonfmu_guard import hold_refs_of_class_module
+from rise_cbf_filter.safety_filter import Fault
 
 
 
@@ -37,8 +41,10 @@ CAPABILITIES = {"canHandleVariableCommunicationStepSize": "true", "canGetAndSetF
 _STATE_KEY = "rise_cbf_controller"
 
 
-class SystemControllerSlave3(Fmi3SlaveBase, CoSimulation):
+class SystemControllerSlave3(Fmi3HostSafety, Fmi3SlaveBase, CoSimulation):
     """Adaptive CBF safety filter with a RISE disturbance observer (FMI 3 co-simulation)."""
+
+    fmi_status = _LEVEL
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -72,18 +78,21 @@ class SystemControllerSlave3(Fmi3SlaveBase, CoSimulation):
         return root
 
     def _log_one(self, level, text):
-        self.log(text, _LEVEL[level])
+        self._fmi_log(level, text)
 
     def _log_all(self, messages):
         for level, text in messages:
-            self.log(text, _LEVEL[level])
+            self._fmi_log(level, text)
+
+    def _fmi_step_refused(self, err):
+        self._core.integers["fault"] = int(Fault.EXCEPTION)
 
     def exit_initialization_mode(self):
         try:
             self._core.initialize()
         except (ConfigError, DescriptionError) as err:
-            self.log(f"invalid {err}", Fmi3Status.error)
-            raise
+            self._fmi_log("error", f"invalid {err}")
+            raise FmuRefusal(str(err)) from None
 
     def do_step(self, current_time: float, step_size: float):
         ok, messages = self._core.step(current_time, step_size)
@@ -101,6 +110,6 @@ class SystemControllerSlave3(Fmi3SlaveBase, CoSimulation):
     def _set_fmu_state(self, state):
         try:
             self._core.set_state(state[_STATE_KEY] if isinstance(state, dict) and _STATE_KEY in state else state)
-        except (ValueError, KeyError, TypeError) as err:
-            self.log(f"fmi3SetFMUState: {err}", Fmi3Status.error)
-            raise
+        except (ValueError, KeyError, TypeError, AttributeError) as err:
+            self._fmi_log("error", f"fmi3SetFMUState: {err}")
+            raise FmuRefusal(str(err)) from None

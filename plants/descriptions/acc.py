@@ -74,7 +74,8 @@ U_MAX = 0.3 * G0
 #: Operating region of the bound d_bar: 0 <= v <= V_MAX_OPERATING.
 V_MAX_OPERATING = 30.0
 #: Gains (justified in the module docstring).
-CONFIG = FilterConfig(alpha=8.0, k_d=2.0, beta=0.1, d_bar=0.25, k_b=0.3)
+# lipschitz_d: a declared Lipschitz bound of d on S for the sampled bound (measured 0.0085 on samples of S)
+CONFIG = FilterConfig(alpha=8.0, k_d=2.0, beta=0.1, d_bar=0.25, k_b=0.3, lipschitz_d=0.01)
 
 
 def describe(resources: Path) -> SystemDescription:

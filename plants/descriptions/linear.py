@@ -32,7 +32,8 @@ Remark 7
 At B_1 = 0, K_UB needs (T / m) u <= -grad B_1^T A x - d_bar ||grad B_1||; the worst point
 of S' is x = (-1, 4) (moving at full speed towards the upper limit), where it needs
 u <= -8.1 N: feasible with |u| <= 10. validate_description's uniform margin (both rows
-at once) is 1.14, bounded by k_b c - d_bar ||grad B_i|| = 2 - 0.56 (the rows' sum).
+at once) is 0.941 (the worst-case search finds it at the corner (+-1, -+4)), bounded by
+k_b c - d_bar ||grad B_i|| = 2 - 0.56 (the rows' sum).
 
 Gains
 -----
@@ -63,7 +64,8 @@ LIMIT, LOOK_AHEAD = 1.0, 0.5
 #: Input bound |u| <= U_MAX, N.
 U_MAX = 10.0
 #: Gains (justified in the module docstring); d_bar is passed separately.
-CONFIG = FilterConfig(alpha=16.0, k_d=2.0, beta=0.6, k_b=2.0)
+# lipschitz_d: a declared Lipschitz bound of d on S for the sampled bound (measured 1.20 on samples of S)
+CONFIG = FilterConfig(alpha=16.0, k_d=2.0, beta=0.6, k_b=2.0, lipschitz_d=1.3)
 D_BAR = 0.5
 
 

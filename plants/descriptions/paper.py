@@ -36,7 +36,7 @@ def describe(resources: Path) -> SystemDescription:
 
     return SystemDescription(
         name="RiseCbf", n=2, m=2, barrier=barrier, barrier_jacobian=lambda t, x, p: JACOBIAN,
-        config=FilterConfig(), secondary_model=secondary, params={"c": 1.0, "secondary_model": True}, check_params=check_params,
+        config=FilterConfig(lipschitz_d=1.5), secondary_model=secondary, params={"c": 1.0, "secondary_model": True}, check_params=check_params,
         ranges={"c": "> 0"},  # the paper's x carries no unit, so neither do c and B
         sample_lower=(-1.0, -1.0), sample_upper=(1.0, 1.0),
         barrier_names=["x[1] lower (-x1 - c)", "x[1] upper (x1 - c)", "x[2] lower (-x2 - c)", "x[2] upper (x2 - c)"],

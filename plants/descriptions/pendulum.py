@@ -67,7 +67,8 @@ U_MAX = 20.0
 #: Rigid-body parameters the controller knows.
 MASS, LENGTH, GRAVITY = 1.0, 1.0, 9.81
 #: Gains (justified in the module docstring).
-CONFIG = FilterConfig(alpha=16.0, k_d=2.0, beta=1.5, d_bar=1.0, k_b=2.0)
+# lipschitz_d: a declared Lipschitz bound of d on S for the sampled bound (measured 0.80 on samples of S)
+CONFIG = FilterConfig(alpha=16.0, k_d=2.0, beta=1.5, d_bar=1.0, k_b=2.0, lipschitz_d=0.9)
 
 
 def describe(resources: Path) -> SystemDescription:

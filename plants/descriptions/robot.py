@@ -59,7 +59,9 @@ SAMPLE_HALF_WIDTH = 4.0
 #: Default obstacle centre (the sample box is centred on it).
 CENTRE = (0.0, 1.5)
 #: Gains (justified in the module docstring).
-CONFIG = FilterConfig(alpha=16.0, k_d=2.0, beta=0.8, d_bar=0.4, k_b=2.0)
+# lipschitz_d: a declared Lipschitz bound of d on S for the sampled bound (measured 0.30 on samples of S);
+# barrier_curvature: grad B = -2 (p - c) of the disc keep-out has Lipschitz constant 2
+CONFIG = FilterConfig(alpha=16.0, k_d=2.0, beta=0.8, d_bar=0.4, k_b=2.0, lipschitz_d=0.35, barrier_curvature=2.0)
 
 
 def describe(resources: Path) -> SystemDescription:

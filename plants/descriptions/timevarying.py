@@ -59,7 +59,8 @@ U_MAX = 3.0
 #: Horizon covered by the sample box in tau, s.
 TAU_MAX = 20.0
 #: Gains (justified in the module docstring).
-CONFIG = FilterConfig(alpha=16.0, k_d=2.0, beta=0.8, d_bar=0.6, k_b=2.0)
+# lipschitz_d: a declared Lipschitz bound of d on S (time is a state) for the sampled bound (measured 0.50)
+CONFIG = FilterConfig(alpha=16.0, k_d=2.0, beta=0.8, d_bar=0.6, k_b=2.0, lipschitz_d=0.55)
 
 
 def describe(resources: Path) -> SystemDescription:

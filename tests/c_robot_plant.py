@@ -1,0 +1,247 @@
+"""A plant FMU written in C by the project (issue 11, item 6): the robot scenario's plant
+(``plants/robot.py``: p_dot = u + w(p), w = (wind_1 sin p2, wind_2 cos p1)) as an FMI 2
+co-simulation FMU, generated at test time and compiled with the system C compiler
+against the FMI 2 headers shipped in the fmpy wheel (``fmpy/c-code``).
+
+Its variables are those of the library's generic plant FMU of the same model (inputs
+``v1``, ``v2``; outputs ``p1``, ``p2``, ``d_true[1..2]``; parameters ``x0[1..2]``,
+``wind_1``, ``wind_2``, ``integrator`` ('euler' or 'rk4'), ``substeps``), so the harness
+couples it by name, like any plant FMU from another exporter.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+import uuid
+import zipfile
+from pathlib import Path
+
+NAME = "CRobotPlant"
+#: (name, causality, variability, FMI type, start) in value-reference order.
+X0, WIND = (-3.0, 1.5), (0.3, 0.2)
+VARIABLES = (
+    ("v1", "input", "continuous", "Real", 0.0), ("v2", "input", "continuous", "Real", 0.0),
+    ("p1", "output", "continuous", "Real", X0[0]), ("p2", "output", "continuous", "Real", X0[1]),
+    ("d_true[1]", "output", "continuous", "Real", WIND[0] * math.sin(X0[1])),
+    ("d_true[2]", "output", "continuous", "Real", WIND[1] * math.cos(X0[0])),
+    ("x0[1]", "parameter", "fixed", "Real", X0[0]), ("x0[2]", "parameter", "fixed", "Real", X0[1]),
+    ("wind_1", "parameter", "fixed", "Real", WIND[0]), ("wind_2", "parameter", "fixed", "Real", WIND[1]),
+    ("integrator", "parameter", "fixed", "String", "euler"), ("substeps", "parameter", "fixed", "Integer", 10),
+)
+
+C_SOURCE = r"""
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include "fmi2Functions.h"
+
+/* value references: 0 v1, 1 v2, 2 p1, 3 p2, 4 d1, 5 d2, 6 x01, 7 x02, 8 wind_1, 9 wind_2 (Real);
+   10 integrator (String); 11 substeps (Integer) */
+#define N_REAL 10
+typedef struct {
+    double r[N_REAL];
+    int substeps;
+    char integrator[16];
+    double time;
+    fmi2CallbackFunctions cb;
+    char name[64];
+} Plant;
+
+static void logf2(Plant *s, fmi2Status status, const char *text) {
+    if (s->cb.logger) s->cb.logger(s->cb.componentEnvironment, s->name, status, "error", text);
+}
+
+static void deriv(const Plant *s, const double *x, double *dx) {
+    dx[0] = s->r[0] + s->r[8] * sin(x[1]);
+    dx[1] = s->r[1] + s->r[9] * cos(x[0]);
+}
+
+static void update_d(Plant *s) {
+    s->r[4] = s->r[8] * sin(s->r[3]);
+    s->r[5] = s->r[9] * cos(s->r[2]);
+}
+
+static void defaults(Plant *s) {
+    s->r[0] = 0.0; s->r[1] = 0.0; s->r[6] = %(x01)r; s->r[7] = %(x02)r; s->r[8] = %(w1)r; s->r[9] = %(w2)r;
+    s->r[2] = s->r[6]; s->r[3] = s->r[7];
+    update_d(s);
+    s->substeps = 10;
+    strcpy(s->integrator, "euler");
+    s->time = 0.0;
+}
+
+const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char* fmi2GetVersion(void) { return fmi2Version; }
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]) { return fmi2OK; }
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
+                              const fmi2CallbackFunctions* cb, fmi2Boolean visible, fmi2Boolean logging) {
+    Plant *s;
+    if (type != fmi2CoSimulation || strcmp(guid, "%(guid)s") != 0) return NULL;
+    s = (Plant*) calloc(1, sizeof(Plant));
+    if (!s) return NULL;
+    s->cb = *cb;
+    strncpy(s->name, name ? name : "plant", sizeof(s->name) - 1);
+    defaults(s);
+    return s;
+}
+
+void fmi2FreeInstance(fmi2Component c) { free(c); }
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
+                               fmi2Boolean stop_defined, fmi2Real stop) { ((Plant*) c)->time = start; return fmi2OK; }
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    Plant *s = (Plant*) c;
+    if (strcmp(s->integrator, "euler") != 0 && strcmp(s->integrator, "rk4") != 0) {
+        logf2(s, fmi2Error, "invalid parameter 'integrator': expected euler or rk4");
+        return fmi2Error;
+    }
+    if (s->substeps < 1) { logf2(s, fmi2Error, "invalid parameter 'substeps': expected an integer >= 1"); return fmi2Error; }
+    s->r[2] = s->r[6]; s->r[3] = s->r[7];
+    update_d(s);
+    return fmi2OK;
+}
+fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2Reset(fmi2Component c) { defaults((Plant*) c); return fmi2OK; }
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
+    size_t i;
+    for (i = 0; i < n; i++) { if (vr[i] >= N_REAL) return fmi2Error; v[i] = ((Plant*) c)->r[vr[i]]; }
+    return fmi2OK;
+}
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
+    size_t i;
+    for (i = 0; i < n; i++) { if (vr[i] >= N_REAL) return fmi2Error; ((Plant*) c)->r[vr[i]] = v[i]; }
+    return fmi2OK;
+}
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) {
+    size_t i;
+    for (i = 0; i < n; i++) { if (vr[i] != 11) return fmi2Error; v[i] = ((Plant*) c)->substeps; }
+    return fmi2OK;
+}
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) {
+    size_t i;
+    for (i = 0; i < n; i++) { if (vr[i] != 11) return fmi2Error; ((Plant*) c)->substeps = v[i]; }
+    return fmi2OK;
+}
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) {
+    return n ? fmi2Error : fmi2OK;
+}
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) {
+    return n ? fmi2Error : fmi2OK;
+}
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) {
+    size_t i;
+    for (i = 0; i < n; i++) { if (vr[i] != 10) return fmi2Error; v[i] = ((Plant*) c)->integrator; }
+    return fmi2OK;
+}
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) {
+    size_t i;
+    for (i = 0; i < n; i++) {
+        if (vr[i] != 10 || strlen(v[i]) >= 16) return fmi2Error;
+        strcpy(((Plant*) c)->integrator, v[i]);
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* st) { return fmi2Error; }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate st) { return fmi2Error; }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* st) { return fmi2Error; }
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate st, size_t* size) { return fmi2Error; }
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate st, fmi2Byte b[], size_t size) { return fmi2Error; }
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate* st) {
+    return fmi2Error;
+}
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
+    return fmi2Error;
+}
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                       const fmi2Integer order[], const fmi2Real v[]) { return fmi2Error; }
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer order[], fmi2Real v[]) { return fmi2Error; }
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
+    Plant *s = (Plant*) c;
+    double x[2] = {s->r[2], s->r[3]}, k1[2], k2[2], k3[2], k4[2], y[2];
+    int i, k, n;
+    if (!(h > 0.0) || !isfinite(s->r[0]) || !isfinite(s->r[1])) {
+        logf2(s, fmi2Error, "invalid step or input");
+        return fmi2Error;
+    }
+    if (strcmp(s->integrator, "euler") == 0) {
+        deriv(s, x, k1);
+        for (i = 0; i < 2; i++) x[i] = x[i] + h * k1[i];
+    } else {
+        n = s->substeps;
+        double dt = h / n;
+        for (k = 0; k < n; k++) {
+            deriv(s, x, k1);
+            for (i = 0; i < 2; i++) y[i] = x[i] + 0.5 * dt * k1[i];
+            deriv(s, y, k2);
+            for (i = 0; i < 2; i++) y[i] = x[i] + 0.5 * dt * k2[i];
+            deriv(s, y, k3);
+            for (i = 0; i < 2; i++) y[i] = x[i] + dt * k3[i];
+            deriv(s, y, k4);
+            for (i = 0; i < 2; i++) x[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+    }
+    s->r[2] = x[0]; s->r[3] = x[1];
+    update_d(s);
+    s->time = t + h;
+    return fmi2OK;
+}
+fmi2Status fmi2CancelStep(fmi2Component c) { return fmi2Error; }
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status* v) { return fmi2Discard; }
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real* v) {
+    if (k == fmi2LastSuccessfulTime) { *v = ((Plant*) c)->time; return fmi2OK; }
+    return fmi2Discard;
+}
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer* v) { return fmi2Discard; }
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean* v) {
+    if (k == fmi2Terminated) { *v = fmi2False; return fmi2OK; }
+    return fmi2Discard;
+}
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String* v) { return fmi2Discard; }
+"""
+
+
+def _model_description(guid: str) -> str:
+    rows = []
+    for vr, (name, causality, variability, kind, start) in enumerate(VARIABLES):
+        initial = ' initial="exact"' if causality == "output" else ""
+        value = repr(float(start)) if kind == "Real" else str(start)
+        rows.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" causality="{causality}" '
+                    f'variability="{variability}"{initial}><{kind} start="{value}"/></ScalarVariable>')
+    outputs = "".join(f'<Unknown index="{i + 1}"/>' for i, v in enumerate(VARIABLES) if v[1] == "output")
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" modelName="{NAME}" '
+            f'guid="{guid}" generationTool="rise-cbf-fmu tests (C, gcc)" variableNamingConvention="structured">\n'
+            f'  <CoSimulation modelIdentifier="{NAME}" canHandleVariableCommunicationStepSize="true"/>\n'
+            f'  <DefaultExperiment startTime="0" stopTime="10" stepSize="0.001"/>\n  <ModelVariables>\n'
+            + "\n".join(rows) + f"\n  </ModelVariables>\n  <ModelStructure><Outputs>{outputs}</Outputs>"
+            "</ModelStructure>\n</fmiModelDescription>\n")
+
+
+def build_c_robot_plant(out_dir: Path, compiler: str = "gcc") -> Path:
+    """Generate, compile (``compiler``, against fmpy's FMI 2 headers) and zip the C plant
+    FMU into ``out_dir``; returns the ``.fmu`` path."""
+    import fmpy
+
+    headers = Path(fmpy.__file__).parent / "c-code"
+    if shutil.which(compiler) is None:
+        raise RuntimeError(f"C compiler: got no {compiler!r} on PATH, expected one to build {NAME}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    guid = "{" + str(uuid.uuid4()) + "}"
+    source = out_dir / f"{NAME}.c"
+    source.write_text(C_SOURCE % {"guid": guid, "x01": X0[0], "x02": X0[1], "w1": WIND[0], "w2": WIND[1]})
+    library = out_dir / f"{NAME}.so"
+    subprocess.run([compiler, "-std=c99", "-O2", "-shared", "-fPIC", "-Wall", "-Wno-unused-parameter",
+                    f"-I{headers}", str(source), "-o", str(library), "-lm"], check=True, capture_output=True, text=True)
+    fmu = out_dir / f"{NAME}.fmu"
+    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("modelDescription.xml", _model_description(guid))
+        zf.write(library, f"binaries/linux64/{NAME}.so")
+        zf.write(source, f"sources/{NAME}.c")
+    return fmu
