@@ -77,7 +77,10 @@ class ChildResult:
 
 
 def preamble(view: Optional[Path]) -> str:
-    lines = ["import sys"]
+    # a host as a terminal starts it: Ctrl-C raises KeyboardInterrupt. A test run started in
+    # the background (CI, `cmd &`) inherits SIGINT ignored, and then neither a SIGINT nor
+    # _thread.interrupt_main() would reach the child at all
+    lines = ["import sys", "import signal as _signal", "_signal.signal(_signal.SIGINT, _signal.default_int_handler)"]
     if view is not None:
         lines.append(f"sys.path.insert(0, {str(view)!r})")
     lines.append(f"sys.path.insert(0, {str(HERE)!r})")

@@ -243,7 +243,9 @@ def test_description_raises_twice_fmpy(fault_controllers, fmi, raised):
                     f.step(1e-3)
                 except Exception as err:
                     say(f"step {n}: {err}")
-                time.sleep(0.3)  # an interrupt is handed back just after the call returns
+                # an interrupt is handed back by a helper thread once the call has returned: wait
+                # for it (sleep ends at once when it comes; a loaded machine may delay it)
+                time.sleep(5.0 if sys.argv[2] == "1" else 0.3)
             except KeyboardInterrupt:
                 say(f"host got KeyboardInterrupt after step {n}")
         vr = f.vr("fault")
@@ -268,7 +270,7 @@ def test_description_raises_twice_libcosim(fault_controllers, raised):
         for n in range(2):
             try:
                 say(f"step {n}", lc.step(1))
-                time.sleep(0.3)
+                time.sleep(5.0 if sys.argv[2] == "1" else 0.3)  # the interrupt follows from a helper thread
             except KeyboardInterrupt:
                 say(f"host got KeyboardInterrupt after step {n}")
         say("alive")
