@@ -536,28 +536,25 @@ def test_two_builds_and_the_host_project_never_share_code(kinds, variants, name)
 
 
 @pytest.mark.parametrize("name", KIND_NAMES)
-def test_sys_path_and_instantiation_time_stay_flat(kinds, name):
+def test_sys_path_stays_flat_over_instantiations(kinds, name):
+    """100 instantiate/free cycles leave sys.path as it was (its growth was what made
+    instantiation slower and slower); the time per cycle is measured in
+    bench/bench_instantiate.py (2000 cycles, last 100 within 1.5x of the first 100), not
+    here: a timed test fails on a loaded machine."""
     result = run_case('''
-        import json, time, statistics
+        import json
         k = json.loads(sys.argv[1])
         folder = extract_to(k["fmu"])
         before = len(sys.path)
-        times = []
         for n in range(100):
-            t0 = time.perf_counter()
             f = Fmpy(k["fmu"], unzipdir=folder, name=f"i{n}")
             f.free()
-            times.append(time.perf_counter() - t0)
-        first, last = statistics.median(times[1:21]), statistics.median(times[-20:])
         say("sys.path", before, "->", len(sys.path))
-        say(f"time ratio {last / first:.2f}")
     ''', spec(kinds[name]))
-    assert_survived(result, "time ratio")
+    assert_survived(result, "sys.path")
     line = next(line for line in result.output.splitlines() if line.startswith("sys.path"))
     before, after = line.split()[1], line.split()[3]
     assert before == after, result
-    ratio = float(next(line for line in result.output.splitlines() if line.startswith("time ratio")).split()[-1])
-    assert ratio < 2.0, result  # the 2000-cycle benchmark (bench/bench_instantiate.py) holds 1.5
 
 
 @pytest.mark.parametrize("name", KIND_NAMES)
