@@ -44,12 +44,16 @@ class TaskError(RuntimeError):
 
 
 def portable_error(err: BaseException) -> BaseException:
-    """``err`` itself when a pickle round trip keeps its type and message, else a
-    :class:`TaskError` with both."""
+    """``err`` itself when it pickles and its reconstruction keeps its type and message,
+    else a :class:`TaskError` with both. The reconstruction is ``copy.deepcopy``, which
+    rebuilds the exception through the same ``__reduce_ex__`` as unpickling, without
+    loading bytes."""
+    import copy
     import pickle
 
     try:
-        back = pickle.loads(pickle.dumps(err))
+        pickle.dumps(err)
+        back = copy.deepcopy(err)
         if type(back) is type(err) and str(back) == str(err):
             return err
     except Exception:  # noqa: BLE001 - any failure to pickle or unpickle: send the text
