@@ -17,6 +17,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from fmi_units import check_annotations
+from plants.numeric_perturbation import perturbed
 
 
 @dataclass
@@ -82,9 +83,14 @@ class PlantModel:
         self.units, self.ranges = check_annotations(self.units, self.ranges, names, dict(self.params),
                                                     f"PlantModel {self.name!r}")
 
+    def derivative(self, t: float, x: np.ndarray, u: np.ndarray, params: dict) -> np.ndarray:
+        """The xdot that the plant integrates: ``dynamics(t, x, u, params)``, moved by the
+        test-only hook of :mod:`plants.numeric_perturbation` when it is set."""
+        return perturbed(self.dynamics(t, x, u, params))
+
     def rk4_step(self, t: float, x: np.ndarray, u: np.ndarray, h: float, params: dict) -> np.ndarray:
         """One classical RK4 step with u held."""
-        f = self.dynamics
+        f = self.derivative
         k1 = f(t, x, u, params)
         k2 = f(t + h / 2, x + h / 2 * k1, u, params)
         k3 = f(t + h / 2, x + h / 2 * k2, u, params)
@@ -93,7 +99,7 @@ class PlantModel:
 
     def euler_step(self, t: float, x: np.ndarray, u: np.ndarray, h: float, params: dict) -> np.ndarray:
         """One explicit Euler step with u held."""
-        return x + h * self.dynamics(t, x, u, params)
+        return x + h * self.derivative(t, x, u, params)
 
 
 def resolve_model(model_ref: str) -> PlantModel:

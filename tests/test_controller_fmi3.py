@@ -1,6 +1,8 @@
 """The FMI 3 controller gives the same outputs as its FMI 2 twin."""
 import numpy as np
 import pytest
+
+from build_cache import OUT
 from fmpy.validation import validate_fmu
 
 from harness.build.paper_fmus import PAPER_DESCRIPTION
@@ -13,10 +15,9 @@ from plants.models.paper_example import euler_step, nominal_tracker
 
 
 @pytest.fixture(scope="module")
-def twins(tmp_path_factory):
-    out = tmp_path_factory.mktemp("twins")
-    return (build_controller_fmu(PAPER_DESCRIPTION, out, n_samples=20),
-            build_controller_fmu(PAPER_DESCRIPTION, out, n_samples=20, fmi_version=3))
+def twins(build_cache):
+    return (build_cache.build(build_controller_fmu, PAPER_DESCRIPTION, OUT, n_samples=20),
+            build_cache.build(build_controller_fmu, PAPER_DESCRIPTION, OUT, n_samples=20, fmi_version=3))
 
 
 def test_fmi3_controller_validates(twins):

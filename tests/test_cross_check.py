@@ -120,11 +120,16 @@ def test_fmpy_reproduces_every_reference(layout):
 
 def test_native_models_reproduce_their_loops_and_agree_with_the_python_fmus(layout):
     """The native (C) FMUs are in the layout like the others (checked above), and their
-    references agree with the Python FMUs' references of the same role: plant and tracker
-    identical, the controller within 1e-12 (it repeats the Python filter's operations; no
-    constraint of the QP is active over the 0.5 s: rounding differences of the order 1e-15,
-    docs/native_controller.md), and the FMI 3 native controller equal to the FMI 2 one bit for
-    bit (its loop has the FMI 2 native plant and tracker)."""
+    references agree with the Python FMUs' references of the same role under the
+    reproducibility contract (docs/developers.md#reproducibility-contract): a C build against
+    numpy rounds like another machine (C's libm against numpy's, in the last bit of d_true
+    on some CPUs), so plant and tracker agree to the contract's floor (a relative 1e-12), the
+    controller within 1e-12 absolute (it repeats the Python filter's operations; no constraint
+    of the QP is active over the 0.5 s: rounding differences of the order 1e-15,
+    docs/native_controller.md). The FMI 3 native controller equals the FMI 2 one bit for bit:
+    the same C on the same machine (its loop has the FMI 2 native plant and tracker)."""
+    import contract
+
     pytest.importorskip("casadi")
     dirs = layout["dirs"]
     by_name = {(m["fmi"], m["model"]): m for m in layout["summary"]["models"]}
@@ -135,11 +140,11 @@ def test_native_models_reproduce_their_loops_and_agree_with_the_python_fmus(layo
         readme = model_files(dirs[key])["readme"].read_text()
         assert "needsExecutionTool = false" in readme and "native (C) build" in readme, key
         ours, theirs = read_csv(model_files(dirs[key])["ref"]), read_csv(model_files(dirs[twin])["ref"])
-        tol = 1e-12 if m["role"] == "controller" else 0.0
-        c = compare_results(ours, theirs, rtol=0.0, atol=tol)
+        if m["role"] == "controller":
+            c = compare_results(ours, theirs, rtol=0.0, atol=1e-12)
+        else:
+            c = compare_results(ours, theirs, rtol=contract.FLOOR_RELATIVE, atol=0.0)
         assert c.ok, (key, c.problems)
-        if m["role"] != "controller":
-            assert c.bitwise, key
     fmi2 = read_csv(model_files(dirs["2.0", "RiseCbfController_native"])["ref"])
     fmi3 = read_csv(model_files(dirs["3.0", "RiseCbfController_native"])["ref"])
     assert fmi2.tobytes() == fmi3.tobytes()

@@ -32,6 +32,7 @@ FLOORS = [
     ["plants.fmu", "native_plant"],
     ["plants.models"],
     ["plants.plant_model"],
+    ["plants.numeric_perturbation"],
     ["rise_cbf_filter", "fmi_namespace", "fmi_guard"],
     ["fmi_units"],
 ]

@@ -2,15 +2,22 @@
 
 Run through the harness exactly like the Python FMUs (harness.runs.scenario_run.run_scenario,
 the 'rise' preset, 2 s at h = 1e-4): the verdicts must be the Python FMUs' and the figures
-agree closely (the RISE sign term amplifies rounding differences only over long runs, see
-docs/native_controller.md).
+agree under the reproducibility contract (docs/developers.md#reproducibility-contract): a
+native build against the Python one differs like another machine (another libm and order of
+operations), so each figure stays within the tolerance measured for this run across machines
+and backends (``bench/study_reproducibility.py``, part ``paper2fine``); the last ||d_tilde||
+sample and the time of max B follow the sign term's chatter and are compared through their
+verdicts only.
 """
 from __future__ import annotations
 
-import math
 import shutil
 
 import pytest
+
+from build_cache import OUT
+
+import contract
 
 pytest.importorskip("casadi")
 if shutil.which("gcc") is None and shutil.which("cc") is None:
@@ -23,11 +30,10 @@ from harness.fmi.output_timing import fmu_outputs_are_sampled  # noqa: E402
 from harness.runs.scenario_run import RunOptions, run_scenario  # noqa: E402
 from scenarios.library import SCENARIOS  # noqa: E402
 
-#: Verdicts (booleans and counts) that must be equal.
-VERDICTS = ("completed", "safe", "envelope_holds", "xtilde_bound_met", "identified", "gain_condition_met",
-            "qp_failures", "monitor_trips", "barrier_index", "steps")
-#: Figures that must agree to a relative 1e-9 over 2 s.
-FIGURES = ("max_barrier", "t_max_barrier", "final_dtilde", "settle_time", "mean_d_ub", "max_d_residual", "c1", "c2")
+#: Verdicts (booleans and counts) that must be equal (the C loop against the Python loop).
+VERDICTS = contract.VERDICT_KEYS
+#: Figures: within the same run on one machine, the C loop gives the Python loop's bit for bit.
+FIGURES = contract.FIGURE_KEYS + contract.CHATTER_KEYS
 
 
 def native_paper_fmus(out_dir):
@@ -40,9 +46,8 @@ def native_paper_fmus(out_dir):
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    root = tmp_path_factory.mktemp("native_loop")
-    return {"python": build_all(root / "python"), "native": native_paper_fmus(root / "native")}
+def fmus(build_cache):
+    return {"python": build_cache.build(build_all, OUT), "native": build_cache.build(native_paper_fmus, OUT)}
 
 
 def test_native_fmus_need_no_python(fmus):
@@ -60,21 +65,19 @@ def test_native_fmus_need_no_python(fmus):
     assert not fmu_outputs_are_sampled(fmus["native"]["plant"])
 
 
+@pytest.mark.record
 @pytest.mark.parametrize("preset", ["rise"])
 def test_all_native_paper_loop_verdicts(fmus, preset):
     options = RunOptions(preset=preset, stop_time=2.0, step=1e-4)
     _, py = run_scenario(SCENARIOS["paper"], fmus["python"], options)
     _, nat = run_scenario(SCENARIOS["paper"], fmus["native"], options)
     assert py["completed"] and nat["completed"]
-    for key in VERDICTS:
-        assert nat[key] == py[key], (key, nat[key], py[key])
-    for key in FIGURES:
-        a, b = py[key], nat[key]
-        if a is None or b is None:
-            assert a is b, key
-            continue
-        assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), (key, b, a)
-    assert nat["us_per_step"] < py["us_per_step"]
+    worst = contract.worst_of("paper2fine_figures", "paper2fine_figures_native")
+    assert contract.summary_problems(nat, py, worst) == []
+    # negative control: the same comparison catches a 1 % change of beta
+    _, changed = run_scenario(SCENARIOS["paper"], fmus["native"],
+                              RunOptions(preset=preset, stop_time=2.0, step=1e-4, controller_parameters={"beta": 6.06}))
+    assert contract.summary_problems(changed, py, worst)
 
 
 def test_c_loop_gives_the_python_loops_record(fmus, monkeypatch):

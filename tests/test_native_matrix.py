@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+import contract
 from harness.cli import main
 
 try:
@@ -24,33 +25,26 @@ except ImportError:
     HAVE_TOOLS = False
 needs_tools = pytest.mark.skipif(not HAVE_TOOLS, reason="the native backend needs gcc and casadi")
 
-#: Verdicts that must be equal (matrix.json keys).
-VERDICTS = ("completed", "safe", "identified", "gain_condition_met", "qp_failures", "envelope_holds",
-            "xtilde_bound_met", "monitor_trips", "steps")
-#: Figures that must agree: max B to 1e-5 absolute; the identification floor of ||d_tilde|| and
-#: the fitted c1, c2 to 1 % (measured on the whole matrix: 1.1e-6, 0.04 %, 0.01 %, 0.06 %). Not
-#: final_dtilde: one sample of a chattering RISE estimate, which rounding-level differences
-#: in the QP move by up to 14 % at the end of a run (0.0045 against 0.0051, timevarying).
-FIGURES = {"max_barrier": ("abs", 1e-5), "dtilde_floor": ("rel", 0.01), "c1": ("rel", 0.01), "c2": ("rel", 0.01)}
+#: The study's parts whose deviations bound each comparison (tests/contract.py): the
+#: cross-section is the study's ``matrix`` part (another machine and the other backend);
+#: the whole matrix runs the paper for 20 s, so its bound also takes the 50 s paper's.
+CROSS_SECTION = ("matrix_figures", "matrix_figures_native")
+WHOLE_MATRIX = CROSS_SECTION + ("paper50_figures", "paper50_figures_native")
 
 
-def _agree(a, b, kind: str, tol: float) -> bool:
-    if a is None or b is None:
-        return a is b
-    return abs(a - b) <= (tol if kind == "abs" else tol * max(abs(a), abs(b)))
-
-
-def verdict_differences(python_rows: list, native_rows: list) -> list:
-    """[(label, key, python value, native value)] where the two matrices disagree: a verdict
-    that differs, a figure of :data:`FIGURES` beyond its tolerance, a row only one side has."""
+def verdict_differences(python_rows: list, native_rows: list, parts=CROSS_SECTION) -> list:
+    """[(label, problem)] where the two matrices disagree under the reproducibility contract
+    (docs/developers.md#reproducibility-contract): a verdict that differs, a figure beyond
+    the tolerance measured for it, a row only one side has. The last ||d_tilde|| sample is a
+    chatter figure: compared through ``identified`` only (it moves by up to 14 % at the end
+    of a run between backends, 0.0045 against 0.0051 for timevarying)."""
+    worst = contract.worst_of(*parts)
     py = {r["label"]: r for r in python_rows}
     nat = {r["label"]: r for r in native_rows}
-    out = [(label, "row", label in py, label in nat) for label in sorted(set(py) ^ set(nat))]
+    out = [(label, f"row only in the {'python' if label in py else 'native'} matrix")
+           for label in sorted(set(py) ^ set(nat))]
     for label in sorted(set(py) & set(nat)):
-        p, n = py[label], nat[label]
-        out += [(label, k, p.get(k), n.get(k)) for k in VERDICTS if p.get(k) != n.get(k)]
-        out += [(label, k, p.get(k), n.get(k)) for k, (kind, tol) in FIGURES.items()
-                if not _agree(p.get(k), n.get(k), kind, tol)]
+        out += [(label, problem) for problem in contract.summary_problems(nat[label], py[label], worst)]
     return out
 
 
@@ -60,13 +54,18 @@ def _matrix(out: Path, *args: str) -> list:
 
 
 def test_the_comparison_flags_a_changed_verdict():
-    """Negative control: a changed verdict, a figure off by 2e-5 and a missing row are all named."""
+    """Negative control: a changed verdict, a figure off by twice its tolerance and a missing
+    row are all named; a figure within its tolerance is not."""
     row = {"label": "robot_rise_fmi2_cs", "max_barrier": -0.3, "dtilde_floor": 0.01, "c1": 1.0, "c2": None,
-           **{k: True for k in VERDICTS}}
-    assert verdict_differences([row], [dict(row, dtilde_floor=0.01005)]) == []
-    other = dict(row, safe=False, max_barrier=-0.3 + 2e-5, dtilde_floor=0.0102, c2=3.0)
-    assert {d[1] for d in verdict_differences([row], [other])} == {"safe", "max_barrier", "dtilde_floor", "c2"}
-    assert verdict_differences([row], []) == [("robot_rise_fmi2_cs", "row", True, False)]
+           **{k: True for k in contract.VERDICT_KEYS}}
+    worst = contract.worst_of(*CROSS_SECTION)
+    tol = {k: contract.tolerance(worst.get(k, 0.0), row[k]) for k in ("max_barrier", "dtilde_floor")}
+    assert verdict_differences([row], [dict(row, dtilde_floor=0.01 + tol["dtilde_floor"] / 2)]) == []
+    other = dict(row, safe=False, max_barrier=-0.3 + 2 * tol["max_barrier"],
+                 dtilde_floor=0.01 + 2 * tol["dtilde_floor"], c2=3.0)
+    named = {problem.split(":")[0] for _, problem in verdict_differences([row], [other])}
+    assert named == {"safe", "max_barrier", "dtilde_floor", "c2"}
+    assert verdict_differences([row], []) == [("robot_rise_fmi2_cs", "row only in the python matrix")]
 
 
 @needs_tools
@@ -87,4 +86,4 @@ def test_the_whole_matrix_gives_the_python_verdicts_natively(tmp_path):
     native = _matrix(tmp_path / "native", "--backend", "native")
     assert len(python) == len(native) == 54
     assert all(r["backend"] == "native" for r in native)
-    assert verdict_differences(python, native) == []
+    assert verdict_differences(python, native, WHOLE_MATRIX) == []

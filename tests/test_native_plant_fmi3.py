@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from build_cache import OUT
+
 pytest.importorskip("casadi")
 if shutil.which("gcc") is None and shutil.which("cc") is None:
     pytest.skip("no C compiler", allow_module_level=True)
@@ -41,10 +43,9 @@ DISCARD = 2
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    root = tmp_path_factory.mktemp("native_plant_fmi3")
-    return {ref: (build_plant_fmu(ref, root / "py", fmi_version=3), build_native_plant(ref, root / "native",
-                                                                                        fmi_version=3))
+def built(build_cache):
+    return {ref: (build_cache.build(build_plant_fmu, ref, OUT, fmi_version=3),
+                  build_cache.build(build_native_plant, ref, OUT, fmi_version=3))
             for ref in PLANT_REFS}
 
 
@@ -338,7 +339,10 @@ def test_start_time(built):
         finally:
             d.close()
     assert values[0][0] == 0.0 and values[1][0] == 3.0
-    np.testing.assert_array_equal(values[0][1], values[1][1])
+    # two builds of one model (numpy against C's libm): equal under the reproducibility contract
+    import contract
+
+    np.testing.assert_allclose(values[0][1], values[1][1], rtol=contract.FLOOR_RELATIVE, atol=0.0)
     assert values[1][1][0] == 3.0 + H
 
 
@@ -389,33 +393,46 @@ def test_cli_run_native_fmi3(tmp_path, capsys):
 
 
 
+#: The study's part (bench/study_reproducibility.py) that measured each loop, and its CSV's name.
+LOOP_STUDY = {"robot": ("robot1", "robot_default_fmi3_cs"), "paper": ("paper2fine", "rise")}
+
+
+@pytest.mark.record
 @pytest.mark.parametrize("name, stop, step, preset", [("robot", 1.0, None, None), ("paper", 2.0, 1e-4, "rise")])
-def test_harness_closed_loop_with_the_controller(built, tmp_path, name, stop, step, preset):
+def test_harness_closed_loop_with_the_controller(built, build_cache, name, stop, step, preset):
     """A scenario's closed loop through the harness (fmpy master, SSP), the same native FMI 3
     controller (and, for the paper, the native tracker) with either FMI 3 plant: the whole record,
-    step by step (robot: bit for bit; paper: the plant's f_k rounds differently by 1 ulp in rare
-    steps, which the RISE sign term did not amplify over these 20,000 steps)."""
+    step by step, and the verdicts. The two plants are two builds of one model (numpy against C's
+    libm): they agree under the reproducibility contract, each column within the tolerance the
+    study measured for this loop across machines and backends (tests/contract.py)."""
+    import contract
     from harness.build.native_controller import build_native_controller
     from harness.build.native_plants import build_native_tracker
     from harness.runs.scenario_run import RunOptions, run_scenario
     from scenarios.library import SCENARIOS
 
     scenario = SCENARIOS[name]
-    fmus = {"controller": build_native_controller(scenario.description, tmp_path, fmi_version=3)}
+    fmus = {"controller": build_cache.build(build_native_controller, scenario.description, OUT, fmi_version=3)}
     if name == "paper":
-        fmus["tracker"] = build_native_tracker(tmp_path)
+        fmus["tracker"] = build_cache.build(build_native_tracker, OUT)
     options = RunOptions(fmi=3, stop_time=stop, step=step, preset=preset, backend="native")
-    records = {}
+    records, summaries = {}, {}
     for which, plant in zip(("python", "native"), built[scenario.plant_ref]):
         record, summary = run_scenario(scenario, dict(fmus, plant=plant), options)
         assert record.completed and record.stepping_loop == "python" and summary["safe"]
-        records[which] = record
+        records[which], summaries[which] = record, summary
     a, b = records["python"], records["native"]
     assert a.columns == b.columns and any(c.startswith("plant.d_true") for c in a.columns)
     assert len(a.t) == round(stop / (step or scenario.step)) and np.array_equal(a.t, b.t)
-    dev = deviation(a.data, b.data)
-    print(f"{name} closed loop with the native controller: max relative deviation {dev:.3e} over "
-          f"{a.data.shape[0]} steps x {a.data.shape[1]} columns")
-    assert dev <= TOL
-    if name == "robot":
-        assert np.array_equal(a.data, b.data)
+    part, label = LOOP_STUDY[name]
+    tolerances = contract.load_tolerances()
+    csv_worst = {}
+    for key in (f"{part}_csv", f"{part}_csv_native"):
+        for column, value in tolerances[key][label].items():
+            csv_worst[column] = max(csv_worst.get(column, 0.0), value)
+    worst = [csv_worst.get(column, 0.0) for column in a.columns]
+    print(f"{name} closed loop with the native controller: max relative deviation {deviation(a.data, b.data):.3e} "
+          f"over {a.data.shape[0]} steps x {a.data.shape[1]} columns")
+    assert contract.record_problems(b.data, a.data, worst, a.columns) == []
+    figures = contract.worst_of(f"{part}_figures", f"{part}_figures_native")
+    assert contract.summary_problems(summaries["native"], summaries["python"], figures) == []

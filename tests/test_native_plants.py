@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from build_cache import OUT
+
 pytest.importorskip("casadi")
 if shutil.which("gcc") is None and shutil.which("cc") is None:
     pytest.skip("no C compiler", allow_module_level=True)
@@ -35,13 +37,10 @@ TOL = 1e-12
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    root = tmp_path_factory.mktemp("native_plants")
-    out = {}
-    for ref in PLANT_REFS:
-        folder = root / resolve_model(ref).name
-        out[ref] = (build_plant_fmu(ref, folder / "py", fmi_version=2), build_native_plant(ref, folder / "native"))
-    out["tracker"] = (FMU_SOURCES["tracker"].build(root / "tracker_py"), build_native_tracker(root / "tracker_native"))
+def built(build_cache):
+    out = {ref: (build_cache.build(build_plant_fmu, ref, OUT, fmi_version=2), build_cache.build(build_native_plant, ref, OUT))
+           for ref in PLANT_REFS}
+    out["tracker"] = (build_cache.build(FMU_SOURCES["tracker"].build, OUT), build_cache.build(build_native_tracker, OUT))
     return out
 
 

@@ -6,35 +6,19 @@ on small systems of their own; the FMU-level checks are in test_harness_sampled_
 """
 from __future__ import annotations
 
-import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from scenarios.closed_loop import simulate_scenario
 from plants.models.paper_example import f_k, nominal_tracker
-from scenarios.library import SCENARIOS
 from rise_cbf_filter.barrier import Barrier
 from rise_cbf_filter.config import ConfigError, FilterConfig
 from rise_cbf_filter.observer import euler_step_limit, matched_coefficients
 from rise_cbf_filter.safety_filter import SafetyFilter, StepTimingError
 from rise_cbf_filter.system import DescriptionError, SystemDescription, load_description, validate_description
 
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "scenarios" / "descriptions" / "paper.py"
-GOLDEN = Path(__file__).parent / "data" / "paper_forms_golden.npz"
-#: The DNN of version 0.1 (noise mean 0.5), with which GOLDEN was recorded: the golden test
-#: pins the code, bit for bit, independently of the shipped DNN's calibration.
-WEIGHTS_V0_1 = Path(__file__).parent / "data" / "secondary_model_v0_1.npz"
-
-
-def paper_filter(resources=None, **changes):
-    system = load_description(PAPER, resources)
-    secondary = changes.pop("secondary_model", True)
-    cfg = dataclasses.replace(system.config, **changes)
-    return system.build_filter({"secondary_model": secondary}, cfg)
+from golden_records import PAPER, paper_filter
 
 
 def paper_loop(filt, stop_time, h=1e-4, x0=(0.0, 0.0), gain=5.0, jacobi=False, sigma=0.0, seed=0):
@@ -56,54 +40,6 @@ def paper_loop(filt, stop_time, h=1e-4, x0=(0.0, 0.0), gain=5.0, jacobi=False, s
         x = x + h * (f_k(x) + (u_applied if jacobi else st.u))
         u_applied = st.u
     return worst, steps
-
-
-# --- the paper's forms are unchanged ------------------------------------------------------
-
-def _v0_1_resources(folder: Path) -> Path:
-    """A resources folder holding version 0.1's DNN where the paper's description looks."""
-    data = folder / "rise_cbf_filter" / "data"
-    data.mkdir(parents=True, exist_ok=True)
-    (data / "secondary_model.npz").write_bytes(WEIGHTS_V0_1.read_bytes())
-    return folder
-
-
-def _golden_paper_rows(name, mode, secondary, beta, form, resources=None):
-    filt = paper_filter(resources, mode=mode, beta=beta, bound_form=form, secondary_model=secondary)
-    x, h, rows = np.array([0.3, -0.2]), 1e-3, []
-    for k in range(3000):
-        t = k * h
-        st = filt.step(t, x, nominal_tracker(t, x, 5.0), h)
-        rows.append(np.r_[st.u, st.x_hat, st.d_hat, st.d_ub, st.b, st.du_norm, st.residual, st.x_tilde_norm])
-        x = x + h * (f_k(x) + st.u)
-    return np.array(rows)
-
-
-@pytest.mark.parametrize("name, mode, secondary, beta, form", [
-    ("dnn-rise", "rise", True, 1.5, "floored"), ("rise", "rise", False, 6.0, "floored"),
-    ("theorem", "rise", True, 1.5, "theorem"), ("robust", "robust", False, 6.0, "floored"),
-    ("dnn-only", "model", True, 1.5, "floored")])
-def test_paper_forms_bit_identical_to_version_0_1(name, mode, secondary, beta, form, tmp_path):
-    """tests/data/paper_forms_golden.npz was recorded with the code before the sampled
-    extension (3000 steps, every output), with version 0.1's DNN; the paper's forms must
-    reproduce it exactly."""
-    golden = np.load(GOLDEN)[name]
-    rows = _golden_paper_rows(name, mode, secondary, beta, form, _v0_1_resources(tmp_path))
-    assert np.array_equal(rows, golden)
-
-
-def test_the_shipped_dnn_is_not_version_0_1s(tmp_path):
-    """Negative control of the golden test: with the shipped (recalibrated) DNN the DNN cases
-    differ from the golden record, so the test above really runs on version 0.1's weights."""
-    assert not np.array_equal(_golden_paper_rows("dnn-rise", "rise", True, 1.5, "floored"), np.load(GOLDEN)["dnn-rise"])
-
-
-@pytest.mark.parametrize("scenario, columns", [("acc", 7), ("robot", 8), ("pendulum", 8)])
-def test_library_scenarios_bit_identical_to_version_0_1(scenario, columns):
-    rec = simulate_scenario(SCENARIOS[scenario], stop_time=1.0)
-    got = np.c_[rec.x, rec.u, rec.d_hat, rec.x_tilde_norm, rec.b]
-    assert got.shape[1] == columns
-    assert np.array_equal(got, np.load(GOLDEN)[f"scenario-{scenario}"])
 
 
 # --- the sampled bound ----------------------------------------------------------------------

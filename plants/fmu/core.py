@@ -136,7 +136,7 @@ class PlantCore:
 
     def derivatives(self) -> np.ndarray:
         """xdot = F(t, x, u, params) at the current values."""
-        return np.asarray(self.model.dynamics(self.t, self.x, self.u, self.params), dtype=float)
+        return np.asarray(self.model.derivative(self.t, self.x, self.u, self.params), dtype=float)
 
     # --- checks ---
 

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from plants.numeric_perturbation import perturbed
+
 N_STATES = 2
 N_INPUTS = 2
 
@@ -87,16 +89,20 @@ def dynamics(t: float, x: np.ndarray, u: np.ndarray, params=None) -> np.ndarray:
 
 
 def euler_step(x: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
-    """One explicit Euler step of length h with u held, as the paper integrates."""
-    return x + h * dynamics(0.0, x, u)
+    """One explicit Euler step of length h with u held, as the paper integrates (its xdot
+    moved by the test-only hook of :mod:`plants.numeric_perturbation` when that is set)."""
+    return x + h * perturbed(dynamics(0.0, x, u))
 
 
 def rk4_step(x: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
     """One classical RK4 step of length h with u held (zero-order hold)."""
-    k1 = dynamics(0.0, x, u)
-    k2 = dynamics(0.0, x + 0.5 * h * k1, u)
-    k3 = dynamics(0.0, x + 0.5 * h * k2, u)
-    k4 = dynamics(0.0, x + h * k3, u)
+    def xdot(x):
+        return perturbed(dynamics(0.0, x, u))
+
+    k1 = xdot(x)
+    k2 = xdot(x + 0.5 * h * k1)
+    k3 = xdot(x + 0.5 * h * k2)
+    k4 = xdot(x + h * k3)
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 

@@ -8,14 +8,25 @@ there as ``[ERROR] ...``); the parent checks the return code (no signal) and the
 """
 from __future__ import annotations
 
+import math
 import os
 import tempfile
+import time
 import zipfile
 
 
 def say(*parts) -> None:
     """One line on stdout, flushed (a child may die right after)."""
     print(*parts, flush=True)
+
+
+def wait(seconds: float) -> None:
+    """Sleep ``seconds`` in short slices. An FMU hands a KeyboardInterrupt back with
+    ``_thread.interrupt_main()``, which does not cut a ``time.sleep`` short: Python raises
+    it at the next instruction, so within 10 ms here instead of after the whole sleep."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        time.sleep(min(0.01, max(0.0, deadline - time.monotonic())))
 
 
 def description(fmu: str):
@@ -51,8 +62,11 @@ def extract_to(fmu: str, folder: str = None) -> str:
 class Fmpy:
     """One plain-fmpy instance (FMU2Slave / FMU3Slave) with name-based access."""
 
-    def __init__(self, fmu: str, unzipdir: str = None, logging: bool = True, guid: str = None, name: str = "inst"):
-        md = description(fmu)
+    def __init__(self, fmu: str, unzipdir: str = None, logging: bool = True, guid: str = None, name: str = "inst",
+                 md=None):
+        """``md``: the FMU's model description when the caller has read it already (a loop
+        of instantiations need not parse it every time)."""
+        md = md if md is not None else description(fmu)
         self.md = md
         self.fmi = int(md.fmiVersion[0])
         self.vars = {v.name: v for v in md.modelVariables}
@@ -100,6 +114,10 @@ class Fmpy:
         vrs = [self.vr(n) for n in names]
         return (self.fmu.getReal if self.fmi == 2 else self.fmu.getFloat64)(vrs)
 
+    def real_outputs(self) -> list:
+        """The names of the Real (Float64) outputs."""
+        return [v.name for v in self.md.modelVariables if v.causality == "output" and v.type in ("Real", "Float64")]
+
     def step(self, h: float) -> None:
         """doStep(t, h); t advances only when it succeeds."""
         self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
@@ -118,6 +136,15 @@ def set_inputs(f: Fmpy, k: dict, **override) -> None:
     """Set the kind's good input values (``k["inputs"]``), some overridden."""
     for name, value in dict(k["inputs"], **override).items():
         f.set(name, value)
+
+
+def check_finite(f: Fmpy, label: str) -> None:
+    """Say ``<label>: outputs finite`` when every Real output is finite, else name the others
+    (``NON-FINITE OUTPUTS``, which :func:`runner.assert_clean` looks for): a silent NaN is
+    as wrong as a crash."""
+    names = f.real_outputs()
+    bad = [(n, x) for n, x in zip(names, f.get_real(names)) if not math.isfinite(x)]
+    say(f"{label}: outputs finite" if not bad else f"{label}: NON-FINITE OUTPUTS {bad}")
 
 
 def attempt(label: str, thunk):

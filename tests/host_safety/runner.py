@@ -8,7 +8,8 @@ chosen installed packages (:func:`make_view`), which is what a host with only th
 packages installed sees. Nothing is installed or downloaded.
 
 :func:`survived` is the suite's verdict: the child was not killed by a signal (SIGSEGV,
-SIGABRT, ...) and printed no "Fatal Python error" / "Segmentation fault".
+SIGABRT, ...) and printed no "Fatal Python error" / "Segmentation fault"; a case that
+steps may also check that no output went NaN or infinite (:func:`assert_clean`).
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import subprocess
 import sys
 import textwrap
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
@@ -137,6 +139,33 @@ def run_case(code: str, *args, view: Optional[Path] = None, env: Optional[dict] 
     return ChildResult(proc.returncode, "".join(lines) + (rest or ""), time.monotonic() - start)
 
 
+_ONCE: dict = {}
+
+
+def run_case_once(code: str, *args, **options) -> ChildResult:
+    """:func:`run_case`, run once per process for the same arguments: the parametrized
+    tests that share one child (it checks every parameter and reports each, see
+    :func:`section`) each read the same result. Under pytest-xdist a worker runs it at
+    most once."""
+    key = (code, tuple(map(str, args)), repr(sorted(options.items())))
+    if key not in _ONCE:
+        _ONCE[key] = run_case(code, *args, **options)
+    return _ONCE[key]
+
+
+def section(result: ChildResult, label: str) -> str:
+    """The output of one part of a shared child: from its line ``== <label>`` to the next
+    ``== `` line. Empty when the child never got there (it died on an earlier part: the
+    test then fails with the whole :class:`ChildResult`)."""
+    lines = result.output.splitlines()
+    try:
+        start = lines.index(f"== {label}")
+    except ValueError:
+        return ""
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("== ")), len(lines))
+    return "\n".join(lines[start + 1:end])
+
+
 def survived(result: ChildResult) -> bool:
     """No signal death, no crash report."""
     return result.returncode >= 0 and not any(text in result.output for text in _CRASH_TEXT)
@@ -147,6 +176,28 @@ def assert_survived(result: ChildResult, *expected: str) -> None:
     assert survived(result), f"the host died: {result}"
     missing = [text for text in expected if text not in result.output]
     assert not missing, f"expected {missing} in the output; {result}"
+
+
+def assert_clean(result: ChildResult) -> None:
+    """No ``check_finite`` of the child (:func:`host.check_finite`) saw a NaN or infinite output."""
+    assert "NON-FINITE OUTPUTS" not in result.output, result
+
+
+def tampered(kind, folder: Path) -> Path:
+    """A copy of the kind's FMU in ``folder`` whose model description names another GUID
+    (FMI 2) / instantiation token (FMI 3) than its code."""
+    out = Path(folder) / kind.path.name
+    with zipfile.ZipFile(kind.path) as src, zipfile.ZipFile(out, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                text = data.decode()
+                key = "guid" if kind.fmi == 2 else "instantiationToken"
+                start = text.index(f'{key}="') + len(key) + 2
+                text = text[:start] + "{00000000-0000-0000-0000-000000000000}" + text[text.index('"', start):]
+                data = text.encode()
+            dst.writestr(item, data)
+    return out
 
 
 def exit_with_instances_alive(fmu_spec: str, folder: Path, instances: int) -> None:
