@@ -1,63 +1,68 @@
-"""Shared fixtures: the FMUs are built once per session (tests/build_cache.py: keyed by
-content, shared by every module and every pytest-xdist worker)."""
+"""Shared fixtures, and the build cache of the session.
+
+Every FMU the tests build (fixtures, and the command-line runs inside tests) goes through
+the harness's build cache (harness/build/cache.py): each build is made once per process
+and copied to every caller. The controlling pytest process makes the session's folder; each
+pytest-xdist worker builds into a subfolder of its own (one FMU file, one GUID, is then never
+used by two workers at once), and a child pytest run (the portability mode) inherits its
+parent worker's folder and reuses its builds while the parent waits. The folder is removed
+when the session ends: nothing survives a session, so every CI run builds from scratch.
+A folder already set in ``RISE_CBF_BUILD_CACHE`` is used as given.
+"""
 from __future__ import annotations
 
 import os
 import shutil
 import tempfile
+from pathlib import Path
 
 import pytest
 
-from build_cache import ENV_VAR, OUT, session_cache
+from harness.build.cache import ENV_VAR as BUILD_CACHE
 from harness.build.paper_fmus import build_all
+
+#: The session's folder, handed from the controlling process to its workers.
+SESSION_ENV_VAR = "RISE_CBF_TEST_SESSION_BUILDS"
 
 
 def pytest_configure(config):
-    # the controlling process makes the session's build cache; xdist workers and child
-    # pytest runs inherit it through the environment
-    if hasattr(config, "workerinput") or os.environ.get(ENV_VAR):
-        return
-    root = tempfile.mkdtemp(prefix="rise-cbf-test-builds-")
-    os.environ[ENV_VAR] = root
-    config._rise_cbf_build_cache = root
+    if os.environ.get(BUILD_CACHE):
+        return   # a child run, or the user's own folder
+    if not os.environ.get(SESSION_ENV_VAR):
+        os.environ[SESSION_ENV_VAR] = tempfile.mkdtemp(prefix="rise-cbf-test-builds-")
+        config._rise_cbf_session_builds = os.environ[SESSION_ENV_VAR]
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+    os.environ[BUILD_CACHE] = str(Path(os.environ[SESSION_ENV_VAR]) / worker)
 
 
 def pytest_unconfigure(config):
-    root = getattr(config, "_rise_cbf_build_cache", None)
+    root = getattr(config, "_rise_cbf_session_builds", None)
     if root:
         shutil.rmtree(root, ignore_errors=True)
-        os.environ.pop(ENV_VAR, None)
 
 
 @pytest.fixture(scope="session")
-def build_cache():
-    """The session's :class:`build_cache.BuildCache`: ``build_cache.build(builder, *args)``
-    with ``build_cache.OUT`` where the builder takes its output folder."""
-    return session_cache()
-
-
-@pytest.fixture(scope="session")
-def fmus(build_cache):
+def fmus(tmp_path_factory):
     """{role: path} of freshly built controller, plant and tracker FMUs."""
-    return build_cache.build(build_all, OUT)
+    return build_all(tmp_path_factory.mktemp("fmus"))
 
 
 @pytest.fixture(scope="session")
-def scenario_fmus(build_cache):
+def scenario_fmus(tmp_path_factory):
     """{(scenario name, FMI version): {role: path}} of every library scenario's FMUs (controller,
     plant and, for the paper, the tracker), FMI 2 and FMI 3, built once per session."""
     from harness.runs.scenario_run import build_scenario_fmus
     from scenarios.library import SCENARIOS
 
-    return {(name, fmi): build_cache.build(build_scenario_fmus, SCENARIOS[name], OUT, fmi)
-            for name in SCENARIOS for fmi in (2, 3)}
+    out = tmp_path_factory.mktemp("scenario_fmus")
+    return {(name, fmi): build_scenario_fmus(SCENARIOS[name], out, fmi) for name in SCENARIOS for fmi in (2, 3)}
 
 
 @pytest.fixture(scope="session")
-def paper_scenario_fmus(build_cache):
+def paper_scenario_fmus(tmp_path_factory):
     """{role: path} of the ``paper`` scenario's FMI 2 FMUs (controller, generic plant with
     ``d_true`` outputs, tracker): what ``rise-cbf paper`` runs; built once per session."""
     from harness.runs.scenario_run import build_scenario_fmus
     from scenarios.library import SCENARIOS
 
-    return build_cache.build(build_scenario_fmus, SCENARIOS["paper"], OUT, 2)
+    return build_scenario_fmus(SCENARIOS["paper"], tmp_path_factory.mktemp("paper_scenario_fmus"), 2)

@@ -2,7 +2,6 @@
 import numpy as np
 import pytest
 
-from build_cache import OUT
 from fmpy.validation import validate_fmu
 
 from harness.build.paper_fmus import PAPER_DESCRIPTION
@@ -15,9 +14,9 @@ from plants.models.paper_example import euler_step, nominal_tracker
 
 
 @pytest.fixture(scope="module")
-def twins(build_cache):
-    return (build_cache.build(build_controller_fmu, PAPER_DESCRIPTION, OUT, n_samples=20),
-            build_cache.build(build_controller_fmu, PAPER_DESCRIPTION, OUT, n_samples=20, fmi_version=3))
+def twins(tmp_path_factory):
+    return (build_controller_fmu(PAPER_DESCRIPTION, tmp_path_factory.mktemp("fmus"), n_samples=20),
+            build_controller_fmu(PAPER_DESCRIPTION, tmp_path_factory.mktemp("fmus"), n_samples=20, fmi_version=3))
 
 
 def test_fmi3_controller_validates(twins):

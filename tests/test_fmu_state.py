@@ -12,7 +12,6 @@ import math
 import numpy as np
 import pytest
 
-from build_cache import OUT
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
@@ -35,9 +34,9 @@ CLASSES = {2: FmuInstance, 3: Fmu3Instance}
 
 
 @pytest.fixture(scope="module")
-def fmus(build_cache):
-    return {2: build_cache.build(build_controller_fmu, PAPER_DESCRIPTION, OUT, n_samples=20),
-            3: build_cache.build(build_controller_fmu, PAPER_DESCRIPTION, OUT, n_samples=20, fmi_version=3)}
+def fmus(tmp_path_factory):
+    return {2: build_controller_fmu(PAPER_DESCRIPTION, tmp_path_factory.mktemp("fmus"), n_samples=20),
+            3: build_controller_fmu(PAPER_DESCRIPTION, tmp_path_factory.mktemp("fmus"), n_samples=20, fmi_version=3)}
 
 
 def nominal(t, x):

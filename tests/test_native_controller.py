@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from build_cache import OUT
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
@@ -40,15 +39,15 @@ AFTER_TOL = 1e-9
 
 
 @pytest.fixture(scope="module")
-def fmus(build_cache):
-    return {"python": build_cache.build(build_controller_fmu, PAPER_DESCRIPTION, OUT, validate=False),
-            "native": build_cache.build(build_native_controller, PAPER_DESCRIPTION, OUT)}
+def fmus(tmp_path_factory):
+    return {"python": build_controller_fmu(PAPER_DESCRIPTION, tmp_path_factory.mktemp("fmus"), validate=False),
+            "native": build_native_controller(PAPER_DESCRIPTION, tmp_path_factory.mktemp("fmus"))}
 
 
 @pytest.fixture(scope="module")
-def fmus3(build_cache):
-    return {"python": build_cache.build(build_controller_fmu, PAPER_DESCRIPTION, OUT, validate=False, fmi_version=3),
-            "native": build_cache.build(build_native_controller, PAPER_DESCRIPTION, OUT, fmi_version=3)}
+def fmus3(tmp_path_factory):
+    return {"python": build_controller_fmu(PAPER_DESCRIPTION, tmp_path_factory.mktemp("fmus"), validate=False, fmi_version=3),
+            "native": build_native_controller(PAPER_DESCRIPTION, tmp_path_factory.mktemp("fmus"), fmi_version=3)}
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,6 @@ import shutil
 
 import pytest
 
-from build_cache import OUT
 
 import contract
 
@@ -46,8 +45,8 @@ def native_paper_fmus(out_dir):
 
 
 @pytest.fixture(scope="module")
-def fmus(build_cache):
-    return {"python": build_cache.build(build_all, OUT), "native": build_cache.build(native_paper_fmus, OUT)}
+def fmus(tmp_path_factory):
+    return {"python": build_all(tmp_path_factory.mktemp("fmus")), "native": native_paper_fmus(tmp_path_factory.mktemp("fmus"))}
 
 
 def test_native_fmus_need_no_python(fmus):

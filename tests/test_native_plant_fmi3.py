@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from build_cache import OUT
 
 pytest.importorskip("casadi")
 if shutil.which("gcc") is None and shutil.which("cc") is None:
@@ -43,9 +42,9 @@ DISCARD = 2
 
 
 @pytest.fixture(scope="module")
-def built(build_cache):
-    return {ref: (build_cache.build(build_plant_fmu, ref, OUT, fmi_version=3),
-                  build_cache.build(build_native_plant, ref, OUT, fmi_version=3))
+def built(tmp_path_factory):
+    return {ref: (build_plant_fmu(ref, tmp_path_factory.mktemp("fmus"), fmi_version=3),
+                  build_native_plant(ref, tmp_path_factory.mktemp("fmus"), fmi_version=3))
             for ref in PLANT_REFS}
 
 
@@ -399,7 +398,7 @@ LOOP_STUDY = {"robot": ("robot1", "robot_default_fmi3_cs"), "paper": ("paper2fin
 
 @pytest.mark.record
 @pytest.mark.parametrize("name, stop, step, preset", [("robot", 1.0, None, None), ("paper", 2.0, 1e-4, "rise")])
-def test_harness_closed_loop_with_the_controller(built, build_cache, name, stop, step, preset):
+def test_harness_closed_loop_with_the_controller(built, tmp_path, name, stop, step, preset):
     """A scenario's closed loop through the harness (fmpy master, SSP), the same native FMI 3
     controller (and, for the paper, the native tracker) with either FMI 3 plant: the whole record,
     step by step, and the verdicts. The two plants are two builds of one model (numpy against C's
@@ -412,9 +411,9 @@ def test_harness_closed_loop_with_the_controller(built, build_cache, name, stop,
     from scenarios.library import SCENARIOS
 
     scenario = SCENARIOS[name]
-    fmus = {"controller": build_cache.build(build_native_controller, scenario.description, OUT, fmi_version=3)}
+    fmus = {"controller": build_native_controller(scenario.description, tmp_path / "controller", fmi_version=3)}
     if name == "paper":
-        fmus["tracker"] = build_cache.build(build_native_tracker, OUT)
+        fmus["tracker"] = build_native_tracker(tmp_path / "tracker")
     options = RunOptions(fmi=3, stop_time=stop, step=step, preset=preset, backend="native")
     records, summaries = {}, {}
     for which, plant in zip(("python", "native"), built[scenario.plant_ref]):

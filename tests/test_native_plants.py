@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from build_cache import OUT
 
 pytest.importorskip("casadi")
 if shutil.which("gcc") is None and shutil.which("cc") is None:
@@ -37,10 +36,10 @@ TOL = 1e-12
 
 
 @pytest.fixture(scope="module")
-def built(build_cache):
-    out = {ref: (build_cache.build(build_plant_fmu, ref, OUT, fmi_version=2), build_cache.build(build_native_plant, ref, OUT))
+def built(tmp_path_factory):
+    out = {ref: (build_plant_fmu(ref, tmp_path_factory.mktemp("fmus"), fmi_version=2), build_native_plant(ref, tmp_path_factory.mktemp("fmus")))
            for ref in PLANT_REFS}
-    out["tracker"] = (build_cache.build(FMU_SOURCES["tracker"].build, OUT), build_cache.build(build_native_tracker, OUT))
+    out["tracker"] = (FMU_SOURCES["tracker"].build(tmp_path_factory.mktemp("fmus")), build_native_tracker(tmp_path_factory.mktemp("fmus")))
     return out
 
 

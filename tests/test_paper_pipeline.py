@@ -61,6 +61,7 @@ def summary_problems(summary: dict, case: str) -> list:
 def paper_2s(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper_2s")
     code = main(["paper", "--stop-time", "2", "--step", "1e-3", "--out", str(out), "--no-progress", "--workers", "2"])
+    assert code == 0, f"rise-cbf paper exited {code}"
     return code, out, json.loads((out / "summary.json").read_text())
 
 

@@ -48,14 +48,14 @@ def portability_environment(environ) -> dict:
 
 
 def test_record_tests_pass_in_the_portability_mode(tmp_path):
-    from build_cache import WORKER_ENV_VAR, worker_name
-
+    # RISE_CBF_BUILD_CACHE passes on: the child reuses this worker's builds while it waits
     env = portability_environment(os.environ)
-    env[WORKER_ENV_VAR] = worker_name()   # reuse this worker's builds (it waits for the child)
     cmd = [sys.executable, "-m", "pytest", "-m", "record and not slow", "-p", "no:cacheprovider", "-o", "addopts=",
            "-n", "0", "-q", "-rfEs", "--basetemp", str(tmp_path / "run"), str(ROOT / "tests")]
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1500)
-    tail = "\n".join(proc.stdout.splitlines()[-40:]) + proc.stderr[-2000:]
+    # no stdin: under pytest-xdist this worker's stdin is its channel to the controller
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                          timeout=1500)
+    tail = "\n".join(proc.stdout.splitlines()[-150:]) + proc.stderr[-4000:]
     print(f"portability mode: RISE_CBF_PERTURB_ULPS=1 OPENBLAS_CORETYPE={env.get('OPENBLAS_CORETYPE')}\n{tail}")
     assert proc.returncode == 0, tail
     counts = {word: int(n) for n, word in re.findall(r"(\d+) (passed|failed|skipped|error|errors)", tail)}

@@ -12,6 +12,8 @@ import rise_cbf_fmu
 from rise_cbf_filter.system import DescriptionError, ValidationReport, load_description, validate_description
 from rise_cbf_fmu.controller_core import DESCRIPTION_FILE
 
+from harness.build.cache import cached_build
+
 _FILTER_DIR = Path(rise_cbf_filter.__file__).resolve().parent
 _FACADE_DIR = Path(rise_cbf_fmu.__file__).resolve().parent
 
@@ -65,6 +67,7 @@ class {name}Controller(SystemControllerSlave3, Fmi3SlaveBase):
 '''
 
 
+@cached_build()
 def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True, n_samples: int = 300,
                          report: list | None = None, fmi_version: int = 2) -> Path:
     """Validate a description and build ``<out_dir>/<name>Controller.fmu``.

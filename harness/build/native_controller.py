@@ -23,6 +23,7 @@ import uuid
 import zipfile
 from pathlib import Path
 
+from harness.build.cache import cached_build
 from harness.build.native_archive import pack_fmu
 
 
@@ -82,6 +83,7 @@ def python_model_description(description: Path, fmi_version: int = 2) -> str:
             return z.read("modelDescription.xml").decode("utf-8")
 
 
+@cached_build(toolchain=c_compiler)
 def build_native_controller(description: Path, out_dir: Path, fmi_version: int = 2) -> Path:
     """Build ``<out_dir>/<name>Controller_native.fmu`` (FMI 2) or ``<name>Controller_native_fmi3.fmu``
     (FMI 3), co-simulation, C, and return its path.

@@ -46,6 +46,7 @@ import numpy as np
 from native_controller.generate import C_DIR as NATIVE_CONTROLLER_C, native_model_description
 from native_plant import C_DIR as NATIVE_PLANT_C
 
+from harness.build.cache import cached_build
 from harness.build.native_archive import pack_fmu
 from harness.build.native_controller import CFLAGS, NativeBuildError, c_compiler, fmi_headers, platform_folder
 
@@ -340,6 +341,7 @@ def _copy_headers(src: Path, headers) -> None:
         (src / header.name).write_text(header.read_text())
 
 
+@cached_build(toolchain=c_compiler)
 def build_native_plant(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
     """Build ``<out_dir>/<identifier>_native.fmu``, the C co-simulation FMU of the PlantModel
     ``model_ref``, with the Python plant FMU's variables of that FMI version; return its path.
@@ -421,6 +423,7 @@ def tracker_header(xml_text: str) -> str:
     ])
 
 
+@cached_build(toolchain=c_compiler)
 def build_native_tracker(out_dir) -> Path:
     """Build ``<out_dir>/SpiralTracker_native.fmu``, the C spiral tracker (FMI 2 co-simulation)
     with the Python tracker FMU's variables and its sampled-output declaration; return its path."""

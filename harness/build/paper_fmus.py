@@ -12,6 +12,8 @@ import plants
 import scenarios
 from scenarios.library import SCENARIOS
 
+from harness.build.cache import cached_build
+
 
 @dataclass(frozen=True)
 class FmuSource:
@@ -37,6 +39,7 @@ class FmuSource:
     ranges: dict = field(default_factory=dict)
     kind: str = "plant"
 
+    @cached_build()
     def build(self, out_dir: Path) -> Path:
         """Build ``<out_dir>/<ModelIdentifier>.fmu`` and return its path.
 

@@ -53,6 +53,8 @@ from typing import Iterable, Sequence
 import plants
 from plants.plant_model import resolve_model
 
+from harness.build.cache import cached_build
+
 #: FMI versions this module builds.
 FMI_VERSIONS = (2, 3)
 
@@ -185,6 +187,7 @@ def project_files(model_ref: str, root: Path = _REPO_ROOT) -> list:
     return sorted(found.values())
 
 
+@cached_build()
 def build_plant_fmu(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
     """Build the FMU of one PlantModel and return its path.
 

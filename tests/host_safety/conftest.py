@@ -11,40 +11,22 @@ builds of the Python kinds with different bundled code (one more bundled module)
 cases where two builds meet in one process.
 
 A test parametrizes ``name`` (:func:`kinds.kind_names`) and takes the ``kind`` fixture,
-which builds only the backend of that name. Under pytest-xdist each set of FMUs is built
-once for all workers (:func:`_once`), not once per worker.
+which builds only the backend of that name. Every build goes through the harness's build
+cache (harness/build/cache.py, set up by tests/conftest.py): a set of FMUs is built once per
+worker, and each fixture gets copies of its own.
 """
 from __future__ import annotations
 
-import fcntl
-import json
-import os
-import tempfile
 from pathlib import Path
 
 import pytest
+
+from harness.build.cache import ENV_VAR as BUILD_CACHE
 
 from .kinds import KINDS, NATIVE, Kind
 from .runner import VIEWS, make_view
 
 HERE = Path(__file__).resolve().parent
-
-
-def _once(tmp_path_factory, label: str, build) -> dict:
-    """``build(folder)``, a dict of FMU paths, done once per test run. Under pytest-xdist the
-    first worker that needs it builds while holding a lock, and the others, waiting for the
-    lock, then read its index and use the same files (no test writes to an FMU)."""
-    if os.environ.get("PYTEST_XDIST_WORKER") is None:
-        return build(tmp_path_factory.mktemp(label))
-    root = tmp_path_factory.getbasetemp().parent  # this run's, shared by its workers
-    index = root / f"{label}.json"
-    with open(root / f"{label}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file is closed
-        if index.exists():
-            return {key: Path(path) for key, path in json.loads(index.read_text())}
-        paths = build(Path(tempfile.mkdtemp(prefix=f"{label}-", dir=root)))
-        index.write_text(json.dumps([[key, str(path)] for key, path in paths.items()]))
-        return paths
 
 
 def _build(out: Path) -> dict:
@@ -80,7 +62,7 @@ def _build_native(out: Path) -> dict:
 @pytest.fixture(scope="session")
 def python_kinds(tmp_path_factory) -> dict:
     """{kind name: Kind} of freshly built Python FMUs."""
-    paths = _once(tmp_path_factory, "host_safety_fmus", _build)
+    paths = _build(tmp_path_factory.mktemp("host_safety_fmus"))
     return {name: Kind.of(name, path) for name, path in paths.items()}
 
 
@@ -92,7 +74,7 @@ def native_kinds(tmp_path_factory) -> dict:
     pytest.importorskip("casadi")
     if shutil.which("gcc") is None and shutil.which("cc") is None:
         pytest.skip("no C compiler")
-    paths = _once(tmp_path_factory, "host_safety_native", _build_native)
+    paths = _build_native(tmp_path_factory.mktemp("host_safety_native"))
     return {name: Kind.of(name, path) for name, path in paths.items()}
 
 
@@ -113,12 +95,15 @@ def variants(tmp_path_factory) -> dict:
         marker.write_text('"""Bundled by the variant builds only."""\nVARIANT = True\n')
         saved = bundle.GUARD_MODULES
         bundle.GUARD_MODULES = (*saved, marker)
-        try:
-            return _build(out)
-        finally:
-            bundle.GUARD_MODULES = saved
+        # a changed module constant is no argument the build cache sees: build afresh
+        with pytest.MonkeyPatch.context() as patch:
+            patch.delenv(BUILD_CACHE, raising=False)
+            try:
+                return _build(out)
+            finally:
+                bundle.GUARD_MODULES = saved
 
-    return _once(tmp_path_factory, "host_safety_variants", build)
+    return build(tmp_path_factory.mktemp("host_safety_variants"))
 
 
 @pytest.fixture(scope="session")
@@ -130,7 +115,7 @@ def fault_controllers(tmp_path_factory) -> dict:
         return {v: build_controller_fmu(HERE / "fault_description.py", out, validate=False, fmi_version=v)
                 for v in (2, 3)}
 
-    return _once(tmp_path_factory, "host_safety_fault", build)
+    return build(tmp_path_factory.mktemp("host_safety_fault"))
 
 
 @pytest.fixture(scope="session")
