@@ -50,7 +50,8 @@ def test_ctrl_c_in_paper_keeps_finished_work_and_names_what_did_not_start(tmp_pa
     out = tmp_path / "paper"
     code, stdout, stderr = _interrupt_when(
         ["paper", "--stop-time", "50", "--cases", "rise,robust,dnn-only", "--workers", "2", "--out", str(out),
-         "--no-progress"], lambda: all((out / "ssp" / f"paper-{c}.ssp").is_file() for c in ("rise", "robust")))
+         "--no-progress"], lambda: all((out / "ssp" / f"paper-{c}.ssp").is_file() for c in ("rise", "robust")),
+        delay=5.0)   # the SSPs exist before the two worker processes have started and stepped
     assert code == 130, stderr
     rise, robust, dnn_only = json.loads((out / "summary.json").read_text())
     for s in (rise, robust):  # running when interrupted: partial, verdicts on what was recorded
