@@ -10,6 +10,7 @@ import traceback
 from pathlib import Path
 
 from plants.models.paper_example import TRACKER_GAIN
+from plants import numeric_perturbation
 from scenarios.library import PAPER_STEP, PAPER_STOP_TIME
 
 from harness.engines.dispatch import TOOLS
@@ -817,6 +818,10 @@ def main(argv=None) -> int:
         except ValueError as err:
             print(f"rise-cbf {command}: error: {err}", file=sys.stderr)
             return 2
+    if numeric_perturbation.ULPS:   # never silently: the tests' hook is on
+        print(f"rise-cbf {command}: warning: {numeric_perturbation.ENV_VAR}={numeric_perturbation.ULPS}: every library "
+              f"plant's derivative is moved by {numeric_perturbation.ULPS} ulp(s) (the tests' portability mode); "
+              "unset it for the plants' own results", file=sys.stderr)
     try:
         return run()
     except Exception as err:

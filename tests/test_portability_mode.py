@@ -79,3 +79,16 @@ def test_a_bad_perturbation_setting_is_refused_with_its_value():
     for bad in ("one", "1.5", "65", "-1000"):
         with pytest.raises(ValueError, match=rf"{ENV_VAR}: got '{re.escape(bad)}', expected an integer from -64 to 64"):
             ulps_from_environment({ENV_VAR: bad})
+
+
+def test_the_cli_says_when_the_hook_is_on(monkeypatch, capsys):
+    import plants.numeric_perturbation as perturbation
+    from harness.cli import main
+
+    monkeypatch.setattr(perturbation, "ULPS", 2)
+    assert main(["paper", "--cases", "nothing"]) == 2
+    err = capsys.readouterr().err
+    assert "warning: RISE_CBF_PERTURB_ULPS=2: every library plant's derivative is moved by 2 ulp(s)" in err
+    monkeypatch.setattr(perturbation, "ULPS", 0)
+    main(["paper", "--cases", "nothing"])
+    assert "RISE_CBF_PERTURB_ULPS" not in capsys.readouterr().err
