@@ -50,13 +50,15 @@ def load_tolerances() -> dict:
     return json.loads(TOLERANCES_FILE.read_text())["measured_worst"]
 
 
-def worst_of(*parts: str) -> dict:
-    """Per figure, the largest deviation over several parts of the study (for example a
-    cross-backend comparison: another machine's and the other backend's deviations)."""
+def worst_of(*parts: str, label: str | None = None) -> dict:
+    """Per figure (or CSV column), the largest deviation over several parts of the study (for
+    example a cross-backend comparison: another machine's and the other backend's
+    deviations); ``label`` picks one run's entry of CSV parts (``paper2fine_csv``: ``rise``)."""
     tolerances = load_tolerances()
     worst = {}
     for part in parts:
-        for key, value in tolerances[part].items():
+        entry = tolerances[part] if label is None else tolerances[part][label]
+        for key, value in entry.items():
             worst[key] = max(worst.get(key, 0.0), value)
     return worst
 

@@ -82,6 +82,7 @@ def test_a_missing_compiler_fails_as_without_the_cache(tmp_path, cache, monkeypa
 def test_a_real_build_is_the_same_bytes_from_the_cache(tmp_path, cache):
     from harness.build.plants import build_plant_fmu
 
+    # two builds made in this run: the cached copy must be the built bytes exactly
     a = build_plant_fmu("plants.models.robot:ROBOT_PLANT", tmp_path / "a")
     b = build_plant_fmu("plants.models.robot:ROBOT_PLANT", tmp_path / "b")
     assert hashlib.sha256(a.read_bytes()).digest() == hashlib.sha256(b.read_bytes()).digest()

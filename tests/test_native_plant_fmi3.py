@@ -424,11 +424,7 @@ def test_harness_closed_loop_with_the_controller(built, tmp_path, name, stop, st
     assert a.columns == b.columns and any(c.startswith("plant.d_true") for c in a.columns)
     assert len(a.t) == round(stop / (step or scenario.step)) and np.array_equal(a.t, b.t)
     part, label = LOOP_STUDY[name]
-    tolerances = contract.load_tolerances()
-    csv_worst = {}
-    for key in (f"{part}_csv", f"{part}_csv_native"):
-        for column, value in tolerances[key][label].items():
-            csv_worst[column] = max(csv_worst.get(column, 0.0), value)
+    csv_worst = contract.worst_of(f"{part}_csv", f"{part}_csv_native", label=label)
     worst = [csv_worst.get(column, 0.0) for column in a.columns]
     print(f"{name} closed loop with the native controller: max relative deviation {deviation(a.data, b.data):.3e} "
           f"over {a.data.shape[0]} steps x {a.data.shape[1]} columns")
