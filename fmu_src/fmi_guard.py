@@ -181,17 +181,60 @@ def _pythonfmu_is(version: str) -> bool:
 _FMU_FOLDERS = set()
 
 
+#: The host's frame whose FMI call an interrupt is to follow, and the instruction it was at
+#: (None: no interrupt pending). While that frame is still at that instruction, its FMI call
+#: has not returned, even when no FMU code runs: pythonfmu's C++ layer hands the log
+#: messages to the host's logger callback after the slave method has returned, and a
+#: KeyboardInterrupt raised in a C callback is printed and dropped, never reaching the host.
+_PENDING_CALL = None
+
+
+def _is_fmu_frame(frame) -> bool:
+    """Whether ``frame`` runs this file's or an FMU's code."""
+    filename = os.path.abspath(frame.f_code.co_filename)
+    return filename == os.path.abspath(__file__) or any(filename.startswith(f + os.sep) for f in _FMU_FOLDERS)
+
+
 def _inside_fmu(frame) -> bool:
     """Whether a thread whose current frame is ``frame`` is running an FMU's code."""
-    here = os.path.abspath(__file__)
     for _ in range(200):
         if frame is None:
             return False
-        filename = os.path.abspath(frame.f_code.co_filename)
-        if filename == here or any(filename.startswith(f + os.sep) for f in _FMU_FOLDERS):
+        if _is_fmu_frame(frame):
             return True
         frame = frame.f_back
     return False
+
+
+def _inside_pending_call(frame) -> bool:
+    """Whether ``frame`` runs inside the FMI call recorded in :data:`_PENDING_CALL` (a host
+    callback the FMU's C++ layer calls, such as its logger): the recorded host frame is an
+    ancestor of ``frame``, still at the instruction that made the call."""
+    pending = _PENDING_CALL
+    if pending is None or frame is None:
+        return False
+    host, instruction = pending
+    ancestor = frame.f_back
+    for _ in range(200):
+        if ancestor is None:
+            return False
+        if ancestor is host:
+            return host.f_lasti == instruction
+        ancestor = ancestor.f_back
+    return False
+
+
+def _record_pending_call(frame) -> None:
+    """Record the host frame under ``frame`` (a frame of the main thread inside an FMU's
+    code) in :data:`_PENDING_CALL`: the first one that is not an FMU's."""
+    global _PENDING_CALL
+    for _ in range(200):
+        if frame is None:
+            return
+        if not _is_fmu_frame(frame):
+            _PENDING_CALL = (frame, frame.f_lasti)
+            return
+        frame = frame.f_back
 
 
 def _sigint(signum, frame):
@@ -199,9 +242,15 @@ def _sigint(signum, frame):
     when the signal is handled inside an FMU's code, where the exception would reach the
     C++ layer (at the first instruction of the method it calls, before any ``try`` could
     catch it): then it is handed back once the FMU's code has returned."""
+    global _PENDING_CALL
     if _inside_fmu(frame):
-        redeliver_interrupt()
+        _record_pending_call(frame)
+        _deliver_when_returned()
         return
+    if _inside_pending_call(frame):  # a host callback within the FMI call: the call is still on
+        _deliver_when_returned()
+        return
+    _PENDING_CALL = None
     raise KeyboardInterrupt
 
 
@@ -218,21 +267,33 @@ def install_interrupt_handler() -> None:
 
 
 def redeliver_interrupt() -> None:
-    """Raise KeyboardInterrupt in the host's main thread once it has left the FMU's code.
+    """Raise KeyboardInterrupt in the host's main thread once its FMI call has returned
+    (called by an FMU's code that caught one).
 
     Raising it here would turn it into a fatal FMI status; calling
     ``_thread.interrupt_main()`` from the FMU's own frame would make Python raise it at
-    once, still inside the FMU. A helper thread waits until the main thread's current
-    frame is the host's (the FMU call has returned to it, or is blocked in C), then
-    interrupts it (at most 2 s later in any case).
+    once, still inside the FMU.
     """
+    if threading.current_thread() is threading.main_thread():
+        _record_pending_call(sys._getframe(1))
+    _deliver_when_returned()
+
+
+def _deliver_when_returned() -> None:
+    """A helper thread waits until the main thread is neither in an FMU's code nor in a
+    callback of the recorded FMI call (the host frame that made the call has moved on, or
+    the call is blocked in C), then interrupts it (at most 2 s later in any case); the
+    SIGINT handler checks again where the interrupt lands."""
     import _thread
 
     main = threading.main_thread().ident
 
     def deliver():
         deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline and _inside_fmu(sys._current_frames().get(main)):
+        while time.monotonic() < deadline:
+            current = sys._current_frames().get(main)
+            if not (_inside_fmu(current) or _inside_pending_call(current)):
+                break
             time.sleep(0.001)
         _thread.interrupt_main()
 

@@ -59,13 +59,35 @@ def extract_to(fmu: str, folder: str = None) -> str:
     return folder
 
 
+def _fmi2_callbacks(log_message):
+    """fmpy's FMI 2 callbacks with the logger ``log_message(status, message)`` (through
+    fmpy's proxy, which formats the variadic message)."""
+    from ctypes import byref
+
+    from fmpy import fmi2
+    from fmpy.logging import addLoggerProxy
+
+    callbacks = fmi2.fmi2CallbackFunctions()
+    callbacks.logger = fmi2.fmi2CallbackLoggerTYPE(
+        lambda component, instance, status, category, message: log_message(status, message))
+    callbacks.allocateMemory = fmi2.defaultCallbacks.allocateMemory
+    callbacks.freeMemory = fmi2.defaultCallbacks.freeMemory
+    addLoggerProxy(byref(callbacks))
+    _KEPT.append(callbacks)  # the FMU calls them until the process ends
+    return callbacks
+
+
+_KEPT = []
+
+
 class Fmpy:
     """One plain-fmpy instance (FMU2Slave / FMU3Slave) with name-based access."""
 
     def __init__(self, fmu: str, unzipdir: str = None, logging: bool = True, guid: str = None, name: str = "inst",
-                 md=None):
+                 md=None, log_message=None):
         """``md``: the FMU's model description when the caller has read it already (a loop
-        of instantiations need not parse it every time)."""
+        of instantiations need not parse it every time). ``log_message(status, message)``:
+        the host's logger (default: fmpy's, which prints)."""
         md = md if md is not None else description(fmu)
         self.md = md
         self.fmi = int(md.fmiVersion[0])
@@ -77,7 +99,13 @@ class Fmpy:
             from fmpy.fmi3 import FMU3Slave as cls
         self.fmu = cls(guid=guid or md.guid, unzipDirectory=self.unzipdir,
                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(loggingOn=logging)
+        if log_message is None:
+            self.fmu.instantiate(loggingOn=logging)
+        elif self.fmi == 2:
+            self.fmu.instantiate(loggingOn=logging, callbacks=_fmi2_callbacks(log_message))
+        else:
+            self.fmu.instantiate(loggingOn=logging,
+                                 logMessage=lambda env, status, category, message: log_message(status, message))
         self.t = 0.0
 
     def vr(self, name: str) -> int:

@@ -349,6 +349,40 @@ def test_description_raises_twice_fmpy(fault_controllers, fmi, raised):
         assert "host got KeyboardInterrupt" not in result.output and RAISED[raised] in result.output, result
 
 
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_interrupt_waits_for_the_host_logger_the_call_ends_with(fault_controllers, fmi):
+    """pythonfmu's C++ layer hands the step's log to the host's logger after the slave
+    method has returned: an interrupt delivered then would be raised inside that C
+    callback, where ctypes prints it and drops it. A logger slow enough (0.5 s) for the
+    helper thread to see the main thread out of the FMU's code: the interrupt still
+    reaches the host, once, after the call."""
+    result = run_case('''
+        import time
+
+        def slow_logger(status, message):
+            print("[log]", message.decode("utf-8"), flush=True)
+            time.sleep(0.5)
+
+        f = Fmpy(sys.argv[1], log_message=slow_logger)
+        f.init(raise_kind=1.0, raise_at=0.0)
+        f.set("level", 1.0)
+        try:
+            try:
+                f.step(1e-3)
+            except Exception as err:
+                say(f"step: {err}")
+            say("call returned")
+            wait(5.0)
+        except KeyboardInterrupt:
+            say("host got KeyboardInterrupt")
+        f.free()
+        say("alive")
+    ''', fault_controllers[fmi])
+    assert_survived(result, "alive", "interrupted (KeyboardInterrupt)", "call returned", "host got KeyboardInterrupt")
+    assert result.output.count("host got KeyboardInterrupt") == 1, result
+    assert "Exception ignored" not in result.output and "Traceback" not in result.output, result
+
+
 @pytest.mark.parametrize("raised", sorted(RAISED))
 def test_description_raises_twice_libcosim(fault_controllers, raised):
     result = run_case('''
