@@ -1,19 +1,20 @@
 """Shared fixtures, and the build cache of the session.
 
 Every FMU the tests build (fixtures, and the command-line runs inside tests) goes through
-the harness's build cache (harness/build/cache.py): each build is made once per process
-and copied to every caller. The controlling pytest process makes the session's folder; each
-pytest-xdist worker builds into a subfolder of its own (one FMU file, one GUID, is then never
-used by two workers at once), and a child pytest run (the portability mode) inherits its
-parent worker's folder and reuses its builds while the parent waits. The folder is removed
-when the session ends: nothing survives a session, so every CI run builds from scratch.
-A folder already set in ``RISE_CBF_BUILD_CACHE`` is used as given.
+the harness's build cache (harness/build/cache.py): each build is made once per session
+and copied to every caller (each gets files of its own, so no FMU file is used by two
+processes). The controlling pytest process makes the session's folder, which its
+pytest-xdist workers share (the cache's file lock makes one build while the others wait
+for it), and a child pytest run (the portability mode) inherits and reuses it. The folder
+is removed when the session ends: nothing survives a session, so every CI run builds from
+scratch. A folder already set in ``RISE_CBF_BUILD_CACHE`` is used as given.
 """
 from __future__ import annotations
 
 import os
 import shutil
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 
 import pytest
@@ -31,8 +32,7 @@ def pytest_configure(config):
     if not os.environ.get(SESSION_ENV_VAR):
         os.environ[SESSION_ENV_VAR] = tempfile.mkdtemp(prefix="rise-cbf-test-builds-")
         config._rise_cbf_session_builds = os.environ[SESSION_ENV_VAR]
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
-    os.environ[BUILD_CACHE] = str(Path(os.environ[SESSION_ENV_VAR]) / worker)
+    os.environ[BUILD_CACHE] = os.environ[SESSION_ENV_VAR]
 
 
 def pytest_unconfigure(config):
@@ -47,15 +47,40 @@ def fmus(tmp_path_factory):
     return build_all(tmp_path_factory.mktemp("fmus"))
 
 
+class ScenarioBuilds(Mapping):
+    """{(scenario name, FMI version): {role: path}} of every library scenario's FMUs, each
+    built when it is first asked for (most modules need one or two of the twelve)."""
+
+    def __init__(self, out: Path):
+        from scenarios.library import SCENARIOS
+
+        self._scenarios = SCENARIOS
+        self._out = out
+        self._built = {}
+
+    def __getitem__(self, key):
+        if key not in self._built:
+            name, fmi = key
+            if name not in self._scenarios or fmi not in (2, 3):
+                raise KeyError(key)
+            from harness.runs.scenario_run import build_scenario_fmus
+
+            self._built[key] = build_scenario_fmus(self._scenarios[name], self._out, fmi)
+        return self._built[key]
+
+    def __iter__(self):
+        return iter([(name, fmi) for name in self._scenarios for fmi in (2, 3)])
+
+    def __len__(self) -> int:
+        return 2 * len(self._scenarios)
+
+
 @pytest.fixture(scope="session")
 def scenario_fmus(tmp_path_factory):
     """{(scenario name, FMI version): {role: path}} of every library scenario's FMUs (controller,
-    plant and, for the paper, the tracker), FMI 2 and FMI 3, built once per session."""
-    from harness.runs.scenario_run import build_scenario_fmus
-    from scenarios.library import SCENARIOS
-
-    out = tmp_path_factory.mktemp("scenario_fmus")
-    return {(name, fmi): build_scenario_fmus(SCENARIOS[name], out, fmi) for name in SCENARIOS for fmi in (2, 3)}
+    plant and, for the paper, the tracker), FMI 2 and FMI 3, each built once per session
+    when first used."""
+    return ScenarioBuilds(tmp_path_factory.mktemp("scenario_fmus"))
 
 
 @pytest.fixture(scope="session")

@@ -18,7 +18,6 @@ files of its own, as from a fresh build, and what the build printed is printed a
 """
 from __future__ import annotations
 
-import fcntl
 import contextlib
 import functools
 import hashlib
@@ -108,6 +107,36 @@ def _decode(value, out: Path):
     return {k: _decode(v, out) for k, v in value["dict"]}
 
 
+@contextlib.contextmanager
+def _exclusive(lock_path: Path):
+    """Hold an exclusive lock on ``lock_path`` (created if missing) across processes:
+    ``flock`` on POSIX, ``msvcrt.locking`` (retried until it is free) on Windows."""
+    with open(lock_path, "a+b") as lock:
+        if os.name == "nt":
+            import msvcrt   # Windows only
+
+            lock.seek(0)
+            while True:
+                try:
+                    msvcrt.locking(lock.fileno(), msvcrt.LK_LOCK, 1)
+                    break
+                except OSError:   # LK_LOCK gives up after 10 s: another process is still building
+                    continue
+            try:
+                yield
+            finally:
+                lock.seek(0)
+                msvcrt.locking(lock.fileno(), msvcrt.LK_UNLCK, 1)
+        else:
+            import fcntl   # POSIX only
+
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 def cached_build(out_param: str = "out_dir", toolchain=None):
     """Decorate a builder ``f(..., out_dir, ...) -> Path or {name: Path}`` (see the module).
 
@@ -139,8 +168,7 @@ def cached_build(out_param: str = "out_dir", toolchain=None):
             cache = Path(root)
             cache.mkdir(parents=True, exist_ok=True)
             entry = cache / key
-            with open(cache / f"{key}.lock", "w") as lock:
-                fcntl.flock(lock, fcntl.LOCK_EX)   # released when the file closes
+            with _exclusive(cache / f"{key}.lock"):
                 if not (entry / "result.json").is_file():
                     shutil.rmtree(entry, ignore_errors=True)   # what a failed build left
                     (entry / "out").mkdir(parents=True)
