@@ -21,9 +21,7 @@ import pytest
 
 from harness.build.cache import ENV_VAR as BUILD_CACHE
 from harness.build.paper_fmus import build_all
-
-#: The session's folder, handed from the controlling process to its workers.
-SESSION_ENV_VAR = "RISE_CBF_TEST_SESSION_BUILDS"
+from session_results import SESSION_ENV_VAR
 
 
 def pytest_configure(config):

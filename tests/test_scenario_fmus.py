@@ -10,6 +10,7 @@ from harness.engines.model_exchange3 import ModelExchangePlant
 from harness.runs.scenario_run import CouplingError, RunOptions, run_scenario
 from plants.plant_model import resolve_model
 from scenarios.library import SCENARIOS
+from session_results import computed_once
 
 NAMES = list(SCENARIOS)
 #: Short horizons for the agreement checks (the constraint is active in each but the
@@ -28,14 +29,36 @@ def fmus(scenario_fmus):
     return scenario_fmus
 
 
+class ScenarioRuns(dict):
+    """{(name, fmi, interface): (record, summary)} of each scenario's closed loop in FMI 2 CS,
+    FMI 3 CS and FMI 3 ME, run when a test first asks for the scenario, once per session
+    (tests/session_results.py: the other pytest-xdist worker gets the same results)."""
+
+    def __init__(self, fmus):
+        super().__init__()
+        self._fmus = fmus
+
+    def __missing__(self, key):
+        name = key[0]
+
+        def run_all():
+            return {(name, fmi, iface): run_scenario(SCENARIOS[name], self._fmus[name, fmi],
+                                                     RunOptions(fmi=fmi, interface=iface, stop_time=SHORT[name]))
+                    for fmi, iface in VARIANTS}
+
+        results = computed_once(f"scenario_runs_{name}", run_all)
+        if key not in results:
+            raise KeyError(key)
+        self.update(results)
+        return results[key]
+
+
+VARIANTS = ((2, "cs"), (3, "cs"), (3, "me"))
+
+
 @pytest.fixture(scope="module")
 def runs(fmus):
-    out = {}
-    for name in NAMES:
-        for fmi, iface in ((2, "cs"), (3, "cs"), (3, "me")):
-            out[name, fmi, iface] = run_scenario(SCENARIOS[name], fmus[name, fmi],
-                                                 RunOptions(fmi=fmi, interface=iface, stop_time=SHORT[name]))
-    return out
+    return ScenarioRuns(fmus)
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -31,6 +31,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from harness.build.file_lock import exclusive
+
 ENV_VAR = "RISE_CBF_BUILD_CACHE"
 
 _ROOT = Path(__file__).resolve().parents[2]
@@ -107,36 +109,6 @@ def _decode(value, out: Path):
     return {k: _decode(v, out) for k, v in value["dict"]}
 
 
-@contextlib.contextmanager
-def _exclusive(lock_path: Path):
-    """Hold an exclusive lock on ``lock_path`` (created if missing) across processes:
-    ``flock`` on POSIX, ``msvcrt.locking`` (retried until it is free) on Windows."""
-    with open(lock_path, "a+b") as lock:
-        if os.name == "nt":
-            import msvcrt   # Windows only
-
-            lock.seek(0)
-            while True:
-                try:
-                    msvcrt.locking(lock.fileno(), msvcrt.LK_LOCK, 1)
-                    break
-                except OSError:   # LK_LOCK gives up after 10 s: another process is still building
-                    continue
-            try:
-                yield
-            finally:
-                lock.seek(0)
-                msvcrt.locking(lock.fileno(), msvcrt.LK_UNLCK, 1)
-        else:
-            import fcntl   # POSIX only
-
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            try:
-                yield
-            finally:
-                fcntl.flock(lock, fcntl.LOCK_UN)
-
-
 def cached_build(out_param: str = "out_dir", toolchain=None):
     """Decorate a builder ``f(..., out_dir, ...) -> Path or {name: Path}`` (see the module).
 
@@ -168,7 +140,7 @@ def cached_build(out_param: str = "out_dir", toolchain=None):
             cache = Path(root)
             cache.mkdir(parents=True, exist_ok=True)
             entry = cache / key
-            with _exclusive(cache / f"{key}.lock"):
+            with exclusive(cache / f"{key}.lock"):
                 if not (entry / "result.json").is_file():
                     shutil.rmtree(entry, ignore_errors=True)   # what a failed build left
                     (entry / "out").mkdir(parents=True)
