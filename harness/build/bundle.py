@@ -257,15 +257,24 @@ def runtime_requirements(folder: Path, entry_modules: Sequence[str], private: Se
     (str, list of str)
         ``Requires-Python`` of this project (``">=3.10"``) and the requirement specifiers,
         sorted (``["numpy>=1.24", "osqp<2,>=1.0", "scipy>=1.10"]``).
+
+    Raises
+    ------
+    ValueError
+        An entry module that is not bundled in ``folder`` (its imports could not be read).
     """
     private = set(private)
     stdlib = set(getattr(sys, "stdlib_module_names", ())) | set(sys.builtin_module_names)
     todo = []
     for module in entry_modules:
         path = _module_file(folder, module)
-        if path is not None:
-            package = module if path.name == "__init__.py" else module.rpartition(".")[0]
-            todo.append((path, package))
+        if path is None:
+            # a module that is not there would leave its imports, hence requirements, unread
+            bundled = sorted(p.name for p in folder.iterdir() if not p.name.startswith("."))
+            raise ValueError(f"entry_modules: got {module!r}, expected a module bundled in "
+                             f"{folder} (it holds {', '.join(bundled) or 'nothing'})")
+        package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+        todo.append((path, package))
     todo += [(Path(p), "") for p in extra_sources if Path(p).is_file()]
     seen, third_party = set(), set()
     while todo:

@@ -110,7 +110,7 @@ def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True
     from harness.build.bundle import isolated_build, stage
 
     template = _SCRIPT if fmi_version == 2 else _SCRIPT3
-    facade = "rise_cbf_fmu.fmi2_controller" + ("" if fmi_version == 2 else "3")
+    facade = f"rise_cbf_fmu.fmi{fmi_version}_controller"
     with tempfile.TemporaryDirectory(prefix="rise_cbf_build_") as tmp:
         tmp = Path(tmp)
         bundled = tmp / "bundle"

@@ -218,7 +218,7 @@ def build_plant_fmu(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
 
     model_module = str(model_ref).partition(":")[0]
     with tempfile.TemporaryDirectory(prefix="plant_fmu_") as tmp:
-        bundle = stage(Path(tmp) / "resources", files, [f"plants.plant_fmu{fmi_version}", model_module],
+        bundle = stage(Path(tmp) / "resources", files, [f"plants.fmu.fmi{fmi_version}_plant", model_module],
                        fmi_version, "plant", salt=template + model_ref)
         module = f"{module_name}_{bundle.tag}"
         script = bundle.write_script(module, template.format(
