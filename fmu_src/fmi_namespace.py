@@ -13,7 +13,7 @@ rewritten, when the source is compiled, to the private name. The bundled sources
 disk are unchanged; two builds, and the host's own copy, never share a module.
 
 Which top-level names are private, and the build's runtime requirements, come from
-``fmu_manifest.json`` beside this file (written by :mod:`harness.fmu_manifest`).
+``fmu_manifest.json`` beside this file (written by :func:`harness.build.bundle.stage`).
 
 It also holds what the generated slave module needs before anything else is imported
 (standard library only): :func:`hold_module_refs` (pythonfmu 0.7's lost references) and

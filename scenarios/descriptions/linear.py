@@ -1,10 +1,10 @@
 """System description of the default linear plant, a mass-spring-damper (plant: :mod:`plants.models.linear`).
 
-Built by :func:`plants.models.linear.make_linear_description` from the python-control model
+Built by :func:`scenarios.linear_description.make_linear_description` from the python-control model
 ``control.ss(A, B, I, 0)`` of m x1_ddot = -k x1 - c x1_dot + u (m = 1 kg, k = 1 N/m,
 c = 0.5 N s/m), x = (x1, x2) = (position, velocity), u = force. This file imports
-``plants.models.linear`` and ``control``: a controller FMU built from it runs only in a host
-where both are importable (the repository installed, e.g. ``pip install -e .``).
+``plants.models.linear``, ``scenarios.linear_description`` and ``control``: a controller FMU
+built from it runs only in a host where they are importable (the repository installed, e.g. ``pip install -e .``).
 
 Known part
 ----------
