@@ -87,7 +87,7 @@ class StagedBundle:
     items: list = field(default_factory=list)
 
     def private(self, dotted: str) -> str:
-        """``rise_cbf_filter.x`` -> ``_rcfmu_<tag>.rise_cbf_filter.x``."""
+        """``rise_cbf_filter.config`` -> ``_rcfmu_<tag>.rise_cbf_filter.config``."""
         return f"{self.namespace}.{dotted}"
 
     def write_script(self, module_name: str, source: str) -> Path:
