@@ -23,7 +23,8 @@ machine; absolute numbers are not portable):
   in the same closed loop.
 
     /work/venv/bin/python bench/bench_qp_scaling.py [--steps 1000] [--repeat 3] [--native]
-        [--json bench/results_qp_scaling.json] [--markdown docs/qp_scaling.md]
+        [--json bench/results_qp_scaling.json]
+    python docs/tables.py                  # the table of docs/qp_scaling.md, from the JSON
 """
 from __future__ import annotations
 
@@ -239,7 +240,6 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--native", action="store_true", help="also build and time the native controller FMU per size")
     p.add_argument("--json", type=Path, default=ROOT / "bench" / "results_qp_scaling.json")
-    p.add_argument("--markdown", type=Path, default=None, help="write the table into this file (between markers)")
     args = p.parse_args(argv)
 
     sizes = SQUARE_SIZES + [s for s in WIDE_SIZES if s not in SQUARE_SIZES]
@@ -288,15 +288,6 @@ def main(argv=None) -> int:
     table = markdown(results)
     print(table)
     args.json.write_text(json.dumps(results, indent=1) + "\n")
-    if args.markdown is not None:
-        text = args.markdown.read_text() if args.markdown.exists() else ""
-        start, end = "<!-- bench_qp_scaling table -->", "<!-- end bench_qp_scaling table -->"
-        block = f"{start}\n{table}\n{end}"
-        if start in text and end in text:
-            text = text[:text.index(start)] + block + text[text.index(end) + len(end):]
-        else:
-            text = text + "\n" + block + "\n"
-        args.markdown.write_text(text)
     if tmp is not None:
         tmp.cleanup()
     return 0

@@ -17,7 +17,7 @@ What counts as a reference
   paths that start with a folder of the repository (or of the page's own folder), except the
   value of an output option (``--out results``). Links ``[text](engines.md#the-two-engines)``
   must name an existing file and, for a Markdown target, a heading.
-* **In Python** (our packages, ``tests/``, ``bench/``, ``examples/``): docstrings as Markdown
+* **In Python** (our packages, ``tests/``, ``bench/``, ``examples/``, ``docs/``): docstrings as Markdown
   (``double backticks`` and ``:role:`target``` are inline code; a role's bare name must be defined
   in the module, in its classes or anywhere in the project), comments as prose, and inline code
   in comments as inline code.
@@ -44,7 +44,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: The folders our importable names live in, under the root (pyproject's pytest ``pythonpath``).
 SOURCE_FOLDERS = (".", "fmu_src")
 #: Folders whose Python files are scanned besides our packages (not packages themselves).
-SCRIPT_FOLDERS = ("tests", "bench", "examples")
+SCRIPT_FOLDERS = ("tests", "bench", "examples", "docs")
 #: Folders never walked for Markdown or sources.
 SKIPPED_PARTS = {".git", ".venv", "venv", "__pycache__", "node_modules", ".pytest_cache", ".hypothesis"}
 
