@@ -35,7 +35,7 @@ BEGIN = "<!-- table: {name} (docs/tables.py, from {sources}) -->"
 END = "<!-- end table: {name} -->"
 _BLOCK = re.compile(r"^([ \t]*)<!-- table: (?P<name>[\w-]+) \(docs/tables\.py, from (?P<sources>[^)]*)\) -->\n"
                     r"(?P<body>.*?)^[ \t]*<!-- end table: (?P=name) -->$", re.S | re.M)
-_ANY_MARKER = re.compile(r"<!-- (?:end )?table: ([\w-]+)")
+_ANY_MARKER = re.compile(r"^[ \t]*<!-- (?:end )?table: ([\w-]+)", re.M)  # a line of its own, not in prose
 
 #: The paper's four cases, in the order of its Sec. V.
 CASES = ("dnn-rise", "rise", "dnn-only", "robust")

@@ -201,6 +201,15 @@ def _bound_names(target: ast.AST) -> Iterable[str]:
         yield from _bound_names(target.value)
 
 
+def _assigned_names(statement: ast.stmt) -> Iterable[str]:
+    """The names an assignment statement binds (none for other statements)."""
+    if isinstance(statement, ast.Assign):
+        for target in statement.targets:
+            yield from _bound_names(target)
+    elif isinstance(statement, ast.AnnAssign):
+        yield from _bound_names(statement.target)
+
+
 def _instance_attributes(node: ast.AST) -> Iterable[str]:
     """Names assigned as ``self.<name>`` or ``cls.<name>`` anywhere in a method."""
     for sub in ast.walk(node):
@@ -225,13 +234,8 @@ def _class_info(node: ast.ClassDef, module: str) -> ClassInfo:
             info.members[statement.name] = None
             for name in _instance_attributes(statement):
                 info.members.setdefault(name, None)
-        elif isinstance(statement, ast.Assign):
-            for target in statement.targets:
-                for name in _bound_names(target):
-                    info.members[name] = None
-        elif isinstance(statement, ast.AnnAssign):
-            for name in _bound_names(statement.target):
-                info.members[name] = None
+        for name in _assigned_names(statement):
+            info.members[name] = None
     return info
 
 
@@ -263,12 +267,8 @@ def _module_info(name: str, path: Path) -> ModuleInfo:
         elif isinstance(statement, (ast.FunctionDef, ast.AsyncFunctionDef)):
             info.names[statement.name] = None
             info.dynamic |= statement.name == "__getattr__"
-        elif isinstance(statement, ast.Assign):
-            for target in statement.targets:
-                for bound in _bound_names(target):
-                    info.names[bound] = None
-        elif isinstance(statement, ast.AnnAssign):
-            for bound in _bound_names(statement.target):
+        elif isinstance(statement, (ast.Assign, ast.AnnAssign)):
+            for bound in _assigned_names(statement):
                 info.names[bound] = None
         elif isinstance(statement, ast.Import):
             for alias in statement.names:
@@ -435,10 +435,11 @@ class Tree:
         if isinstance(value, str) and depth < 8:  # imported: follow it when it is ours
             target = value.partition(":")[2]
             if target.partition(".")[0] in self.top_levels:
-                return self.resolve_dotted_path(target, tail, depth + 1)
+                return self._follow(target, tail, depth + 1)
         return None  # a function or a value: its attributes are not followed
 
-    def resolve_dotted_path(self, target: str, tail: list, depth: int) -> Optional[str]:
+    def _follow(self, target: str, tail: list, depth: int) -> Optional[str]:
+        """An imported name: resolved where it comes from."""
         parts = target.split(".")
         for k in range(len(parts), 0, -1):
             module = ".".join(parts[:k])
@@ -487,10 +488,7 @@ class Tree:
         if not path:
             return None
         first = path.split("/")[0]
-        roots = [base, *self.source_roots]
-        if first in (".", ".."):
-            roots = [base]
-        candidates = [r for r in roots if first in (".", "..") or (r / first).exists()]
+        candidates = [r for r in (base, *self.source_roots) if (r / first).exists()]
         if not candidates:
             return None
         pattern = re.sub(r"<[^>/]*>|\{[^}/]*\}|\[[^\]/]*\]", "*", path)
@@ -560,7 +558,7 @@ class Checker:
 
     # -- one token
 
-    def check_code(self, span: str, where: Path, module: Optional[str], line: int) -> list:
+    def check_code(self, span: str, where: Path, line: int) -> list:
         """A span of inline code: every dotted name, file name, path and pytest node in it."""
         findings = []
         base = where.parent
@@ -693,7 +691,7 @@ class Checker:
             if any(a <= match.start() < b for a, b in spans):
                 continue
             spans.append(match.span())
-            findings += self.check_code(match.group(1) or match.group(2), where, module, line_of(match.start()))
+            findings += self.check_code(match.group(1) or match.group(2), where, line_of(match.start()))
         for match in _LINK.finditer(text):
             if any(a <= match.start() < b for a, b in spans):
                 continue

@@ -44,6 +44,12 @@ def test_every_marker_belongs_to_a_table_in_its_page():
     assert sorted(seen) == sorted(tables.TABLES)
 
 
+def test_a_marker_of_an_unknown_table_is_seen():
+    text = "x\n<!-- table: no-such-table (docs/tables.py, from x.json) -->\n| a |\n<!-- end table: no-such-table -->\n"
+    assert tables.markers(text) == ["no-such-table", "no-such-table"] and "no-such-table" not in tables.TABLES
+    assert tables.markers("prose that shows `<!-- table: NAME -->`") == []
+
+
 def test_every_table_with_figures_is_generated_or_says_why():
     found = tables.figure_tables()
     hand_made = {(page, cell) for page, cell, generated in found if not generated}

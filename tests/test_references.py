@@ -5,7 +5,6 @@ the checker and in a temporary copy of the tree, and must be caught."""
 from __future__ import annotations
 
 import shutil
-from pathlib import Path
 
 import pytest
 
