@@ -1,6 +1,5 @@
-"""What the harness's model-exchange integration shares between FMI 2 and FMI 3: the
-solver settings, the RK4 substeps and the CVODE plumbing (:class:`harness.engines.model_exchange3.ModelExchangePlant`,
-:class:`harness.engines.model_exchange2.ModelExchangePlant2`).
+"""What the harness's model-exchange integration needs beyond FMI: the solver settings,
+the RK4 substeps and the CVODE plumbing (used by :class:`harness.engines.model_exchange.ModelExchangeEngine`).
 
 A class using :class:`HarnessIntegrator` provides ``_derivatives(t, x_c)`` (set t and the
 stage state, read the derivatives into ``_dx``), ``_complete_step(t)`` (hand the accepted

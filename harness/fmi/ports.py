@@ -4,8 +4,9 @@ fmpy's ``getReal``/``setReal`` build ctypes arrays on every call; the master loo
 them 10^6 times per run, so a port binds the FMU's C function to preallocated buffers
 once. ``values`` is a numpy array sharing memory with the ctypes buffer the FMU reads
 from and writes to. The FMI 2 and FMI 3 ports (:mod:`harness.fmi.fmi2_instance`,
-:mod:`harness.fmi.fmi3_instance`) differ only in the call's arity and how a failure is
-reported.
+:mod:`harness.fmi.fmi3_instance`) differ only in their types and in the call's arity (FMI 3
+passes the number of values again, ``COUNTED``); a status worse than warning raises
+:class:`harness.fmi.errors.FmuCallError` through the instance's ``check_status``.
 """
 from __future__ import annotations
 
@@ -18,13 +19,15 @@ import numpy as np
 class RawPort:
     """The shared part: type checks, the buffer, the bound C functions.
 
-    Subclasses set ``PREFIX`` ('fmi2' / 'fmi3'), ``VR_TYPE`` (the value-reference ctype)
-    and ``kind`` = (FMI type names accepted, numpy dtype, ctypes element type, C
-    function suffix), and define ``get`` / ``set``.
+    Subclasses set ``PREFIX`` ('fmi2' / 'fmi3'), ``VR_TYPE`` (the value-reference ctype),
+    ``COUNTED`` (whether the C calls take the number of values after the buffer, as FMI 3's
+    do) and ``kind`` = (FMI type names accepted, numpy dtype, ctypes element type, C
+    function suffix).
     """
 
     PREFIX = "fmi2"
     VR_TYPE = ctypes.c_uint
+    COUNTED = False
     kind = (("Real",), np.float64, ctypes.c_double, "Real")
 
     def __init__(self, instance, names: Sequence[str], buffer: Optional[np.ndarray] = None):
@@ -49,3 +52,17 @@ class RawPort:
         self._get.restype = self._set.restype = ctypes.c_int
         self._c = ctypes.c_void_p(instance.fmu.component)
         self._n = ctypes.c_size_t(n)
+        self._args = (self._c, self._vr, self._n, self._buf) + ((self._n,) if self.COUNTED else ())
+
+    def get(self, t: Optional[float] = None) -> np.ndarray:
+        """Read the variables into ``values`` (and return it)."""
+        status = self._get(*self._args)
+        if status > 1:
+            self.instance.check_status(f"{self.PREFIX}Get{self._suffix}", status, t)
+        return self.values
+
+    def set(self, t: Optional[float] = None) -> None:
+        """Write ``values`` to the variables."""
+        status = self._set(*self._args)
+        if status > 1:
+            self.instance.check_status(f"{self.PREFIX}Set{self._suffix}", status, t)
