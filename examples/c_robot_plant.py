@@ -247,10 +247,11 @@ def build_c_robot_plant(out_dir: Path, compiler: str = "gcc", truth_name: str = 
 
 
 def compile_fmu(out_dir: Path, name: str, source: str, model_description: str, compiler: str = "gcc",
-                flags=("-Wno-unused-parameter",)) -> Path:
-    """Write ``source`` to ``out_dir/<name>.c``, compile it with ``compiler`` against the FMI 2
+                flags=("-Wno-unused-parameter",), platform: str = "linux64") -> Path:
+    """Write ``source`` to ``out_dir/<name>.c``, compile it with ``compiler`` against the FMI
     headers that ship in the fmpy wheel (``fmpy/c-code``), and zip ``<name>.fmu`` with the model
-    description, the library under ``binaries/linux64/`` and the source under ``sources/``."""
+    description, the library under ``binaries/<platform>/`` (FMI 2: ``linux64``, FMI 3:
+    ``x86_64-linux``) and the source under ``sources/``."""
     import fmpy
 
     headers = Path(fmpy.__file__).parent / "c-code"
@@ -265,7 +266,7 @@ def compile_fmu(out_dir: Path, name: str, source: str, model_description: str, c
     fmu = out_dir / f"{name}.fmu"
     with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("modelDescription.xml", model_description)
-        zf.write(library, f"binaries/linux64/{name}.so")
+        zf.write(library, f"binaries/{platform}/{name}.so")
         zf.write(path, f"sources/{name}.c")
     return fmu
 

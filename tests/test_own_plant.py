@@ -1,6 +1,6 @@
 """Bring your own plant: ``rise-cbf run --system DESC.py --plant PLANT.fmu`` with plants
-that pythonfmu did not make (the C plant of examples/, a CasADi FMI 3 model-exchange
-plant), with and without ground truth, checked against the library's pipeline on the
+that pythonfmu did not make (the C plants of examples/, co-simulation and FMI 2 / FMI 3
+model exchange, a CasADi FMI 3 model-exchange plant), with and without ground truth, checked against the library's pipeline on the
 same plant and against the plant model run in this process."""
 from __future__ import annotations
 
@@ -205,16 +205,17 @@ def test_sweep_runs_your_own_plant(plants, tmp_path):
     assert json.loads((out / "sweep.json").read_text())["spec"]["own"]["plant_fmu"].endswith("CRobotPlant.fmu")
 
 
-def test_an_fmi2_model_exchange_plant_written_in_c(tmp_path, scenario_fmus):
-    """FMI 2 model exchange, integrated by the harness: the same record as the library's FMI 2
-    co-simulation plant with the same RK4 (4 substeps)."""
-    from c_robot_plant_me2 import build_c_robot_plant_me2
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_model_exchange_plant_written_in_c(tmp_path, scenario_fmus, version):
+    """FMI 2 or FMI 3 model exchange, integrated by the harness: the same record as the library's
+    co-simulation plant of the same FMI version with the same RK4 (4 substeps)."""
+    from c_robot_plant_me import build_c_robot_plant_me
 
-    fmu = build_c_robot_plant_me2(tmp_path / "me2")
+    fmu = build_c_robot_plant_me(tmp_path / f"me{version}", version)
     own = own_plant_scenario(ROBOT.description, fmu, stop_time=1.0, step=1e-3)
-    assert (own.fmi, own.interface) == (2, "me")
+    assert (own.fmi, own.interface) == (version, "me")
     s = _run(tmp_path / "run", "--plant", str(fmu), "--stop-time", "1", "--step", "1e-3")
-    _, library = run_scenario(ROBOT, scenario_fmus["robot", 2], RunOptions(fmi=2, stop_time=1.0))
-    assert s["interface"] == "me" and s["fmi"] == 2
+    _, library = run_scenario(ROBOT, scenario_fmus["robot", version], RunOptions(fmi=version, stop_time=1.0))
+    assert s["interface"] == "me" and s["fmi"] == version
     assert {k: s[k] for k in VERDICTS} == {k: library[k] for k in VERDICTS}
     assert s["max_barrier"] == library["max_barrier"] and s["dtilde_floor"] == library["dtilde_floor"]
