@@ -26,8 +26,9 @@ error-status log message ``invalid parameter 'X': got ..., expected ...``; a
 non-finite input fails ``fmi2DoStep`` (pythonfmu reports fmi2Discard) with an
 error-status log message naming the input, and the outputs keep their last values.
 
-The FMI-independent part (:mod:`plants.fmu.core`; :func:`plants.plant_model.resolve_model`) is
-shared with the FMI 3 slave of :mod:`plants.fmu.fmi3_plant`. Host safety: :mod:`fmi_guard`
+The FMI-independent parts (:mod:`plants.fmu.core`, :mod:`plants.fmu.plant_slave`: the
+variables and the step, written once for both versions; :func:`plants.plant_model.resolve_model`)
+are shared with the FMI 3 slave of :mod:`plants.fmu.fmi3_plant`. Host safety: :mod:`fmi_guard`
 (the first base class) keeps every exception away from pythonfmu's C++ layer and makes
 the log messages safe for the host's printf-style logger.
 """
@@ -36,21 +37,25 @@ from __future__ import annotations
 import sys
 from typing import ClassVar, Optional
 
-from fmi_guard import Fmi2HostSafety, FmuRefusal
+from fmi_guard import Fmi2HostSafety
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer, Real, String
 
+from plants.fmu.core import PlantCore
+from plants.fmu.plant_slave import PlantSteps, SlaveVocabulary, register_plant_variables
 from plants.fmu.variables import hold_module_refs
 from plants.plant_model import resolve_model
-from plants.fmu.core import GROUND_TRUTH_DESCRIPTION, PlantCore
 
 
 #: Log levels -> pythonfmu's statuses.
 _STATUS = {"error": Fmi2Status.error, "warning": Fmi2Status.warning, "info": Fmi2Status.ok}
+#: pythonfmu's names for the plant's variables.
+_VOCABULARY = SlaveVocabulary(real=Real, integer=Integer, string=String, causality=Fmi2Causality,
+                              variability=Fmi2Variability, initial=Fmi2Initial)
 
 
-class PlantSlave2(Fmi2HostSafety, Fmi2Slave):
+class PlantSlave2(Fmi2HostSafety, PlantSteps, Fmi2Slave):
     """FMI 2 co-simulation slave of the :class:`PlantModel` named by ``model_ref``.
 
     Subclasses set ``model_ref = "module.path:ATTRIBUTE"``; everything else comes from
@@ -72,55 +77,10 @@ class PlantSlave2(Fmi2HostSafety, Fmi2Slave):
             hold_module_refs(vars(module))
         model = resolve_model(self.model_ref)
         self.model = model
-        self.core = core = PlantCore(model)
+        self.core = PlantCore(model)
         self.description = model.description or f"plant {model.name}"
-        inp = dict(causality=Fmi2Causality.input, variability=Fmi2Variability.continuous)
-        out = dict(causality=Fmi2Causality.output, variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact)
-        par = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
-        for i, name in enumerate(model.input_names):
-            self.register_variable(Real(name, description=f"input {i + 1} (held over each step)", start=0.0,
-                                        getter=lambda i=i: float(core.u[i]),
-                                        setter=lambda v, i=i: core.set_input(i, v), **inp))
-        for i, name in enumerate(model.state_names):
-            self.register_variable(Real(name, description=f"state {i + 1}",
-                                        getter=lambda i=i: float(core.x[i]), **out))
-        for i in range(model.n):
-            self.register_variable(Real(f"d_true[{i + 1}]", description=GROUND_TRUTH_DESCRIPTION,
-                                        getter=lambda i=i: float(core.d_true()[i]), **out))
-        for i in range(model.n):
-            self.register_variable(Real(f"x0[{i + 1}]", description=f"initial state, component {i + 1}",
-                                        start=float(core.x0[i]), getter=lambda i=i: float(core.x0[i]),
-                                        setter=lambda v, i=i: core.x0.__setitem__(i, v), **par))
-        for name in model.params:
-            self.register_variable(Real(name, description=f"model parameter {name}", start=core.params[name],
-                                        getter=lambda name=name: core.params[name],
-                                        setter=lambda v, name=name: core.set_param(name, v), **par))
-        self.register_variable(String("integrator", start=core.integrator,
-                                      description="'euler' (one explicit Euler step per communication step) or 'rk4'",
-                                      getter=lambda: core.integrator,
-                                      setter=lambda v: setattr(core, "integrator", str(v)), **par))
-        self.register_variable(Integer("substeps", start=core.substeps,
-                                       description="RK4 steps per communication step (integer >= 1; used with 'rk4')",
-                                       getter=lambda: core.substeps,
-                                       setter=lambda v: setattr(core, "substeps", int(v)), **par))
+        register_plant_variables(self, self.core, _VOCABULARY)
 
     def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
                          tolerance: Optional[float] = None) -> None:
         self.core.set_time(start_time)
-
-    def exit_initialization_mode(self) -> None:
-        error = self.core.parameter_error()
-        if error is not None:
-            self._fmi_log("error", error)
-            raise FmuRefusal(error)
-        self.core.initialize()
-
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        core = self.core
-        error = core.input_error(current_time)
-        if error is None:
-            error = core.advance(current_time, step_size)
-        if error is not None:
-            self._fmi_log("error", error)
-            return False
-        return True

@@ -11,13 +11,14 @@ class with a regular expression over the script's source that requires
 (both in its builder and in the FMU's C++ loader), so ``class X(PlantSlave3):``
 alone builds nothing.
 
-It imports pythonfmu3 and the FMI-free :mod:`plants.fmu.core`, never pythonfmu: the
-host needs what the model imports (numpy) and nothing else. Host safety as in
-:mod:`plants.fmu.fmi2_plant` (:mod:`fmi_guard`).
+It imports pythonfmu3 and the FMI-free :mod:`plants.fmu.core` and
+:mod:`plants.fmu.plant_slave`, never pythonfmu: the host needs what the model imports
+(numpy) and nothing else. Host safety as in :mod:`plants.fmu.fmi2_plant` (:mod:`fmi_guard`).
 
-The variables are those of :class:`plants.fmu.fmi2_plant.PlantSlave2` (same names,
-parameters, start values and validation), plus what FMI 3 model exchange needs:
-the independent variable ``time`` and one derivative ``der(<state>)`` per state
+The variables are those of :class:`plants.fmu.fmi2_plant.PlantSlave2` (the same
+:func:`plants.fmu.plant_slave.register_plant_variables`: same names, parameters, start
+values and validation), plus what FMI 3 model exchange needs: the independent variable
+``time``, a setter on each state and one derivative ``der(<state>)`` per state
 (``derivative`` = the state's value reference).
 
 * **Model exchange**: the importer integrates; ``fmi3GetContinuousStateDerivatives``
@@ -39,18 +40,22 @@ from __future__ import annotations
 import math
 from typing import ClassVar, List
 
-from fmi_guard import Fmi3HostSafety, FmuRefusal
+from fmi_guard import Fmi3HostSafety
 from pythonfmu3 import (CoSimulation, Fmi3Causality, Fmi3Initial, Fmi3SlaveBase, Fmi3Status, Fmi3Variability,
                         Float64, Int32, ModelExchange, String)
 
-from plants.fmu.core import GROUND_TRUTH_DESCRIPTION, PlantCore
+from plants.fmu.core import PlantCore
+from plants.fmu.plant_slave import PlantSteps, SlaveVocabulary, register_plant_variables
 from plants.plant_model import resolve_model
 
 #: Log levels -> pythonfmu3's statuses.
 _STATUS = {"error": Fmi3Status.error, "warning": Fmi3Status.warning, "info": Fmi3Status.ok}
+#: pythonfmu3's names for the plant's variables (with what model exchange needs).
+_VOCABULARY = SlaveVocabulary(real=Float64, integer=Int32, string=String, causality=Fmi3Causality,
+                              variability=Fmi3Variability, initial=Fmi3Initial, model_exchange=True)
 
 
-class PlantSlave3(Fmi3HostSafety, Fmi3SlaveBase, ModelExchange, CoSimulation):
+class PlantSlave3(Fmi3HostSafety, PlantSteps, Fmi3SlaveBase, ModelExchange, CoSimulation):
     """FMI 3 model-exchange and co-simulation slave of the PlantModel named by ``model_ref``.
 
     Subclasses set ``model_ref = "module.path:ATTRIBUTE"`` (and must list
@@ -65,52 +70,11 @@ class PlantSlave3(Fmi3HostSafety, Fmi3SlaveBase, ModelExchange, CoSimulation):
         super().__init__(**kwargs)
         model = resolve_model(self.model_ref)
         self.model = model
-        self.core = core = PlantCore(model)
+        self.core = PlantCore(model)
         self.time = 0.0  # ModelExchange requires it (a property over core.t here)
         self.author = "rise-cbf-fmu"
         self.description = model.description or f"plant {model.name}"
-        inp = dict(causality=Fmi3Causality.input, variability=Fmi3Variability.continuous)
-        out = dict(causality=Fmi3Causality.output, variability=Fmi3Variability.continuous, initial=Fmi3Initial.exact)
-        par = dict(causality=Fmi3Causality.parameter, variability=Fmi3Variability.fixed)
-        self.register_variable(Float64("time", causality=Fmi3Causality.independent,
-                                       variability=Fmi3Variability.continuous, description="simulation time",
-                                       getter=lambda: core.t))
-        for i, name in enumerate(model.input_names):
-            self.register_variable(Float64(name, description=f"input {i + 1} (held over each step)", start=0.0,
-                                           getter=lambda i=i: float(core.u[i]),
-                                           setter=lambda v, i=i: core.set_input(i, v), **inp))
-        state_refs = []
-        for i, name in enumerate(model.state_names):
-            var = Float64(name, description=f"state {i + 1}", getter=lambda i=i: float(core.x[i]),
-                          setter=lambda v, i=i: core.set_state(i, v), **out)
-            self.register_variable(var)
-            state_refs.append(var.value_reference)
-        for i, name in enumerate(model.state_names):
-            self.register_variable(Float64(f"der({name})", causality=Fmi3Causality.local,
-                                           variability=Fmi3Variability.continuous, derivative=state_refs[i],
-                                           description=f"time derivative of {name}",
-                                           getter=lambda i=i: float(core.derivatives()[i])))
-        for i in range(model.n):
-            self.register_variable(Float64(f"d_true[{i + 1}]", description=GROUND_TRUTH_DESCRIPTION,
-                                           getter=lambda i=i: float(core.d_true()[i]), **out))
-        for i in range(model.n):
-            self.register_variable(Float64(f"x0[{i + 1}]", description=f"initial state, component {i + 1}",
-                                           start=float(core.x0[i]), getter=lambda i=i: float(core.x0[i]),
-                                           setter=lambda v, i=i: core.x0.__setitem__(i, v), **par))
-        for name in model.params:
-            self.register_variable(Float64(name, description=f"model parameter {name}", start=core.params[name],
-                                           getter=lambda name=name: core.params[name],
-                                           setter=lambda v, name=name: core.set_param(name, v), **par))
-        self.register_variable(String("integrator", start=core.integrator,
-                                      description="co-simulation: 'euler' (one explicit Euler step per "
-                                                  "communication step) or 'rk4'",
-                                      getter=lambda: core.integrator,
-                                      setter=lambda v: setattr(core, "integrator", str(v)), **par))
-        self.register_variable(Int32("substeps", start=core.substeps,
-                                     description="co-simulation: RK4 steps per communication step "
-                                                 "(integer >= 1; used with 'rk4')",
-                                     getter=lambda: core.substeps,
-                                     setter=lambda v: setattr(core, "substeps", int(v)), **par))
+        register_plant_variables(self, self.core, _VOCABULARY)
 
     @property
     def time(self) -> float:
@@ -120,13 +84,6 @@ class PlantSlave3(Fmi3HostSafety, Fmi3SlaveBase, ModelExchange, CoSimulation):
     @time.setter
     def time(self, value: float) -> None:
         self.core.set_time(value)
-
-    def exit_initialization_mode(self) -> None:
-        error = self.core.parameter_error()
-        if error is not None:
-            self._fmi_log("error", error)
-            raise FmuRefusal(error)
-        self.core.initialize()
 
     # --- model exchange ---
 
@@ -139,14 +96,4 @@ class PlantSlave3(Fmi3HostSafety, Fmi3SlaveBase, ModelExchange, CoSimulation):
             return [math.nan] * core.model.n
         return [float(v) for v in core.derivatives()]
 
-    # --- co-simulation ---
-
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        core = self.core
-        error = core.input_error(current_time)
-        if error is None:
-            error = core.advance(current_time, step_size)
-        if error is not None:
-            self._fmi_log("error", error)
-            return False
-        return True
+    # co-simulation: PlantSteps.do_step, as the FMI 2 slave
