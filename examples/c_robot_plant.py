@@ -22,6 +22,7 @@ and couple it with the robot's controller (docs/user_guide.md, "Couple your plan
 from __future__ import annotations
 
 import math
+import re
 import shutil
 import subprocess
 import uuid
@@ -156,23 +157,6 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return fmi2OK;
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* st) { return fmi2Error; }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate st) { return fmi2Error; }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* st) { return fmi2Error; }
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate st, size_t* size) { return fmi2Error; }
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate st, fmi2Byte b[], size_t size) { return fmi2Error; }
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate* st) {
-    return fmi2Error;
-}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
-    return fmi2Error;
-}
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                       const fmi2Integer order[], const fmi2Real v[]) { return fmi2Error; }
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                        const fmi2Integer order[], fmi2Real v[]) { return fmi2Error; }
-
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
     Plant *s = (Plant*) c;
     double x[2] = {s->r[2], s->r[3]}, k1[2], k2[2], k3[2], k4[2], y[2];
@@ -203,7 +187,6 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     s->time = t + h;
     return fmi2OK;
 }
-fmi2Status fmi2CancelStep(fmi2Component c) { return fmi2Error; }
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status* v) { return fmi2Discard; }
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real* v) {
     if (k == fmi2LastSuccessfulTime) { *v = ((Plant*) c)->time; return fmi2OK; }
@@ -243,7 +226,46 @@ def build_c_robot_plant(out_dir: Path, compiler: str = "gcc", truth_name: str = 
         raise ValueError(f"truth_name: got {truth_name!r}, expected an identifier such as 'd_true' or 'wind'")
     guid = "{" + str(uuid.uuid4()) + "}"
     source = C_SOURCE % {"guid": guid, "x01": X0[0], "x02": X0[1], "w1": WIND[0], "w2": WIND[1]}
+    source += refusing_functions(source, 2)
     return compile_fmu(Path(out_dir), NAME, source, _model_description(guid, truth_name), compiler)
+
+
+#: ``typedef <return type> fmi<N><Name>TYPE(<parameters>);`` in fmpy's ``fmi<N>FunctionTypes.h``.
+_TYPEDEF = re.compile(r"typedef\s+(\w[\w\s*]*?)\s*\b(fmi[23]\w+)TYPE\s*\(([^;]*?)\)\s*;")
+#: What a function that an FMU does not offer returns, by its return type.
+_REFUSALS = {"fmi2Status": "fmi2Error", "fmi3Status": "fmi3Error", "fmi2Component": "NULL", "fmi3Instance": "NULL"}
+
+
+def _named_parameters(parameters: str) -> str:
+    """A typedef's parameter list as a definition's: a parameter given as a type alone
+    (``fmi2Byte[]`` in fmi2FunctionTypes.h) gets a name, which C99 requires in a definition."""
+    named = []
+    for i, parameter in enumerate(p.strip() for p in " ".join(parameters.split()).split(",")):
+        if parameter != "void" and len([w for w in re.findall(r"\w+", parameter) if w != "const"]) == 1:
+            parameter = f"{parameter[:-2].rstrip()} unnamed{i}[]" if parameter.endswith("[]") \
+                else f"{parameter} unnamed{i}"
+        named.append(parameter)
+    return ", ".join(named)
+
+
+def refusing_functions(defined: str, fmi_version: int) -> str:
+    """C definitions of every function of fmpy's ``fmi<fmi_version>FunctionTypes.h`` that the C
+    source ``defined`` does not define: each returns the error status (an instantiation
+    function: NULL). fmpy binds every function of the FMU's interfaces when it loads an FMU,
+    so all must exist; the ones a plant does not offer are written here, not by hand."""
+    import fmpy
+
+    header = (Path(fmpy.__file__).parent / "c-code" / f"fmi{fmi_version}FunctionTypes.h").read_text()
+    rows = []
+    for returns, name, parameters in _TYPEDEF.findall(header):
+        if re.search(rf"\b{name}\s*\(", defined):
+            continue
+        refusal = _REFUSALS.get(" ".join(returns.split()))
+        if refusal is None:
+            raise ValueError(f"{name}: got return type {returns!r}, expected one of {', '.join(_REFUSALS)} "
+                             "(define the function in the FMU's source)")
+        rows.append(f"{returns} {name}({_named_parameters(parameters)}) {{ return {refusal}; }}")
+    return "\n/* not offered by this FMU */\n" + "\n".join(rows) + "\n"
 
 
 def compile_fmu(out_dir: Path, name: str, source: str, model_description: str, compiler: str = "gcc",

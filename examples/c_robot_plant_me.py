@@ -26,8 +26,10 @@ state and a step event, for testing importers:
 
 All three are off by default (at 1e300). The model part of the C source is one text for
 both versions (:data:`C_MODEL`); each version adds its header part and its API
-(:data:`C_FMI2`, :data:`C_FMI3`; the FMI 3 functions a model-exchange plant does not need
-are generated from the header ``fmi3FunctionTypes.h`` and refuse with fmi3Error).
+(:data:`C_FMI2`, :data:`C_FMI3`; the functions a model-exchange plant does not offer, FMU
+state, directional derivatives and, in FMI 3, co-simulation, scheduled execution and clocks,
+are generated from the version's ``fmi<N>FunctionTypes.h`` and refuse with an error status:
+:func:`c_robot_plant.refusing_functions`).
 
 Build it (needs gcc; the FMI headers come with fmpy)::
 
@@ -39,14 +41,13 @@ and run the robot scenario with it (the harness integrates it with RK4, 4 subste
 """
 from __future__ import annotations
 
-import re
 import subprocess
 import sys
 import uuid
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # beside c_robot_plant.py, when run as a script
-from c_robot_plant import compile_fmu  # noqa: E402
+from c_robot_plant import compile_fmu, refusing_functions  # noqa: E402
 
 #: FMI versions built, and the model name of each (``Events`` is appended for the variant).
 NAMES = {2: "CRobotPlantME2", 3: "CRobotPlantME3"}
@@ -318,19 +319,6 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return n ? fmi2Error : fmi2OK;
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* st) { return fmi2Error; }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate st) { return fmi2Error; }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* st) { return fmi2Error; }
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate st, size_t* size) { return fmi2Error; }
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate st, fmi2Byte b[], size_t size) { return fmi2Error; }
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate* st) {
-    return fmi2Error;
-}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
-    return fmi2Error;
-}
-
 /* model exchange */
 fmi2Status fmi2EnterEventMode(fmi2Component c) { ((Plant*) c)->mode = EVENT; return fmi2OK; }
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo* info) {
@@ -485,29 +473,6 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t* nConti
 }
 """
 
-#: ``typedef <return type> fmi3<Name>TYPE(<parameters>);`` in fmi3FunctionTypes.h.
-_FMI3_TYPEDEF = re.compile(r"typedef\s+(\w+)\s+(fmi3\w+)TYPE\s*\(([^;]*?)\)\s*;")
-#: What a function the plant does not offer returns, by its return type.
-_REFUSALS = {"fmi3Status": "fmi3Error", "fmi3Instance": "NULL"}
-
-
-def fmi3_refusing_functions(defined: str) -> str:
-    """C definitions of every FMI 3 function in fmpy's ``fmi3FunctionTypes.h`` that ``defined``
-    (C source) does not define: each returns fmi3Error (an instantiation function: NULL).
-    fmpy binds every FMI 3 function when it loads an FMU, so all must exist."""
-    import fmpy
-
-    header = (Path(fmpy.__file__).parent / "c-code" / "fmi3FunctionTypes.h").read_text()
-    rows = []
-    for returns, name, parameters in _FMI3_TYPEDEF.findall(header):
-        if re.search(rf"\b{name}\s*\(", defined):
-            continue
-        if returns not in _REFUSALS:
-            raise ValueError(f"{name}: got return type {returns!r}, expected one of {', '.join(_REFUSALS)}")
-        rows.append(f"{returns} {name}({' '.join(parameters.split())}) {{ return {_REFUSALS[returns]}; }}")
-    return "\n/* not offered by this plant */\n" + "\n".join(rows) + "\n"
-
-
 def variables(fmi_version: int, events: bool) -> tuple:
     """The variables of the build, in the model description's order."""
     rows = VARIABLES + (EVENT_VARIABLES if events else ())
@@ -593,7 +558,7 @@ def c_source(fmi_version: int, guid: str, events: bool = False) -> str:
     values = {"guid": guid, "x01": X0[0], "x02": X0[1], "w1": WIND[0], "w2": WIND[1], "events": int(bool(events))}
     header, api = (C_FMI2_HEADER, C_FMI2) if fmi_version == 2 else (C_FMI3_HEADER, C_FMI3)
     source = header + C_MODEL % values + api % values
-    return source + fmi3_refusing_functions(source) if fmi_version == 3 else source
+    return source + refusing_functions(source, fmi_version)
 
 
 def build_c_robot_plant_me(out_dir: Path, fmi_version: int = 2, compiler: str = "gcc", events: bool = False) -> Path:
