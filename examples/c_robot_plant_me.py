@@ -481,6 +481,19 @@ def variables(fmi_version: int, events: bool) -> tuple:
     return rows
 
 
+def _document(fmi_version: int, name: str, identity: str, model_exchange: str, variables_xml, structure: str) -> str:
+    """The model description around its variables (lines) and its ModelStructure's content;
+    ``identity``: the guid or instantiation token (and FMI 2's numberOfEventIndicators),
+    ``model_exchange``: attributes of the ModelExchange element beyond the identifier."""
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="{fmi_version}.0" '
+            f'modelName="{name}" {identity} generationTool="rise-cbf-fmu tests (C, gcc)" '
+            f'variableNamingConvention="structured">\n'
+            f'  <ModelExchange modelIdentifier="{name}"{model_exchange}/>\n'
+            f'  <DefaultExperiment startTime="0" stopTime="10" stepSize="0.001"/>\n  <ModelVariables>\n'
+            + "\n".join(variables_xml) + "\n  </ModelVariables>\n  <ModelStructure>\n" + structure
+            + "  </ModelStructure>\n</fmiModelDescription>\n")
+
+
 def _fmi2_model_description(guid: str, name: str, events: bool) -> str:
     rows = variables(2, events)
     index = {row[0]: i + 1 for i, row in enumerate(rows)}  # FMI 2 refers to variables by 1-based index
@@ -503,15 +516,9 @@ def _fmi2_model_description(guid: str, name: str, events: bool) -> str:
     # with events the FMU needs fmi2CompletedIntegratorStep (its step event), and the
     # initial derivatives and wind depend on t_gust (doubled when t_gust <= start time)
     not_needed = "" if events else ' completedIntegratorStepNotNeeded="true"'
-    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" modelName="{name}" '
-            f'guid="{guid}" generationTool="rise-cbf-fmu tests (C, gcc)" variableNamingConvention="structured" '
-            f'numberOfEventIndicators="{1 if events else 0}">\n'
-            f'  <ModelExchange modelIdentifier="{name}"{not_needed}/>\n'
-            f'  <DefaultExperiment startTime="0" stopTime="10" stepSize="0.001"/>\n  <ModelVariables>\n'
-            + "\n".join(xml) + "\n  </ModelVariables>\n  <ModelStructure>\n"
-            + unknowns("Outputs", OUTPUTS) + unknowns("Derivatives", DERIVATIVES)
-            + unknowns("InitialUnknowns", INITIAL_UNKNOWNS, ("t_gust",) if events else ())
-            + "  </ModelStructure>\n</fmiModelDescription>\n")
+    return _document(2, name, f'guid="{guid}" numberOfEventIndicators="{1 if events else 0}"', not_needed, xml,
+                     unknowns("Outputs", OUTPUTS) + unknowns("Derivatives", DERIVATIVES)
+                     + unknowns("InitialUnknowns", INITIAL_UNKNOWNS, ("t_gust",) if events else ()))
 
 
 def _fmi3_model_description(token: str, name: str, events: bool) -> str:
@@ -534,15 +541,9 @@ def _fmi3_model_description(token: str, name: str, events: bool) -> str:
                    f'causality="{causality}" variability="{variability}"{attrs}/>')
     needed = ' needsCompletedIntegratorStep="true"' if events else ""
     indicators = unknowns("EventIndicator", EVENT_INDICATORS) if events else ""
-    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="3.0" modelName="{name}" '
-            f'instantiationToken="{token}" generationTool="rise-cbf-fmu tests (C, gcc)" '
-            f'variableNamingConvention="structured">\n'
-            f'  <ModelExchange modelIdentifier="{name}"{needed}/>\n'
-            f'  <DefaultExperiment startTime="0" stopTime="10" stepSize="0.001"/>\n  <ModelVariables>\n'
-            + "\n".join(xml) + "\n  </ModelVariables>\n  <ModelStructure>\n"
-            + unknowns("Output", OUTPUTS) + unknowns("ContinuousStateDerivative", DERIVATIVES)
-            + unknowns("InitialUnknown", INITIAL_UNKNOWNS, ("t_gust",) if events else ()) + indicators
-            + "  </ModelStructure>\n</fmiModelDescription>\n")
+    return _document(3, name, f'instantiationToken="{token}"', needed, xml,
+                     unknowns("Output", OUTPUTS) + unknowns("ContinuousStateDerivative", DERIVATIVES)
+                     + unknowns("InitialUnknown", INITIAL_UNKNOWNS, ("t_gust",) if events else ()) + indicators)
 
 
 def model_name(fmi_version: int, events: bool = False) -> str:

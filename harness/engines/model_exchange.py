@@ -97,6 +97,19 @@ class ModelExchangeCalls:
     #: ctypes type of the C Boolean (fmi2Boolean is an int, fmi3Boolean a bool).
     boolean: type
 
+    @classmethod
+    def of_version(cls, prefix: str, get_derivatives: str, discrete_states: str, fmpy_discrete_states: str,
+                   boolean: type) -> "ModelExchangeCalls":
+        """The calls of the version whose C functions start with ``prefix`` ('fmi2' / 'fmi3'):
+        the names the versions share, and the ones given (without the prefix)."""
+        shared = ("SetTime", "SetContinuousStates", "GetContinuousStates", "GetNominalsOfContinuousStates",
+                  "GetEventIndicators", "CompletedIntegratorStep", "EnterEventMode", "EnterContinuousTimeMode")
+        names = dict(zip(("set_time", "set_states", "get_states", "get_nominals", "get_event_indicators",
+                          "completed_integrator_step", "enter_event_mode", "enter_continuous_time_mode"),
+                         (prefix + name for name in shared)))
+        return cls(**names, get_derivatives=prefix + get_derivatives, discrete_states=prefix + discrete_states,
+                   fmpy_discrete_states=fmpy_discrete_states, boolean=boolean)
+
     def argument_types(self) -> dict:
         """The argument types of each raw function, by its C name."""
         real_array = ctypes.POINTER(ctypes.c_double)
@@ -145,8 +158,7 @@ class ModelExchangeEngine(HarnessIntegrator):
                  start_time: float = 0.0, stop_time: Optional[float] = None, solver: str = "rk4",
                  substeps: int = 10, rtol: float = 1e-8, max_steps: int = 10000):
         self._configure_solver(solver, substeps, rtol, max_steps)
-        self._load(path, name, "modelExchange")
-        self._initialize_or_release(lambda: self._initialize(start_time, stop_time, parameters))
+        self._open(path, name, "modelExchange", parameters, start_time, stop_time)
 
     def _initialize(self, start_time: float, stop_time: Optional[float], parameters: Optional[Mapping]) -> None:
         """Initialise, run the event iteration, enter continuous-time mode, bind the raw calls, read x(t0)."""

@@ -14,13 +14,10 @@ from fmpy.fmi2 import fmi2Boolean
 from harness.engines.model_exchange import ModelExchangeCalls, ModelExchangeEngine
 from harness.fmi.fmi2_instance import Fmu2Access
 
-#: FMI 2's model-exchange calls.
-FMI2_CALLS = ModelExchangeCalls(
-    set_time="fmi2SetTime", set_states="fmi2SetContinuousStates", get_states="fmi2GetContinuousStates",
-    get_derivatives="fmi2GetDerivatives", get_nominals="fmi2GetNominalsOfContinuousStates",
-    get_event_indicators="fmi2GetEventIndicators", completed_integrator_step="fmi2CompletedIntegratorStep",
-    enter_event_mode="fmi2EnterEventMode", enter_continuous_time_mode="fmi2EnterContinuousTimeMode",
-    discrete_states="fmi2NewDiscreteStates", fmpy_discrete_states="newDiscreteStates", boolean=fmi2Boolean)
+#: FMI 2's model-exchange calls (the derivatives are fmi2GetDerivatives, the event iteration
+#: fmi2NewDiscreteStates).
+FMI2_CALLS = ModelExchangeCalls.of_version("fmi2", "GetDerivatives", "NewDiscreteStates", "newDiscreteStates",
+                                           fmi2Boolean)
 
 
 class ModelExchangePlant2(ModelExchangeEngine, Fmu2Access):

@@ -16,13 +16,10 @@ from harness.engines.model_exchange import ModelExchangeCalls, ModelExchangeEngi
 from harness.fmi.errors import FmuCallError
 from harness.fmi.fmi3_instance import Fmu3Access
 
-#: FMI 3's model-exchange calls.
-FMI3_CALLS = ModelExchangeCalls(
-    set_time="fmi3SetTime", set_states="fmi3SetContinuousStates", get_states="fmi3GetContinuousStates",
-    get_derivatives="fmi3GetContinuousStateDerivatives", get_nominals="fmi3GetNominalsOfContinuousStates",
-    get_event_indicators="fmi3GetEventIndicators", completed_integrator_step="fmi3CompletedIntegratorStep",
-    enter_event_mode="fmi3EnterEventMode", enter_continuous_time_mode="fmi3EnterContinuousTimeMode",
-    discrete_states="fmi3UpdateDiscreteStates", fmpy_discrete_states="updateDiscreteStates", boolean=fmi3Boolean)
+#: FMI 3's model-exchange calls (the derivatives are fmi3GetContinuousStateDerivatives, the
+#: event iteration fmi3UpdateDiscreteStates).
+FMI3_CALLS = ModelExchangeCalls.of_version("fmi3", "GetContinuousStateDerivatives", "UpdateDiscreteStates",
+                                           "updateDiscreteStates", fmi3Boolean)
 
 
 class ModelExchangePlant(ModelExchangeEngine, Fmu3Access):

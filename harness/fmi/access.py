@@ -57,6 +57,15 @@ class FmuAccess(InstanceLifecycle):
 
     # --- loading ---
 
+    def _open(self, path: Path, name: str, interface: str, parameters: Optional[Mapping], start_time: float,
+              stop_time: Optional[float]) -> None:
+        """Load and instantiate (:meth:`_load`), then initialise with ``parameters``
+        (:meth:`_initialize`), releasing the instance if that fails; the experiment is kept
+        for :meth:`reset`."""
+        self._experiment = (start_time, stop_time, dict(parameters or {}))
+        self._load(path, name, interface)
+        self._initialize_or_release(lambda: self._initialize(start_time, stop_time, parameters))
+
     def _load(self, path: Path, name: str, interface: str) -> None:
         """Read the model description, check the FMI version and ``interface``
         ('coSimulation' or 'modelExchange'), extract, check the GUID and instantiate."""

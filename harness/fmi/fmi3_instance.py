@@ -133,9 +133,7 @@ class Fmu3Instance(Fmu3Access):
 
     def __init__(self, path: Path, name: str, parameters: Optional[Mapping] = None,
                  start_time: float = 0.0, stop_time: Optional[float] = None):
-        self._experiment = (start_time, stop_time, dict(parameters or {}))
-        self._load(path, name, "coSimulation")
-        self._initialize_or_release(lambda: self._initialize(start_time, stop_time, parameters))
+        self._open(path, name, "coSimulation", parameters, start_time, stop_time)
         self._instance = self.fmu.component
         self._do_step = self.fmu.dll.fmi3DoStep
         self._event_handling_needed = fmi3Boolean()
