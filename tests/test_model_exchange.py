@@ -310,8 +310,8 @@ def test_time_event_splits_the_step(events_fmus, version, solver):
     tol = TOL_RK4 if solver == "rk4" else 1e-6
     assert events == 1
     assert np.max(np.abs(got - np.array(rows))) <= tol
-    assert np.max(np.abs(np.array(rows_late) - np.array(rows))) > MARGIN * tol  # the split matters (1e-4)
-    assert np.max(np.abs(_plain(u, n, h) - np.array(rows))) > MARGIN * tol  # the event matters (4e-3)
+    assert np.max(np.abs(np.array(rows_late) - np.array(rows))) > MARGIN * tol  # the split matters (1.5e-4)
+    assert np.max(np.abs(_plain(u, n, h) - np.array(rows))) > MARGIN * tol  # the event matters (5.8e-3)
     np.testing.assert_allclose(d_true, f(got[-1], (0.0, 0.0), gust), rtol=0, atol=1e-15)
 
 
@@ -359,4 +359,4 @@ def test_step_event_from_completed_integrator_step(events_fmus, version):
     assert events == 1 and above
     assert np.max(np.abs(got - np.array(rows))) <= TOL_RK4
     assert np.max(np.abs(_plain(u, n, h) - np.array(rows))) > MARGIN * TOL_RK4  # the jump: about kick
-    assert np.max(np.abs(np.array(rows_late) - np.array(rows))) > MARGIN * TOL_RK4  # handled a substep late
+    assert np.max(np.abs(np.array(rows_late) - np.array(rows))) > MARGIN * TOL_RK4  # a substep late: 2.2e-7
