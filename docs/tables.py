@@ -452,6 +452,7 @@ UNGENERATED = {
     ("README.md", "verdict"): "not results: what each verdict means",
     ("docs/developers.md", "#"): "no results file: two runs' pytest --durations, copied by hand",
     ("docs/developers.md", "folder"): "not results: the layout",
+    ("docs/engines.md", "what"): "not results: how the model-exchange engine integrates and handles events",
     ("docs/failure_policy.md", "code"): "not results: the fault and QP status codes",
     ("docs/failure_policy.md", "case tried"): "not results: the inputs tried, each with the test that shows it",
     ("docs/failure_policy.md", "case (issue 12)"): "not results: what changed, each with the test that shows it",

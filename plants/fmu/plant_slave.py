@@ -47,8 +47,8 @@ def register_plant_variables(slave, core: PlantCore, words: SlaveVocabulary) -> 
 
     Inputs ``model.input_names`` (start 0), outputs the states and ``d_true[1..n]`` (every
     output ``initial = exact``, so that ``fmpy validate`` is satisfied), parameters
-    ``x0[1..n]``, one per entry of ``model.params``, ``integrator`` and ``substeps``; with
-    ``words.model_exchange``, ``time`` first and ``der(<state>)`` after the states.
+    ``x0[1..n]``, one per entry of ``model.params``, ``integrator`` and ``substeps``; for a
+    model-exchange vocabulary, ``time`` first and ``der(<state>)`` after the states.
     """
     model = core.model
     real = words.real
