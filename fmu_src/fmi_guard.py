@@ -53,6 +53,7 @@ Standard library only: it is bundled into every FMU and imported before numpy.
 """
 from __future__ import annotations
 
+import _thread
 import atexit
 import ctypes
 import functools
@@ -60,6 +61,7 @@ import inspect
 import json
 import os
 import re
+import signal
 import sys
 import threading
 import time
@@ -257,8 +259,6 @@ def _sigint(signum, frame):
 def install_interrupt_handler() -> None:
     """Use :func:`_sigint` for SIGINT, if the host keeps Python's default handler (a host
     with its own handler keeps it) and this is the main thread."""
-    import signal
-
     try:
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             signal.signal(signal.SIGINT, _sigint)
@@ -284,8 +284,6 @@ def _deliver_when_returned() -> None:
     callback of the recorded FMI call (the host frame that made the call has moved on, or
     the call is blocked in C), then interrupts it (at most 2 s later in any case); the
     SIGINT handler checks again where the interrupt lands."""
-    import _thread
-
     main = threading.main_thread().ident
 
     def deliver():
@@ -681,12 +679,12 @@ def unavailable_slave(fmi_version: int, error: BaseException, requirements: str)
         What the FMU needs and the ``pip install`` line.
     """
     if fmi_version == 2:
+        # the FMU's own FMI library: an FMI 2 FMU bundles pythonfmu, an FMI 3 one pythonfmu3, not both
         from pythonfmu import Fmi2Slave as base
         from pythonfmu.enums import Fmi2Status as status
         guard = Fmi2HostSafety
     else:
-        from pythonfmu3 import Fmi3SlaveBase as base
-        from pythonfmu3 import Fmi3Status as status
+        from pythonfmu3 import Fmi3SlaveBase as base, Fmi3Status as status  # the FMI 3 FMU's own library
         guard = Fmi3HostSafety
     if isinstance(error, ImportError):
         missing = f"the Python module '{error.name}' is missing" if error.name else "an import failed"

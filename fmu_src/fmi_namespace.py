@@ -179,8 +179,6 @@ def slave_class(module: str, name: str, base: str, doc: str = "", fmi_version: i
     """
     key = (module, name)
     if key not in _CLASSES:
-        import importlib
-
         module_name, _, attribute = base.partition(":")
         try:
             parent = getattr(importlib.import_module(_private(module_name)), attribute)
@@ -215,7 +213,5 @@ def unavailable_slave(fmi_version: int, error: BaseException):
     host when the slave module raises at import, and libcosim crashes when
     ``fmi2Instantiate`` returns NULL.
     """
-    import importlib
-
     guard = importlib.import_module(_ROOT + ".fmi_guard")
     return guard.unavailable_slave(fmi_version, error, requirements_text())

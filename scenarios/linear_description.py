@@ -4,9 +4,14 @@ surrogate of a position limit (:func:`ecbf_position_rows`; why, in :mod:`plants.
 """
 from __future__ import annotations
 
+import dataclasses
+
+import control
 import numpy as np
 
 from plants.models.linear import state_space_matrices
+from rise_cbf_filter.config import FilterConfig
+from rise_cbf_filter.system import DescriptionError, SystemDescription
 
 
 def ecbf_position_rows(n: int, position: int, velocity: int, k: float, limit: float) -> tuple[np.ndarray, np.ndarray]:
@@ -79,13 +84,6 @@ def make_linear_description(sys, Q, R, barrier_rows, barrier_offsets, x_ref, d_b
     rise_cbf_filter.system.DescriptionError
         If a shape is wrong or a barrier row has relative degree > 1.
     """
-    import dataclasses
-
-    import control
-
-    from rise_cbf_filter.config import FilterConfig
-    from rise_cbf_filter.system import DescriptionError, SystemDescription
-
     try:
         a, b = state_space_matrices(sys)
     except ValueError as err:

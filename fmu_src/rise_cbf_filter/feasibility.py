@@ -45,6 +45,15 @@ class FeasibilityError(ValueError):
     """Arguments of the feasibility search that cannot work (got ..., expected ...)."""
 
 
+def _scipy_optimize():
+    """scipy.optimize, imported on first use: it costs about 0.6 s (measured), and the
+    controller FMU imports this module but solves these programs only when a description
+    is validated (at build time)."""
+    import scipy.optimize  # start-up cost, see above
+
+    return scipy.optimize
+
+
 def _rows_of_k_ub(jac, b, f, g, k_b, d_bar, b_dot):
     """(J g (r, m), right-hand sides (r,)) of the K_UB rows (J g) u <= -k_b B - dB/dt - J f - d_bar |grad B_i|."""
     jac = np.atleast_2d(np.asarray(jac, dtype=float))
@@ -102,8 +111,6 @@ def uniform_margin(jac: np.ndarray, b: np.ndarray, f: np.ndarray, g: np.ndarray,
         s* (>= 0: K_UB(x) nonempty; ``cap``: unbounded), or -inf when the LP has no
         solution (Psi(x) empty) or the solver fails.
     """
-    from scipy.optimize import linprog
-
     a, rhs = _rows_of_k_ub(jac, b, f, g, k_b, d_bar, b_dot)
     r, m = a.shape
     a_ub = np.hstack([a, np.ones((r, 1))])
@@ -119,7 +126,7 @@ def uniform_margin(jac: np.ndarray, b: np.ndarray, f: np.ndarray, g: np.ndarray,
               for lo, hi in zip(np.asarray(input_lower, dtype=float), np.asarray(input_upper, dtype=float))]
     c = np.zeros(m + 1)
     c[-1] = -1.0
-    res = linprog(c, A_ub=a_ub, b_ub=rhs, bounds=bounds + [(None, cap)], method="highs")
+    res = _scipy_optimize().linprog(c, A_ub=a_ub, b_ub=rhs, bounds=bounds + [(None, cap)], method="highs")
     return float(-res.fun) if res.status == 0 else -math.inf
 
 
@@ -542,8 +549,6 @@ def _distinct_starts(s: _Search, k, separation):
 
 
 def _local_stage(s: _Search, settings):
-    from scipy.optimize import minimize
-
     n = s.lower.size
     budget = 20 + 10 * n if settings.local_evaluations is None else settings.local_evaluations
     if budget == 0:
@@ -567,8 +572,8 @@ def _local_stage(s: _Search, settings):
         # a vertex beyond the box is mirrored into it (the projection would flatten the simplex)
         simplex = np.where(simplex > 1.0, 2.0 * z0 - simplex, simplex)
         try:
-            minimize(objective, z0, method="Nelder-Mead",
-                     options=dict(maxfev=budget + 1, initial_simplex=simplex, xatol=1e-9, fatol=1e-12))
+            _scipy_optimize().minimize(objective, z0, method="Nelder-Mead",
+                                       options=dict(maxfev=budget + 1, initial_simplex=simplex, xatol=1e-9, fatol=1e-12))
         except _Budget:
             pass
 

@@ -129,7 +129,7 @@ _DAQP_FLAGS = {1: "optimal", 2: "soft optimal", -1: "primal infeasible", -2: "cy
 def daqp_available() -> bool:
     """True when the DAQP package can be imported (a dependency; optional in an FMU's host)."""
     try:
-        import daqp  # noqa: F401
+        import daqp  # noqa: F401  (optional dependency: optional in an FMU's host)
     except ImportError:
         return False
     return True
@@ -683,6 +683,8 @@ class SafetyQP:
     def _setup_daqp(self) -> None:
         """One DAQP workspace for the main QP (``solver="daqp"``): H = 2 I, the r + k general
         rows, the box as DAQP's simple bounds (they come first in its bound vectors)."""
+        # optional dependency (solver="daqp" was checked against daqp_available); outside a
+        # try, so that the FMU's build lists it among its runtime requirements
         import daqp
         n, m = self.r + self.k, self.m
         self._daqp_n_bounds = (m if self.box else 0) + n
@@ -755,7 +757,7 @@ class SafetyQP:
         (u, 'optimal'), (None, 'infeasible'), or (None, None) when DAQP is not installed or
         does not decide. Runs only on steps OSQP did not solve to ``residual_tol``."""
         try:
-            import daqp
+            import daqp  # optional dependency, see the except clause
         except ImportError:  # optional in an FMU's host: OSQP's own fallbacks still apply
             return None, None
         n, m = self.r + self.k, self.m

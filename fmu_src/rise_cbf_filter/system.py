@@ -16,8 +16,11 @@ the problem and, where it applies, the worst sampled point.
 """
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 import numpy as np
@@ -568,10 +571,6 @@ def load_description(path, resources=None) -> SystemDescription:
         Folder handed to ``describe`` (where its ``data_files`` are); default: the
         file's folder.
     """
-    import hashlib
-    import importlib.util
-    from pathlib import Path
-
     path = Path(path).resolve()
     if not path.is_file():
         raise DescriptionError(f"description file: got {str(path)!r}, expected an existing .py file")

@@ -13,6 +13,7 @@ import math
 from typing import Optional
 
 import numpy as np
+from fmi_units import Interval, per_second
 
 from plants.plant_model import PlantModel
 
@@ -53,8 +54,6 @@ def variable_annotations(model: PlantModel, fmi_version: int) -> tuple:
     (dict, dict)
         ``{variable name: unit}`` and ``{variable name: fmi_units.Interval}``.
     """
-    from fmi_units import Interval, per_second
-
     if fmi_version not in (2, 3):
         raise ValueError(f"fmi_version: got {fmi_version!r}, expected 2 or 3")
     units = dict(model.units)

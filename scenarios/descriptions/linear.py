@@ -53,6 +53,7 @@ Q = diag(10, 1), R = 0.1, x_ref = (1.5, 0) (beyond the limit, so the filter acts
 """
 from pathlib import Path
 
+import control
 import numpy as np
 
 from plants.models.linear import DEFAULT_A, DEFAULT_B
@@ -83,8 +84,6 @@ def describe(resources: Path) -> SystemDescription:
     SystemDescription
         n = 2 states, m = 1 input, with a built-in nominal law.
     """
-    import control
-
     sys = control.ss(DEFAULT_A, DEFAULT_B, np.eye(2), np.zeros((2, 1)))
     rows, offsets = ecbf_position_rows(2, position=0, velocity=1, k=LOOK_AHEAD, limit=LIMIT)
     v_max = 2.0 * LIMIT / LOOK_AHEAD
