@@ -10,8 +10,12 @@ from pathlib import Path
 import pytest
 
 import harness.cli as cli
+import harness.commands.build
+import harness.commands.paper
+import harness.commands.ssp
 import harness.training.secondary_model as secondary_model
 from harness.cli import main, make_parser
+from harness.commands.user_errors import user_error
 from rise_cbf_filter.secondary_model import DEFAULT_WEIGHTS_PATH
 
 ROBOT = Path(__file__).resolve().parents[1] / "scenarios" / "descriptions" / "robot.py"
@@ -180,10 +184,10 @@ def test_negative_control_a_bug_of_ours_keeps_its_traceback(monkeypatch, tmp_pat
     def broken(args):
         return {}["x"]                           # a KeyError in the harness, not in a description
 
-    monkeypatch.setattr(cli, "cmd_build", broken)
+    monkeypatch.setattr(harness.commands.build, "main", broken)
     with pytest.raises(KeyError):
         main(["build", "--out", str(tmp_path)])
-    assert cli._user_error(KeyError("x")) is None and cli._user_error(ValueError("x")) is None
+    assert user_error(KeyError("x")) is None and user_error(ValueError("x")) is None
 
 
 def test_a_project_error_raised_anywhere_is_one_line(monkeypatch, tmp_path, capsys):
@@ -192,7 +196,7 @@ def test_a_project_error_raised_anywhere_is_one_line(monkeypatch, tmp_path, caps
     def refuses(args):
         raise SettingError("--set beta: got 'x', expected a number")
 
-    monkeypatch.setattr(cli, "cmd_paper", refuses)
+    monkeypatch.setattr(harness.commands.paper, "main", refuses)
     assert main(["paper", "--out", str(tmp_path)]) == 2
     assert _one_error_line(capsys) == "rise-cbf paper: error: --set beta: got 'x', expected a number"
 
@@ -201,7 +205,7 @@ def test_a_file_the_run_cannot_write_fails_the_run_in_one_line(monkeypatch, tmp_
     def denied(args):
         raise PermissionError(13, "Permission denied", "/results/summary.json")
 
-    monkeypatch.setattr(cli, "cmd_ssp", denied)
+    monkeypatch.setattr(harness.commands.ssp, "main", denied)
     assert main(["ssp", "x.ssp", "--out", str(tmp_path)]) == 1
     assert _one_error_line(capsys) == "rise-cbf ssp: error: /results/summary.json: Permission denied"
 

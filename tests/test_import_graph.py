@@ -1,12 +1,19 @@
-"""The project's import graph: no circles, and every room imports only rooms below it.
+"""The project's import graph: no circles, and every room imports only rooms below it;
+and imports stay at module level, except the few this file lists with their reasons.
 
 Every import counts, module level or inside a function (a function-local import hides a
-circle, it does not open it). The graph is read from the sources with ``ast``; nothing is
-imported.
+circle, it does not open it), and so does a module named in a dispatch table that is
+imported by name (:data:`DISPATCH_TABLES`). The graph is read from the sources with
+``ast``; nothing is imported.
 """
 from __future__ import annotations
 
 import ast
+import collections
+import io
+import textwrap
+import tokenize
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -22,7 +29,7 @@ FMI_LIBRARIES = {"fmpy", "pythonfmu", "pythonfmu3", "libcosimpy"}
 #: The rooms, top to bottom: a room may import its own modules and any room on a lower floor.
 FLOORS = [
     ["harness.cli"],
-    ["harness.cross_check", "harness.sweep"],
+    ["harness.commands", "harness.cross_check", "harness.sweep"],
     ["harness.runs"],
     ["harness.engines"],
     ["harness.build", "harness.ssp"],
@@ -38,6 +45,8 @@ FLOORS = [
 ]
 #: Packages that are only a name over their rooms: they import nothing.
 UMBRELLAS = ("harness", "plants")
+#: module -> the name of its dict of project modules it imports by name (``importlib``), one per command.
+DISPATCH_TABLES = {"harness.cli": "COMMANDS"}
 
 
 def _modules() -> dict[str, Path]:
@@ -86,7 +95,22 @@ def _imports(module: str, file: Path) -> tuple[set[str], set[str]]:
                 project.add(target)
             elif target is None:
                 other.add(name.split(".")[0])
+    for name in _dispatch_table(tree, DISPATCH_TABLES.get(module)):
+        target = _resolve(name)
+        if target is None:
+            raise AssertionError(f"{module}.{DISPATCH_TABLES[module]}: {name!r} is no module of the project")
+        project.add(target)
     return project, other
+
+
+def _dispatch_table(tree: ast.Module, name: str | None) -> list[str]:
+    """The module names (string values) of the module-level dict ``name`` (none without a name)."""
+    if name is None:
+        return []
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == name for t in node.targets):
+            return [v.value for v in node.value.values]
+    raise AssertionError(f"no module-level {name} = {{...}} found")
 
 
 GRAPH = {m: _imports(m, f) for m, f in MODULES.items()}
@@ -138,7 +162,9 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_the_graph_is_read():
     assert len(MODULES) > 80
-    assert "harness.runs.scenario_run" in GRAPH["harness.cli"][0]
+    assert "harness.runs.scenario_run" in GRAPH["harness.commands.run"][0]
+    # the commands the CLI imports by name, at dispatch, are edges of the graph too
+    assert {"harness.commands.run", "harness.sweep.run", "harness.training.secondary_model"} <= GRAPH["harness.cli"][0]
 
 
 def test_no_import_circles():
@@ -183,3 +209,180 @@ def test_the_plants_know_nothing_of_the_controller():
     above = sorted((m, t) for m, (edges, _) in GRAPH.items() if m.startswith("plants")
                    for t in edges if not (t.startswith("plants") or t in ("fmi_units", "fmi_guard")))
     assert above == []
+
+
+# --------------------------------------------------------------------------- function-local imports
+#
+# The rule: an import goes at the top of its module. Inside a function only for an optional
+# dependency (not installed everywhere: an extra, a platform's module, a package an FMU's host
+# may lack) or for a measured start-up cost, each with a reason comment on the import or on
+# the line above its block of imports.
+
+#: Non-test code, as the rule counts it.
+CODE_FOLDERS = ("harness", "plants", "fmu_src", "scenarios")
+#: Whole-tree target.
+MAX_LOCAL_IMPORTS = 40
+#: Top-level packages that are optional dependencies: they may be imported inside a function anywhere.
+OPTIONAL_DEPENDENCIES = {
+    "torch": "the [train] extra: only training the secondary model needs it",
+    "casadi": "the [native] extra: only the native builds trace descriptions with it",
+    "libcosimpy": "only the libcosim engine loads it",
+    "ecospy": "the ecos host's, not a dependency of ours",
+    "daqp": "a dependency, but optional in an FMU's host (whose documented requirements are numpy, scipy, osqp)",
+    "pandas": "not a dependency: the sweep writes its Parquet file when pandas and pyarrow are there",
+    "pyarrow": "not a dependency (pandas' Parquet engine, see pandas)",
+}
+#: (file, imported module) -> why it is imported inside a function (once in that file).
+LOCAL_IMPORTS = {
+    ("fmu_src/fmi_guard.py", "pythonfmu"): "an FMI 2 FMU bundles pythonfmu and not pythonfmu3",
+    ("fmu_src/fmi_guard.py", "pythonfmu.enums"): "an FMI 2 FMU bundles pythonfmu and not pythonfmu3",
+    ("fmu_src/fmi_guard.py", "pythonfmu3"): "an FMI 3 FMU bundles pythonfmu3 and not pythonfmu",
+    ("fmu_src/rise_cbf_filter/feasibility.py", "scipy.optimize"):
+        "start-up: about 0.6 s in every controller FMU, which never validates a description",
+    ("harness/runs/plot_style.py", "matplotlib"): "start-up: pyplot costs about 0.9 s, needed at the first plot only",
+    ("harness/runs/plot_style.py", "matplotlib.pyplot"): "start-up (see matplotlib); after the backend is chosen",
+    ("harness/engines/integration.py", "fmpy.sundials"):
+        "platform: fmpy ships SUNDIALS for x86_64 Linux and Windows and macOS only (RK4 runs everywhere)",
+    ("harness/build/cache.py", "msvcrt"): "platform: Windows only",
+    ("harness/build/cache.py", "fcntl"): "platform: POSIX only",
+    ("harness/sweep/run.py", "resource"): "platform: POSIX only",
+}
+#: Files held by other branches when the rule came in: their function-local imports, counted
+#: (the comment check skips them). Fold them when merging and lower these counts; the goal is none.
+OTHER_BRANCHES = {
+    "harness/build/native_plants.py": 11,
+    "harness/build/plants.py": 6,
+    "harness/build/native_controller.py": 5,
+    "harness/build/model_annotations.py": 4,
+    "fmu_src/native_controller/generate.py": 4,
+    "harness/fmi/fmi2_instance.py": 3,
+    "harness/fmi/fmi3_instance.py": 1,
+}
+
+
+@dataclass(frozen=True)
+class LocalImport:
+    """One import statement inside a function (``module``: each imported name's module)."""
+    path: str
+    line: int
+    module: str
+    commented: bool
+
+
+def _comment_lines(source: str) -> set[int]:
+    """Line numbers that hold a ``#`` comment (outside strings)."""
+    return {tok.start[0] for tok in tokenize.generate_tokens(io.StringIO(source).readline)
+            if tok.type == tokenize.COMMENT}
+
+
+def local_imports_of(source: str, path: str) -> list[LocalImport]:
+    """Every import statement inside a function or lambda of ``source``; ``commented`` when a
+    comment is on one of its lines, on another import of its block (the run of import
+    statements it belongs to) or on the line just above that block."""
+    tree = ast.parse(source)
+    comments = _comment_lines(source)
+    found = []
+
+    def visit(node, in_function: bool):
+        body = [getattr(node, field, None) for field in ("body", "orelse", "finalbody", "handlers")]
+        statements = [s for block in body if isinstance(block, list) for s in block]
+        for i, child in enumerate(statements):
+            if in_function and isinstance(child, (ast.Import, ast.ImportFrom)):
+                first = last = i
+                while first > 0 and isinstance(statements[first - 1], (ast.Import, ast.ImportFrom)):
+                    first -= 1
+                while last + 1 < len(statements) and isinstance(statements[last + 1], (ast.Import, ast.ImportFrom)):
+                    last += 1
+                lines = range(statements[first].lineno - 1, statements[last].end_lineno + 1)
+                names = [a.name for a in child.names] if isinstance(child, ast.Import) else \
+                    ["." * child.level + (child.module or "")]
+                found.extend(LocalImport(path, child.lineno, n, bool(comments & set(lines))) for n in names)
+        for child in ast.iter_child_nodes(node):
+            visit(child, in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)))
+
+    visit(tree, False)
+    return found
+
+
+def local_imports(root: Path = ROOT, folders=CODE_FOLDERS) -> list[LocalImport]:
+    found = []
+    for folder in folders:
+        for file in sorted((root / folder).rglob("*.py")):
+            found += local_imports_of(file.read_text(encoding="utf-8"), file.relative_to(root).as_posix())
+    return found
+
+
+def not_allowed(found: list[LocalImport]) -> list[str]:
+    """What breaks the rule (outside OTHER_BRANCHES): an import neither optional nor listed, a
+    listed one twice, one without a reason comment."""
+    problems = []
+    listed = collections.Counter()
+    for imp in found:
+        if imp.path in OTHER_BRANCHES:
+            continue
+        where = f"{imp.path}:{imp.line}: import of {imp.module}"
+        if imp.module.split(".")[0] in OPTIONAL_DEPENDENCIES:
+            pass
+        elif (imp.path, imp.module) in LOCAL_IMPORTS:
+            listed[imp.path, imp.module] += 1
+            if listed[imp.path, imp.module] > 1:
+                problems.append(f"{where} again (LOCAL_IMPORTS allows it once in this file)")
+        else:
+            problems.append(f"{where} inside a function: move it to the top of the module (or, for an optional "
+                            "dependency or a measured start-up cost, list it with its reason)")
+        if not imp.commented:
+            problems.append(f"{where} inside a function without a comment saying why")
+    return problems
+
+
+LOCAL = local_imports()
+
+
+def test_function_local_imports_are_optional_dependencies_or_listed_with_a_reason():
+    assert not_allowed(LOCAL) == []
+
+
+def test_the_other_branches_files_hold_what_is_counted():
+    per_file = collections.Counter(imp.path for imp in LOCAL if imp.path in OTHER_BRANCHES)
+    assert dict(per_file) == OTHER_BRANCHES, "fold them, then lower OTHER_BRANCHES (the goal is none)"
+
+
+def test_function_local_imports_stay_under_the_target():
+    # the whole tree once OTHER_BRANCHES is empty
+    ours = [imp for imp in LOCAL if imp.path not in OTHER_BRANCHES]
+    assert len(ours) <= MAX_LOCAL_IMPORTS, [f"{i.path}:{i.line} {i.module}" for i in ours]
+    assert set(LOCAL_IMPORTS) <= {(i.path, i.module) for i in ours}, "LOCAL_IMPORTS lists imports that are gone"
+
+
+def test_the_counter_finds_a_planted_local_import(tmp_path):
+    # negative control: a module with a top-level import, a function-local one in a method and
+    # a nested function, an optional dependency with and without a reason
+    planted = tmp_path / "harness" / "planted.py"
+    planted.parent.mkdir()
+    planted.write_text(textwrap.dedent('''\
+        import json
+
+
+        class Thing:
+            def method(self):
+                import csv
+                return csv, json
+
+
+        def outer():
+            def inner():
+                from pathlib import Path
+                return Path
+            import torch  # optional dependency: training only
+            import casadi
+            return inner, torch, casadi
+        '''))
+    found = local_imports(tmp_path, ("harness",))
+    assert [(i.line, i.module, i.commented) for i in found] == [
+        (6, "csv", False), (14, "torch", True), (15, "casadi", True), (12, "pathlib", False)]
+    problems = not_allowed(found)
+    assert any("planted.py:6: import of csv inside a function: move it" in p for p in problems), problems
+    assert any("planted.py:12: import of pathlib inside a function: move it" in p for p in problems), problems
+    assert not any("torch" in p or "casadi" in p for p in problems), problems  # the block's comment covers casadi
+    lone = local_imports_of("def f():\n    x = 1\n    import torch\n    return x, torch\n", "harness/lone.py")
+    assert not_allowed(lone) == ["harness/lone.py:3: import of torch inside a function without a comment saying why"]

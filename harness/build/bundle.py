@@ -41,6 +41,8 @@ from typing import Iterable, Optional, Sequence
 
 import fmi_units
 
+from harness.fmi.archive import replace_members
+
 #: The dependency-free top-level modules of ``fmu_src/`` beside ``fmi_units``. They are
 #: located by path (they are bundled, never imported by the harness): ``fmi_namespace.py``
 #: becomes each build's namespace module, ``fmi_guard.py`` is bundled into every FMU.
@@ -380,8 +382,6 @@ def annotate_requirements(xml: bytes, manifest: dict) -> bytes:
 def finish(fmu_path: Path) -> Path:
     """Record the model description's GUID in the manifest and the requirements in the
     model description (after the build and :func:`harness.build.model_annotations.annotate_fmu`)."""
-    from harness.fmi.archive import replace_members
-
     fmu_path = Path(fmu_path)
     with zipfile.ZipFile(fmu_path) as z:
         xml = z.read("modelDescription.xml")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
 import shutil
 import tempfile
@@ -9,10 +10,16 @@ from pathlib import Path
 
 import rise_cbf_filter
 import rise_cbf_fmu
+from pythonfmu.builder import FmuBuilder as Fmi2Builder
+from pythonfmu3.builder import FmuBuilder as Fmi3Builder
 from rise_cbf_filter.system import DescriptionError, ValidationReport, load_description, validate_description
-from rise_cbf_fmu.controller_core import DESCRIPTION_FILE
+from rise_cbf_fmu.controller_core import DESCRIPTION_FILE, ControllerCore
 
+from harness.build.bundle import finish, isolated_build, stage
 from harness.build.cache import cached_build
+from harness.build.documentation import add_documentation
+from harness.build.model_annotations import annotate_fmu, controller_annotations
+from harness.build.plants import imported_top_levels
 
 _FILTER_DIR = Path(rise_cbf_filter.__file__).resolve().parent
 _FACADE_DIR = Path(rise_cbf_fmu.__file__).resolve().parent
@@ -20,14 +27,12 @@ _FACADE_DIR = Path(rise_cbf_fmu.__file__).resolve().parent
 #: Packages of this project a description may import besides rise_cbf_filter (always
 #: bundled); each is bundled when the description file imports it.
 BUNDLEABLE_PACKAGES = ("plants", "scenarios")
+#: The FMU builder of each FMI version: pythonfmu (2) and pythonfmu3 (3).
+_BUILDERS = {2: Fmi2Builder, 3: Fmi3Builder}
 
 
 def imported_packages(source: Path) -> list:
     """The folders of the BUNDLEABLE_PACKAGES that ``source`` imports."""
-    import importlib.util
-
-    from harness.build.plants import imported_top_levels
-
     folders = []
     for name in sorted(imported_top_levels(Path(source)) & set(BUNDLEABLE_PACKAGES)):
         spec = importlib.util.find_spec(name)
@@ -92,11 +97,7 @@ def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True
     (:func:`harness.build.model_annotations.controller_annotations`), are written into the model
     description, and ``documentation/index.html`` is added.
     """
-    if fmi_version == 2:
-        from pythonfmu.builder import FmuBuilder
-    elif fmi_version == 3:
-        from pythonfmu3.builder import FmuBuilder
-    else:
+    if fmi_version not in _BUILDERS:
         raise ValueError(f"fmi_version: got {fmi_version!r}, expected 2 or 3")
 
     description = Path(description).resolve()
@@ -107,8 +108,6 @@ def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True
             report.append(result)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    from harness.build.bundle import isolated_build, stage
-
     template = _SCRIPT if fmi_version == 2 else _SCRIPT3
     facade = "rise_cbf_fmu.fmi2_controller" + ("" if fmi_version == 2 else "3")
     with tempfile.TemporaryDirectory(prefix="rise_cbf_build_") as tmp:
@@ -134,14 +133,9 @@ def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True
         # pythonfmu3's builder takes dest as a folder: build beside, then name the file
         dest = out_dir if fmi_version == 2 else tmp / "out"
         with isolated_build(bundle, module), contextlib.redirect_stdout(io.StringIO()):
-            path = Path(FmuBuilder.build_FMU(script, dest=dest, project_files=bundle.items))
+            path = Path(_BUILDERS[fmi_version].build_FMU(script, dest=dest, project_files=bundle.items))
         if fmi_version == 3:
             path = Path(shutil.move(str(path), str(out_dir / f"{system.name}Controller_fmi3.fmu")))
-    from harness.build.documentation import add_documentation
-    from harness.build.model_annotations import annotate_fmu, controller_annotations
-
-    from harness.build.bundle import finish
-
     units, ranges = controller_annotations(system, fmi_version)
     return add_documentation(finish(annotate_fmu(path, units, ranges, sampled_outputs=True)))
 
@@ -155,8 +149,6 @@ def controller_parameter_table(description: Path) -> tuple:
     from ``description`` will have, without building it: the same
     :class:`~rise_cbf_fmu.controller_core.ControllerCore` lists them (``--set`` is
     checked against this before any build)."""
-    from rise_cbf_fmu.controller_core import ControllerCore
-
     description = Path(description).resolve()
     system = load_description(description)
     with tempfile.TemporaryDirectory(prefix="rise_cbf_parameters_") as tmp:

@@ -14,6 +14,8 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
+from harness.build.bundle import pip_line, read_manifest
+from harness.build.model_annotations import RANGE_PREFIX
 from harness.fmi.archive import replace_members
 
 _SECTIONS = (("input", "Inputs"), ("output", "Outputs"), ("parameter", "Parameters"))
@@ -38,8 +40,6 @@ def allowed_range(variable) -> str:
         The text after ``allowed: `` in its description (up to a ``;``), else
         ``>= min and <= max`` from its attributes, else ``""``.
     """
-    from harness.build.model_annotations import RANGE_PREFIX
-
     description = variable.description or ""
     if RANGE_PREFIX in description:
         return description.rsplit(RANGE_PREFIX, 1)[1].split(";")[0].strip()
@@ -53,8 +53,6 @@ def allowed_range(variable) -> str:
 
 def runtime_note(fmu_path: Path) -> str:
     """What the host needs to run the FMU, from its build manifest (:mod:`harness.build.bundle`)."""
-    from harness.build.bundle import pip_line, read_manifest
-
     manifest = read_manifest(fmu_path)
     python = html.escape(manifest.get("python") or "3")
     packages = manifest.get("requirements")

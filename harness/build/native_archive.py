@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import zipfile
+from importlib import metadata
 from pathlib import Path
 
 #: Where the notice goes inside the FMU.
@@ -53,8 +54,6 @@ No third-party library is linked besides the C library and libm.
 
 def notice_text() -> str:
     """The notice, with the versions of this project and of CasADi filled in."""
-    from importlib import metadata
-
     def version(dist: str) -> str:
         try:
             return metadata.version(dist)

@@ -10,9 +10,15 @@ from pathlib import Path
 
 import plants
 import scenarios
+from pythonfmu.builder import FmuBuilder
 from scenarios.library import SCENARIOS
 
+from harness.build.bundle import finish, isolated_build, stage
 from harness.build.cache import cached_build
+from harness.build.controller import build_controller_fmu
+from harness.build.documentation import add_documentation
+from harness.build.model_annotations import annotate_fmu
+from harness.build.plants import build_plant_fmu
 
 
 @dataclass(frozen=True)
@@ -47,12 +53,6 @@ class FmuSource:
         ``script``, which runs from the build's private namespace
         (:mod:`harness.build.bundle`) like every FMU of this project.
         """
-        from pythonfmu.builder import FmuBuilder
-
-        from harness.build.bundle import finish, isolated_build, stage
-        from harness.build.documentation import add_documentation
-        from harness.build.model_annotations import annotate_fmu
-
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         facade = ".".join(Path(self.script).relative_to(Path(self.package).parent).with_suffix("").parts)
@@ -103,9 +103,6 @@ def build_all(out_dir: Path) -> dict[str, Path]:
     """Build the paper's FMUs into out_dir: the controller (from :data:`PAPER_DESCRIPTION`),
     the generic plant of :data:`PAPER_PLANT_REF` (FMI 2) and the spiral tracker;
     returns {"controller", "plant", "tracker": path}."""
-    from harness.build.plants import build_plant_fmu
-    from harness.build.controller import build_controller_fmu
-
     paths = {"controller": build_controller_fmu(PAPER_DESCRIPTION, out_dir),
              "plant": build_plant_fmu(PAPER_PLANT_REF, out_dir, fmi_version=2)}
     paths.update({role: src.build(out_dir) for role, src in FMU_SOURCES.items()})

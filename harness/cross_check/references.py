@@ -64,7 +64,7 @@ The step is the largest power of two not above the scenario's step, but at least
 """
 from __future__ import annotations
 
-import argparse
+import importlib.util
 import json
 import math
 import shutil
@@ -73,10 +73,29 @@ import tempfile
 import time
 import zipfile
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
+import fmpy
 import numpy as np
+from fmpy import read_model_description
+from fmpy.util import read_csv as fmpy_read_csv
+from numpy.lib import recfunctions
+
+from plants.fmu.core import DEFAULT_SUBSTEPS
+from scenarios.library import SCENARIOS
+
+from harness.build.native_controller import NativeBuildError, build_native_controller, c_compiler
+from harness.build.native_plants import build_native_plant, build_native_tracker
+from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF, build_all
+from harness.engines.dispatch import run_spec
+from harness.runs.scenario_run import RunOptions, build_scenario_fmus, coupled_system, run_scenario
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: the version comes from the installed metadata
+    tomllib = None
 
 #: Tool name in the layout (``fmus/.../<Tool_Name>/<Tool_Version>/``).
 TOOL_NAME = "rise-cbf"
@@ -140,36 +159,28 @@ class CrossCheckError(ValueError):
 def tool_version() -> str:
     """This package's version: ``pyproject.toml`` of the source tree, else the installed metadata."""
     pyproject = Path(__file__).resolve().parent.parent / "pyproject.toml"
-    if pyproject.is_file():
-        import tomllib
-
+    if pyproject.is_file() and tomllib is not None:
         with open(pyproject, "rb") as fh:
             project = tomllib.load(fh).get("project", {})
         if project.get("name") == "rise-cbf-fmu" and project.get("version"):
             return str(project["version"])
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
-        return version("rise-cbf-fmu")
-    except PackageNotFoundError:
+        return metadata.version("rise-cbf-fmu")
+    except metadata.PackageNotFoundError:
         raise CrossCheckError("tool version: got no pyproject.toml beside the harness and no installed "
                               "'rise-cbf-fmu', expected one of them") from None
 
 
 def _package_version(name: str) -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
-        return version(name)
-    except PackageNotFoundError:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
         return "not installed"
 
 
 def host_platform(fmi: int) -> str:
     """The layout's platform folder for this host: fmpy's ``platform`` (FMI 2, e.g. ``linux64``)
     or ``platform_tuple`` (FMI 3, e.g. ``x86_64-linux``)."""
-    import fmpy
-
     if fmi == 2:
         return fmpy.platform
     if fmi == 3:
@@ -339,8 +350,6 @@ def model_files(model_dir: Path) -> dict:
 
 def fmu_ports(fmu: Path) -> tuple:
     """(input names, numeric output names) of an FMU, in model-description order."""
-    from fmpy import read_model_description
-
     md = read_model_description(str(fmu))
     inputs = [v.name for v in md.modelVariables if v.causality == "input"]
     outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type in NUMERIC_TYPES]
@@ -369,9 +378,6 @@ def simulate_reference(model_dir: Path, output: Optional[Sequence[str]] = None, 
     ndarray
         fmpy's structured result (``time`` first).
     """
-    import fmpy
-    from fmpy.util import read_csv as fmpy_read_csv
-
     files = model_files(model_dir)
     if not files["fmu"].is_file():
         raise CrossCheckError(f"{model_dir}: got no {files['fmu'].name}, expected the model's FMU")
@@ -596,19 +602,14 @@ class ModelSpec:
 
 
 def _identifier(fmu: Path) -> str:
-    from fmpy import read_model_description
-
     md = read_model_description(str(fmu), validate=False)
     return md.coSimulation.modelIdentifier
 
 
 def native_unavailable() -> Optional[str]:
     """Why the native FMUs cannot be built here (casadi or a C compiler missing), or None."""
-    import importlib.util
-
     if importlib.util.find_spec("casadi") is None:
         return "casadi is not installed (pip install 'rise-cbf-fmu[native]')"
-    from harness.build.native_controller import NativeBuildError, c_compiler
 
     try:
         c_compiler()
@@ -619,10 +620,6 @@ def native_unavailable() -> Optional[str]:
 
 def _build_native(build_dir: Path) -> tuple:
     """The native builds of the paper's FMUs: (models, {loop key: {role: path}})."""
-    from harness.build.native_controller import build_native_controller
-    from harness.build.native_plants import build_native_plant, build_native_tracker
-    from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
-
     out = Path(build_dir) / "native"
     c2 = build_native_controller(PAPER_DESCRIPTION, out)
     c3 = build_native_controller(PAPER_DESCRIPTION, out, fmi_version=3)
@@ -672,11 +669,6 @@ def build_models(build_dir: Path, scenarios: Optional[Sequence[str]] = None, pap
     skipped : list of str
         Duplicates left out, with the reason.
     """
-    from scenarios.library import SCENARIOS
-
-    from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF, build_all
-    from harness.runs.scenario_run import build_scenario_fmus
-
     names = list(SCENARIOS) if scenarios is None else list(scenarios)
     for name in names:
         if name not in SCENARIOS:
@@ -726,12 +718,6 @@ def build_models(build_dir: Path, scenarios: Optional[Sequence[str]] = None, pap
 
 
 def _paper_loop(fmus: dict, step: float, steps: int, key: str = "paper") -> LoopRun:
-    from plants.fmu.core import DEFAULT_SUBSTEPS
-    from scenarios.library import SCENARIOS
-
-    from harness.engines.dispatch import run_spec
-    from harness.runs.scenario_run import RunOptions, coupled_system
-
     scenario = SCENARIOS["paper"]
     preset = scenario.presets[PAPER_LOOP_CASE]
     # the preset's plant integrates by Euler (the plant's start value); substeps (unused by
@@ -754,10 +740,6 @@ def _paper_loop(fmus: dict, step: float, steps: int, key: str = "paper") -> Loop
 
 
 def _scenario_loop(name: str, fmi: int, fmus: dict, step: float, steps: int) -> LoopRun:
-    from scenarios.library import SCENARIOS
-
-    from harness.runs.scenario_run import RunOptions, run_scenario
-
     scenario = SCENARIOS[name]
     options = RunOptions(fmi=fmi, stop_time=(steps + 1) * step, step=step)
     t0 = time.perf_counter()
@@ -804,8 +786,6 @@ def _start_value(variable):
 
 def off_start_values(fmu: Path, parameters: dict) -> dict:
     """The parameters whose value differs from the FMU's start value."""
-    from fmpy import read_model_description
-
     variables = {v.name: v for v in read_model_description(str(fmu), validate=False).modelVariables}
     off = {}
     for name, value in parameters.items():
@@ -915,8 +895,6 @@ def _describe(c: Comparison) -> str:
 
 
 def _write_model(spec: ModelSpec, loop: LoopRun, root: Path, version: str) -> dict:
-    from fmpy import read_model_description
-
     t0 = time.perf_counter()
     platform = host_platform(spec.fmi)
     md = read_model_description(str(spec.fmu))
@@ -951,8 +929,6 @@ def _write_model(spec: ModelSpec, loop: LoopRun, root: Path, version: str) -> di
         raise CrossCheckError(f"{spec.name}: fmpy's communication points differ from k h, expected the exact grid")
     # fmpy groups its result by type (Reals, then Integers); the reference keeps the model
     # description's order (the controllers' monitor outputs mix Reals after Integers)
-    from numpy.lib import recfunctions
-
     result = recfunctions.repack_fields(result[["time"] + list(outputs)])
     write_csv(files["ref"], result)
     back = read_csv(files["ref"])
@@ -1023,7 +999,6 @@ def write_cross_check(root: Path, build_dir: Optional[Path] = None, scenarios: O
         build = Path(build_dir) if build_dir is not None else Path(tmp)
         models, fmus, skipped = build_models(build, scenarios, paper, native)
         say(f"built the FMUs of {len(models)} models into {build} ({time.perf_counter() - t0:.1f} s)")
-        from scenarios.library import SCENARIOS
 
         loops = {}
         for key, paths in fmus.items():
@@ -1069,8 +1044,6 @@ def check_model_dir(model_dir: Path) -> list:
     the CSV columns are the FMU's inputs / outputs, that the reference spans StartTime to
     StopTime at StepSize, the FMI version folder and the 1 MB limit.
     """
-    from fmpy import read_model_description
-
     model_dir = Path(model_dir)
     files = model_files(model_dir)
     problems = []
@@ -1126,27 +1099,9 @@ def model_dirs(root: Path) -> list:
 # --------------------------------------------------------------------------- command line
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``cross-check`` on the CLI's subparsers (``rise-cbf cross-check --out DIR``)."""
-    p = subparsers.add_parser(
-        "cross-check", help="write reference results of every FMU in the fmi-cross-check layout "
-                            "(<Model>.fmu, _in.csv, _ref.csv, _ref.opt, ReadMe.txt) for checking other tools")
-    p.add_argument("--out", default="cross-check", help="root of the layout (default: ./cross-check)")
-    p.add_argument("--build-dir", default=None, help="build the FMUs here and keep them (default: a temporary folder)")
-    p.add_argument("--scenarios", default=None, help="comma-separated scenarios (default: all)")
-    p.add_argument("--no-paper", action="store_true", help="leave out the paper's FMUs (Python and native)")
-    p.add_argument("--no-native", action="store_true",
-                   help="leave out the native (C) builds of the paper's FMUs (default: included when casadi and a "
-                        "C compiler are available)")
-    p.set_defaults(func=main)
-    return p
-
-
 def main(args) -> int:
     """Run ``rise-cbf cross-check``; 0 when every reference agrees with its closed loop, 1 if
     not, 2 on bad arguments or a failed generation."""
-    from scenarios.library import SCENARIOS
-
     scenarios = None
     if args.scenarios is not None:
         scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
@@ -1171,7 +1126,7 @@ def main(args) -> int:
     return 0 if summary["ok"] else 1
 
 
-__all__ = ["CrossCheckError", "Comparison", "LoopRun", "ModelSpec", "NATIVE_SOURCE", "NATIVE_SUFFIX", "add_parser",
+__all__ = ["CrossCheckError", "Comparison", "LoopRun", "ModelSpec", "NATIVE_SOURCE", "NATIVE_SUFFIX",
            "build_models", "check_model_dir", "native_unavailable",
            "compare_results", "host_platform", "layout_dir", "loop_agreement", "main", "model_dirs", "model_files",
            "off_start_values", "read_csv", "read_opt", "reference_step", "simulate_reference", "tool_version",

@@ -13,26 +13,13 @@ import tempfile
 from pathlib import Path
 from typing import Callable, Optional
 
+from harness.engines.fmpy_engine import run_fmpy
+from harness.engines.libcosim_engine import run_libcosim
 from harness.engines.master import Record
+from harness.engines.tools import resolve_coupling
 from harness.ssp.reader import SspSystem, read_ssp, remove_unpacked
 from harness.ssp.writer import write_ssp
-from harness.ssp.system_structure import COUPLINGS, CoupledSystem
-
-TOOLS = ("fmpy", "libcosim")
-DEFAULT_COUPLING = {"fmpy": "gauss-seidel", "libcosim": "jacobi"}
-
-
-def resolve_coupling(tool: str, coupling: Optional[str]) -> str:
-    """The coupling a tool runs with; refuse a combination the tool cannot do."""
-    if tool not in TOOLS:
-        raise ValueError(f"tool: got {tool!r}, expected one of {', '.join(TOOLS)}")
-    coupling = coupling or DEFAULT_COUPLING[tool]
-    if coupling not in COUPLINGS:
-        raise ValueError(f"coupling: got {coupling!r}, expected one of {', '.join(COUPLINGS)}")
-    if tool == "libcosim" and coupling != "jacobi":
-        raise ValueError(f"coupling: got {coupling!r} with tool libcosim, expected 'jacobi' (libcosim's fixed-step "
-                         "algorithm steps all FMUs from the previous step's values)")
-    return coupling
+from harness.ssp.system_structure import CoupledSystem
 
 
 def run_system(system: SspSystem, tool: str = "fmpy", coupling: Optional[str] = None,
@@ -47,11 +34,7 @@ def run_system(system: SspSystem, tool: str = "fmpy", coupling: Optional[str] = 
         raise ValueError(f"sensor noise: got tool {tool!r}, expected 'fmpy' (only our master can add noise to the "
                          "values passed between the FMUs)")
     if tool == "libcosim":
-        from harness.engines.libcosim_engine import run_libcosim
-
         return run_libcosim(system, stop_time=stop_time, progress=progress)
-    from harness.engines.fmpy_engine import run_fmpy
-
     return run_fmpy(system, coupling=coupling, stop_time=stop_time, progress=progress, pool=pool, noise=noise)
 
 

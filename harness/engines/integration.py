@@ -31,11 +31,20 @@ class HeldInputs:
         return None
 
 
-def cvode_solver_class():
-    """fmpy's CVodeSolver with a right-hand side that reports FMU failures (imported on first use)."""
-    from fmpy.sundials import CVodeSolver, NV_DATA_S
+def _sundials():
+    """fmpy's SUNDIALS wrapper (:mod:`fmpy.sundials`), loaded on first use: fmpy ships the
+    SUNDIALS binaries for x86_64 Linux and Windows and for macOS only, and loading them
+    elsewhere (aarch64 Linux) fails, which must not take RK4 integration with it."""
+    import fmpy.sundials  # platform-dependent binaries, see above
 
-    class HeldInputCVode(CVodeSolver):
+    return fmpy.sundials
+
+
+def cvode_solver_class():
+    """fmpy's CVodeSolver with a right-hand side that reports FMU failures (loaded on first use)."""
+    cvode = _sundials()
+
+    class HeldInputCVode(cvode.CVodeSolver):
         """CVodeSolver whose right-hand side returns -1 (unrecoverable) when the FMU call fails."""
 
         callback_error = None
@@ -43,8 +52,8 @@ def cvode_solver_class():
         def f(self, t, y, ydot, user_data):
             try:
                 self.set_time(t)
-                self.set_x(NV_DATA_S(y), self.nx)
-                self.get_dx(NV_DATA_S(ydot), self.nx)
+                self.set_x(cvode.NV_DATA_S(y), self.nx)
+                self.get_dx(cvode.NV_DATA_S(ydot), self.nx)
             except FmuCallError as err:
                 self.callback_error = err
                 return -1
@@ -55,11 +64,9 @@ def cvode_solver_class():
 
 def cvode_set_stop_time():
     """CVODE's CVodeSetStopTime (fmpy's wrapper does not expose it), bound from its library."""
-    from fmpy.sundials.libraries import sundials_cvode
-    from fmpy.sundials.sundials_types import sunrealtype
-
-    fn = sundials_cvode.CVodeSetStopTime
-    fn.argtypes = [ctypes.c_void_p, sunrealtype]
+    cvode = _sundials()
+    fn = cvode.libraries.sundials_cvode.CVodeSetStopTime
+    fn.argtypes = [ctypes.c_void_p, cvode.sunrealtype]
     fn.restype = ctypes.c_int
     return fn
 

@@ -28,12 +28,15 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 import time
 from typing import Callable, Optional
 
 import numpy as np
 
 from harness.engines.master import Record, time_grid
+from harness.fmi.archive import uri_safe_tmpdir
+from harness.fmi.parameters import check_parameters
 from harness.ssp.reader import SspSystem, SspError
 
 INTEGER_TYPES = ("Integer", "Enumeration")
@@ -69,7 +72,7 @@ def check_supported(system: SspSystem) -> None:
 
 
 def _last_error() -> str:
-    from libcosimpy._internal import get_last_error_message
+    from libcosimpy._internal import get_last_error_message  # optional dependency (the libcosim engine only)
 
     try:
         message = get_last_error_message()
@@ -101,6 +104,7 @@ def run_libcosim(system: SspSystem, stop_time: Optional[float] = None,
         logs FMU messages through its own logger).
     """
     check_supported(system)
+    # optional dependency: only the libcosim engine loads libcosimpy
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -114,8 +118,6 @@ def run_libcosim(system: SspSystem, stop_time: Optional[float] = None,
         raise ValueError(f"stop_time - start_time = {stop - spec.start_time!r} is not a positive multiple of "
                          f"step = {spec.step!r}")
     log_output_level(CosimLogLevel.WARNING)
-    from harness.fmi.archive import uri_safe_tmpdir
-
     try:
         with uri_safe_tmpdir():  # libcosim extracts the FMUs there: pythonfmu 0.7 crashes under non-ASCII paths
             execution = CosimExecution.from_ssp_file(str(system.folder), step_size=step_ns)
@@ -197,8 +199,6 @@ def check_bindings(observer, bound: list, types) -> dict:
     """Compare the parameters observed by :func:`_observe_parameters` (after the first
     step) with their bindings, then stop their time series; ParameterMismatch naming a
     difference. Returns {component: {parameter: value read}}."""
-    from harness.fmi.parameters import check_parameters
-
     values = {}
     for component, expected, index, series in bound:
         def read(name, index=index, series=series):
@@ -254,8 +254,6 @@ class FmuLogCapture:
     """
 
     def __enter__(self):
-        import tempfile
-
         self.lines = []
         self._saved = []
         for fd, stream in ((1, sys.stdout), (2, sys.stderr)):

@@ -10,6 +10,8 @@ import collections
 from pathlib import Path
 from typing import Optional, Sequence
 
+from harness.fmi.diagnosis import import_traceback
+
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
 
 
@@ -45,8 +47,6 @@ def instantiation_error(instance: str, function: str, err: Exception, log: Seque
     """The error for an instantiation that returned NULL: the FMU's log and, for a
     Python-backed FMU, the full traceback of its import (the real cause: a missing
     dependency, a syntax error), which the FMU itself logs only as a one-line repr."""
-    from harness.fmi.diagnosis import import_traceback
-
     trace = import_traceback(Path(unzipdir))
     detail = f" ({err}); the FMU's own log below gives the cause"
     if trace:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Mapping, Optional
 
+from harness.fmi.errors import FmuCallError
+
 
 class InstanceLifecycle:
     """Mixin: reset, get/set/free/serialize/deserialize the FMU state."""
@@ -28,8 +30,6 @@ class InstanceLifecycle:
         """``_call``, and raise FmuCallError if the FMU logged an error or fatal message
         during the call although it returned OK (pythonfmu's setters can only return OK
         or, by raising, fatal: a refused set shows in the log)."""
-        from harness.fmi.errors import FmuCallError
-
         before = self.log.counts["error"] + self.log.counts["fatal"]
         result = self._call(function, thunk, time)
         if self.log.counts["error"] + self.log.counts["fatal"] > before:

@@ -2,16 +2,23 @@
 processes, each writing its CSV and plots; used by ``rise-cbf run`` and ``rise-cbf matrix``."""
 from __future__ import annotations
 
+import csv
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
 import numpy as np
+from rise_cbf_filter.system import load_description
 
+from scenarios.library import SCENARIOS
 from scenarios.scenario import Scenario
 
+from harness.engines.tools import resolve_coupling
+from harness.runs.plant_binding import CouplingError
 from harness.runs.processes import RunNotStarted, error_text, progress_callback, run_in_processes
-from harness.runs.scenario_run import RunOptions
+from harness.runs.report import write_run_reports
+from harness.runs.scenario_run import RunOptions, build_scenario_fmus, check_backend, coupled_system, run_scenario, \
+    scenario_binding, scenario_signals
 
 
 @dataclass(frozen=True)
@@ -34,8 +41,6 @@ class Job:
         """The :class:`scenarios.scenario.Scenario` that runs."""
         if isinstance(self.scenario, Scenario):
             return self.scenario
-        from scenarios.library import SCENARIOS
-
         return SCENARIOS[self.scenario]
 
     @property
@@ -77,12 +82,6 @@ def run_job_to_files(slot: int, job: Job, fmus: dict, out_dir: str, csv_interval
     figure, for a preset of a scenario with a tracker), ``<label>_dtilde.png``,
     ``<label>_barrier.png`` and, for 2 states, ``<label>_xy.png`` (the reports get the
     description: units, names, input limits, the boundary of S)."""
-    from rise_cbf_filter.system import load_description
-
-    from harness.runs.report import write_run_reports
-    from harness.engines.dispatch import resolve_coupling
-    from harness.runs.scenario_run import run_scenario, scenario_binding, scenario_signals
-
     scenario = job.definition
     out = Path(out_dir)
     ssp = out / "ssp" / f"{job.ssp_name}.ssp" if keep_ssp else None
@@ -107,8 +106,6 @@ def run_job_to_files(slot: int, job: Job, fmus: dict, out_dir: str, csv_interval
 
 def job_systems(jobs: Sequence[Job]) -> dict:
     """{description file: its loaded description}, each description loaded once."""
-    from rise_cbf_filter.system import load_description
-
     systems = {}
     for job in jobs:
         key = Path(job.definition.description).resolve()
@@ -124,8 +121,6 @@ def _system_of(job: Job, systems: Optional[dict]):
 def build_job_fmus(jobs: Sequence[Job], fmu_dir: Path, systems: Optional[dict] = None) -> dict:
     """{job.fmu_key: {"controller": path, "plant": path, ...}}, each built once
     (``systems``: :func:`job_systems`, when the caller has loaded them)."""
-    from harness.runs.scenario_run import build_scenario_fmus
-
     built = {}
     for job in jobs:
         if job.fmu_key not in built:
@@ -149,8 +144,6 @@ def check_jobs(jobs: Sequence[Job], fmus: dict, systems: Optional[dict] = None) 
         For a user's plant (a library plant that does not fit is left to its job: its
         row reports it).
     """
-    from harness.runs.scenario_run import CouplingError, coupled_system
-
     for job in jobs:
         try:
             coupled_system(job.definition, fmus[job.fmu_key], job.options, system=_system_of(job, systems))
@@ -164,8 +157,6 @@ def run_jobs(jobs: Sequence[Job], out_dir: Path, workers: Optional[int] = None, 
     """Build the FMUs once, check every job (:func:`check_jobs`), then run them in up to
     ``workers`` processes (spawned). A native backend's tools (a C compiler, CasADi) are
     checked before anything is built (:func:`harness.runs.scenario_run.check_backend`)."""
-    from harness.runs.scenario_run import check_backend
-
     for backend in dict.fromkeys(job.options.backend for job in jobs):
         check_backend(backend)
     out_dir = Path(out_dir)
@@ -195,8 +186,6 @@ AGREEING_VERDICTS = ("completed", "safe", "identified", "gain_condition_met", "q
 
 
 def _csv_columns(path: Path) -> tuple:
-    import csv
-
     with open(path, newline="") as fh:
         rows = list(csv.reader(fh))
     return rows[0], np.array(rows[1:], dtype=float)

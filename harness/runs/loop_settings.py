@@ -48,9 +48,11 @@ from dataclasses import dataclass
 from typing import Mapping, Optional, Sequence
 
 import numpy as np
+from fmpy import read_model_description
 
-#: The controller's bound forms (``bound_form``): the paper's two and our sampled-data one.
-BOUNDS = ("floored", "theorem", "sampled")
+from harness.engines.master import SensorNoise
+from harness.runs.arguments import BOUNDS
+
 #: noise_bound = NOISE_SIGMAS * sigma * sqrt(n) (module docstring).
 NOISE_SIGMAS = 4.0
 #: Parameters the harness sets itself from the options (reported in the summaries).
@@ -107,8 +109,6 @@ class LoopSettings:
         runs exactly as no noise)."""
         if not self.noisy:
             return None
-        from harness.engines.master import SensorNoise
-
         return SensorNoise(float(self.sensor_noise), int(self.noise_seed), source)
 
 
@@ -243,8 +243,6 @@ def controller_parameters(base: Mapping, user: Mapping, settings: LoopSettings, 
 
 def fmu_parameters(path) -> tuple:
     """({name: FMI type}, {name: typed start value}) of an FMU file's parameters."""
-    from fmpy import read_model_description
-
     md = read_model_description(str(path), validate=False)
     types = parameter_types(md)
     starts = {}
@@ -310,52 +308,7 @@ def settings_summary(settings: LoopSettings, parameters: Mapping, step: float) -
             "step": float(step)}
 
 
-# --- command line -----------------------------------------------------------------------
-
-def _nonnegative_float(text: str) -> float:
-    import argparse
-
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"got {text!r}, expected a number") from None
-    if not math.isfinite(value) or value < 0.0:
-        raise argparse.ArgumentTypeError(f"got {text!r}, expected a finite number >= 0")
-    return value
-
-
-def _seed(text: str) -> int:
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"got {text!r}, expected an integer >= 0")
-    return value
-
-
-def add_loop_arguments(parser, set_option: bool = True, unset_default: bool = False) -> None:
-    """``--bound``, ``--sensor-noise``, ``--noise-seed`` (and ``--set``) on a subcommand;
-    ``unset_default``: None defaults (so a sweep's spec file can give them)."""
-    parser.add_argument("--bound", choices=BOUNDS, default=None,
-                        help="the controller's bound_form: floored (the paper's Sec. V), theorem, or sampled (measured "
-                             "from the state increment; the harness sets input_delay from the coupling). Default: "
-                             "the case's / scenario's own")
-    parser.add_argument("--sensor-noise", type=_nonnegative_float, default=None if unset_default else 0.0,
-                        metavar="SIGMA",
-                        help="seeded Gaussian noise of standard deviation SIGMA on every state value the plant sends "
-                             "(what the controller and tracker measure; fmpy only); safety is judged on the true "
-                             "state; sets the controller's noise_bound to 4 SIGMA sqrt(n) unless --set (default 0)")
-    parser.add_argument("--noise-seed", type=_seed, default=None if unset_default else 0,
-                        help="seed of --sensor-noise (default 0)")
-    if set_option:
-        parser.add_argument("--set", action="append", metavar="NAME=VALUE",
-                            help="controller parameter override (repeatable), typed by the FMU: beta=2 is 2.0")
-
-
 def loop_from_args(args) -> LoopSettings:
-    """The :class:`LoopSettings` of parsed arguments (see :func:`add_loop_arguments`)."""
+    """The :class:`LoopSettings` of parsed arguments (see :func:`harness.runs.arguments.add_loop_arguments`)."""
     return LoopSettings(getattr(args, "bound", None), float(getattr(args, "sensor_noise", 0.0) or 0.0),
                         int(getattr(args, "noise_seed", 0) or 0))

@@ -119,21 +119,3 @@ def own_plant_scenario(description: Path, plant_fmu: Path, nominal_fmu: Optional
                         nominal_fmu=None if nominal_fmu is None else Path(nominal_fmu).resolve(),
                         connect=dict(connect or {}))
     return OwnPlant(scenario, fmi, chosen, binding)
-
-
-def add_own_plant_arguments(parser, plant_set: bool = True) -> None:
-    """``--system``, ``--plant``, ``--nominal``, ``--connect``, ``--plant-set`` (``run``, ``matrix``;
-    ``sweep`` without ``--plant-set``: it varies plant parameters as ``plant.NAME``)."""
-    parser.add_argument("--system", default=None, metavar="DESC.py",
-                        help="your system description (defines describe(resources)); its controller FMU is built")
-    parser.add_argument("--plant", default=None, metavar="PLANT.fmu",
-                        help="your plant FMU (FMI 2/3, co-simulation or model exchange, any exporter); its "
-                             "outputs named like the description's states, its inputs like its inputs, optional "
-                             "d_true[i] outputs as ground truth (docs/own_plant.md)")
-    parser.add_argument("--nominal", default=None, metavar="NOMINAL.fmu",
-                        help="an FMU computing u_nom[i] from the states, for a description without a nominal law")
-    parser.add_argument("--connect", default=None, metavar="MAP.toml",
-                        help='description name = "plant variable" lines, for plant variables named otherwise')
-    if plant_set:
-        parser.add_argument("--plant-set", action="append", default=None, metavar="NAME=VALUE",
-                            help="set a plant FMU parameter (repeatable; typed by its model description, read back)")

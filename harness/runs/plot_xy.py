@@ -62,17 +62,14 @@ def plot_xy(t, x, b, summary: dict, path: Path, max_points: int = MAX_POINTS, *,
     fig, ax = plt.subplots(figsize=(8, 6))
     extra = []
     if barrier is not None:
-        from matplotlib.lines import Line2D
-        from matplotlib.patches import Patch
-
         X1, X2, M = barrier_grid(barrier, xlim, ylim)
         if np.nanmax(M) > 0:
             ax.contourf(X1, X2, M, levels=[0.0, np.inf], colors=["#d62728"], alpha=0.15, zorder=0)
-            extra.append((Patch(fc="#d62728", alpha=0.15), "outside S (max_i B_i > 0)"))
+            extra.append((plt.Rectangle((0, 0), 1, 1, fc="#d62728", alpha=0.15), "outside S (max_i B_i > 0)"))
         if np.nanmin(M) < 0 < np.nanmax(M):
             # dashed over the trajectory: a trajectory sliding along the boundary stays visible under it
             ax.contour(X1, X2, M, levels=[0.0], colors=["#d62728"], linewidths=1.5, linestyles="--", zorder=5)
-            extra.append((Line2D([], [], color="#d62728", lw=1.5, ls="--"), "boundary of S (max_i B_i = 0)"))
+            extra.append((plt.Line2D([], [], color="#d62728", lw=1.5, ls="--"), "boundary of S (max_i B_i = 0)"))
         elif np.nanmax(M) <= 0:
             ax.text(0.02, 0.02, "boundary of S outside the plotted range", transform=ax.transAxes, fontsize=8)
     k = stride_of(len(t), max_points)

@@ -4,13 +4,17 @@
 and ``matrix`` through :mod:`harness.runs.jobs`)."""
 from __future__ import annotations
 
+import copy
 import multiprocessing as mp
 import os
+import pickle
 import signal
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from typing import Optional, Sequence
+
+from tqdm import tqdm
 
 _PROGRESS = None  # shared array of completed steps, one slot per case (set in each worker)
 _STOP = None  # shared flag: the user pressed Ctrl-C in the parent (set in each worker)
@@ -48,9 +52,6 @@ def portable_error(err: BaseException) -> BaseException:
     else a :class:`TaskError` with both. The reconstruction is ``copy.deepcopy``, which
     rebuilds the exception through the same ``__reduce_ex__`` as unpickling, without
     loading bytes."""
-    import copy
-    import pickle
-
     try:
         pickle.dumps(err)
         back = copy.deepcopy(err)
@@ -125,7 +126,6 @@ def run_in_processes(task, arguments: Sequence[tuple], total_steps: int, workers
     stop = ctx.Value("b", 0, lock=False)
     bar = None
     if show_progress:
-        from tqdm import tqdm
         # disable=None: a bar on a terminal, nothing in logs and CI
         bar = tqdm(total=total_steps, unit="step", unit_scale=True, desc="co-simulating", smoothing=0.1,
                    disable=None)

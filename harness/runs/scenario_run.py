@@ -10,6 +10,7 @@ runs the paper's four cases so).
 """
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
@@ -18,14 +19,20 @@ from typing import Callable, Optional
 import numpy as np
 
 from scenarios.scenario import Scenario
+from native_controller.generate import TraceError
 from rise_cbf_filter.rates import convergence_rate
 from rise_cbf_filter.system import load_description
+from rise_cbf_fmu.controller_core import nominal_name
 
 from fmpy import read_model_description
 
 from harness.build.plants import build_plant_fmu
 from harness.build.controller import build_controller_fmu
-from harness.engines.dispatch import TOOLS, resolve_coupling, run_spec
+from harness.build.native_controller import NativeBuildError, build_native_controller, c_compiler
+from harness.build.native_plants import build_native_plant, build_native_tracker
+from harness.build.paper_fmus import FMU_SOURCES
+from harness.engines.dispatch import run_spec
+from harness.engines.tools import TOOLS, resolve_coupling
 from harness.runs.loop_settings import LoopSettings, controller_parameters, fmu_parameters, monitor_summary, settings_summary, \
     true_barrier, typed_settings
 from harness.engines.master import Record
@@ -148,11 +155,9 @@ def check_backend(backend: str) -> None:
         raise ValueError(f"backend: got {backend!r}, expected one of {', '.join(BACKENDS)}")
     if backend == "python":
         return
-    from harness.build.native_controller import NativeBuildError, c_compiler
-
     c_compiler()
     try:
-        import casadi  # noqa: F401
+        import casadi  # noqa: F401  (optional dependency: the native backend's, at build time only)
     except ImportError:
         raise NativeBuildError("casadi not found: the native backend traces the description with CasADi at build "
                                "time: pip install '.[native]' (casadi 3.8.2) or use --backend python") from None
@@ -211,8 +216,6 @@ def component_kinds(fmus: dict, scenario: Optional[Scenario] = None) -> dict:
     """{role: 'native (C)' or 'python (pythonfmu)'} of the FMU files a run uses (read from
     each archive: a pythonfmu FMU names its slave module in ``resources/slavemodule.txt``);
     a user's own plant or nominal FMU is marked 'yours, ...'."""
-    import zipfile
-
     out = {}
     for role, path in fmus.items():
         try:
@@ -255,20 +258,12 @@ def build_scenario_fmus(scenario: Scenario, fmu_dir: Path, fmi: int, system=None
         if scenario.nominal_fmu is not None:
             extra["tracker"] = Path(scenario.nominal_fmu)
         elif native:
-            from harness.build.native_plants import build_native_tracker
-
             extra["tracker"] = build_native_tracker(fmu_dir)
         else:
-            from harness.build.paper_fmus import FMU_SOURCES
-
             extra["tracker"] = FMU_SOURCES["tracker"].build(fmu_dir)
     if native:
         controller = fmu_dir / f"{system.name}Controller_native{'' if fmi == 2 else '_fmi3'}.fmu"
         if not controller.is_file():
-            from native_controller.generate import TraceError
-
-            from harness.build.native_controller import build_native_controller
-
             try:
                 controller = build_native_controller(scenario.description, fmu_dir, fmi_version=fmi)
             except TraceError as err:
@@ -281,10 +276,6 @@ def build_scenario_fmus(scenario: Scenario, fmu_dir: Path, fmi: int, system=None
     if scenario.plant_fmu is not None:
         plant = Path(scenario.plant_fmu)
     elif native and _native_plant_serves(fmi, interface):
-        from native_controller.generate import TraceError
-
-        from harness.build.native_plants import build_native_plant
-
         try:
             plant = build_native_plant(scenario.plant_ref, fmu_dir, fmi_version=fmi)
         except TraceError:  # a plant model CasADi cannot trace: the Python plant (components says so)
@@ -463,8 +454,6 @@ def _nominal_of(system, record: Record, x: np.ndarray, p: dict) -> Optional[np.n
     built-in nominal law) or the nominal FMU's outputs of those names (the tracker);
     recomputed from the description's nominal law on the recorded states when neither
     was recorded; None without any."""
-    from rise_cbf_fmu.controller_core import nominal_name
-
     columns = []
     for v in system.input_names:
         found = next((c for c in (f"controller.{nominal_name(v)}", f"tracker.{nominal_name(v)}")

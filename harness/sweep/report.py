@@ -8,6 +8,8 @@ import math
 from pathlib import Path
 from typing import Optional, Sequence
 
+from harness.runs.plot_style import pyplot
+
 #: The verdict keys every row carries (None where a run produced no verdict).
 VERDICT_KEYS = ("safe", "max_barrier", "closest_approach", "identified", "dtilde_floor", "worst_envelope_ratio",
                 "settle_time", "gain_condition_met", "beta_required", "c1", "c2", "qp_failures", "bound", "noise_bound",
@@ -60,7 +62,7 @@ def write_csv(rows: Sequence[dict], path: Path) -> Path:
 
 def write_parquet(rows: Sequence[dict], path: Path) -> Optional[Path]:
     """The same table as Parquet, if pandas and pyarrow are importable (optional: None otherwise)."""
-    try:
+    try:  # optional dependencies: not among the project's
         import pandas as pd
         import pyarrow  # noqa: F401  (pandas' Parquet engine)
     except ImportError:
@@ -97,11 +99,7 @@ def plot_parameter(rows: Sequence[dict], name: str, varied: Sequence[str], path:
     a random sweep). Log axes where the values span more than a decade. Returns None when
     the parameter has no numeric values in completed rows.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     done = [r for r in rows if r.get("completed") and _number(r.get(name)) is not None]
     if not done:
         return None
@@ -161,9 +159,7 @@ def _short(value) -> str:
 
 
 def _colours(n: int) -> list:
-    import matplotlib
-
-    cmap = matplotlib.colormaps["tab10" if n <= 10 else "viridis"]
+    cmap = pyplot().colormaps["tab10" if n <= 10 else "viridis"]
     return [cmap(i if n <= 10 else i / max(1, n - 1)) for i in range(n)]
 
 

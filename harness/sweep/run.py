@@ -32,7 +32,6 @@ where FMU instance reuse plugs in) is :mod:`harness.sweep.worker`.
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import logging
@@ -42,8 +41,19 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
+import dask
+import distributed
+from distributed import Client, LocalCluster, as_completed
+from tqdm import tqdm
+
+from harness.build.native_controller import NativeBuildError
+from harness.runs.own_plant import own_plant_scenario
+from harness.runs.plant_binding import read_connect_map
 from harness.runs.processes import INTERRUPTED, was_interrupted
+from harness.runs.scenario_run import RunOptions, backend_plan, build_scenario_fmus, check_backend, plan_text
 from harness.sweep.report import failure_summary, plot_sweep, write_csv, write_parquet
+from harness.sweep.security import SchedulerSecurityError, scheduler_security
+from harness.sweep.worker import PLUGIN_NAME, SweepWorkerPlugin, failed_row, run_point_task
 from harness.sweep.spec import FmuParameters, SpecError, SweepSpec, build_spec, check_against_fmus, point_run, \
     read_spec_file
 
@@ -53,8 +63,6 @@ def build_fmus(spec: SweepSpec, fmu_dir: Path) -> dict:
     version and plant interface, each set built once (the Python backend's FMUs serve both
     interfaces; the native plant is co-simulation only, so a native model-exchange point
     gets the Python plant)."""
-    from harness.runs.scenario_run import build_scenario_fmus
-
     valid, _ = spec.combinations()
     pairs = sorted({(fmi, interface) for _, _, fmi, interface in valid})
     out = {}
@@ -79,9 +87,6 @@ def start_local_cluster(workers: Optional[int] = None):
     worker count a failure too, so with a limit of 1 a healthy point was lost with a
     crashing one (measured).
     """
-    import dask
-    from distributed import LocalCluster
-
     n = workers or os.cpu_count() or 1
     # the workers' statistical profiler samples the running thread's stack every 10 ms: about
     # 7 % of a point's time in these pure-Python FMUs (measured), and nobody reads it here
@@ -105,8 +110,6 @@ JOURNAL = "points.jsonl"
 def _connect(address: str, security=None):
     """A client of the scheduler at ``address`` (``security``: a :class:`distributed.Security`
     for tls://, see :mod:`harness.sweep.security`)."""
-    from distributed import Client
-
     try:
         return Client(address, timeout=f"{CLUSTER_TIMEOUT}s", security=security)
     except (OSError, TimeoutError) as err:
@@ -123,9 +126,6 @@ def _wait_for_workers(client) -> None:
 
 
 def _cluster_info(client, local: bool) -> dict:
-    import dask
-    import distributed
-
     info = client.scheduler_info()
     workers = info.get("workers", {})
     return {"kind": "local" if local else "remote", "scheduler": client.scheduler.address,
@@ -192,28 +192,20 @@ def run_sweep(spec: SweepSpec, out_dir: Path, client=None, scheduler: Optional[s
         The scheduler does not answer, or has no worker within :data:`CLUSTER_TIMEOUT`.
     """
     if scheduler and client is None and security is None:
-        from harness.sweep.security import scheduler_security
-
         security = scheduler_security(scheduler, allow_insecure_remote=allow_insecure_remote)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     _, skipped = spec.combinations()
     points = spec.points()
-    from harness.runs.scenario_run import check_backend
-
     check_backend(spec.backend)  # a C compiler and CasADi for 'native', before anything is built
     fmus = build_fmus(spec, out / "fmus")
     converters = check_against_fmus(spec, {(s, fmi): FmuParameters.from_fmus(v) for (s, fmi, _), v in fmus.items()})
     runs = [point_run(p, spec, converters) for p in points]
     t_built = time.perf_counter()
-    from harness.sweep.worker import PLUGIN_NAME, SweepWorkerPlugin  # dask only once a sweep runs, not for the CLI
-
     cluster = own_client = None
     try:
         if client is None:
-            from distributed import Client
-
             if scheduler:
                 client = own_client = _connect(scheduler, security)
             else:
@@ -264,14 +256,8 @@ def _axis_names(spec: SweepSpec) -> list:
 def _run_points(client, points: list, runs: list, files: dict, show_progress: bool, journal: Path) -> list:
     """Run the points; each finished row is also appended to ``journal`` (one JSON line,
     flushed) as it arrives, so a sweep killed outright keeps what it finished."""
-    from distributed import as_completed
-
-    from harness.sweep.worker import failed_row, run_point_task
-
     bar = None
     if show_progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=len(points), unit="point", desc="sweeping", disable=None)
     token = hashlib.sha256(f"{time.time_ns()}-{os.getpid()}".encode()).hexdigest()[:8]
     futures = {}
@@ -314,7 +300,7 @@ def _run_points(client, points: list, runs: list, files: dict, show_progress: bo
 
 
 def _peak_rss_mib() -> float:
-    import resource
+    import resource  # POSIX only: on Windows this raises, and _worker_peak_rss reports None
 
     return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)  # Linux: KiB
 
@@ -369,61 +355,6 @@ def _write_json(result: dict, path: Path) -> None:
         fh.write("\n")
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``rise-cbf sweep`` (arguments here, dispatch to :func:`main`)."""
-    p = subparsers.add_parser(
-        "sweep", help="run a grid or random sample over gains, initial states, scenarios, engines and the step on "
-                      "dask.distributed (a LocalCluster, or --scheduler ADDRESS); sweep.csv, sweep.json, plots",
-        description="Cross scenarios x modes x tools x FMI versions with the points of the --vary axes and run "
-                    "each point as one co-simulation on a dask cluster. Axes: step, stop_time, x0 (x0=0.2,0.1 is one "
-                    "vector; x0=a,b;c,d two), x0[i], plant.NAME, or any controller parameter (beta, alpha, k_d, "
-                    "d_bar, ...); SCENARIO.NAME scopes an axis to one scenario. Values: a,b,c | lin:A:B:N | "
-                    "log:A:B:N (grid); A:B | log:A:B (ranges, with --random).")
-    p.add_argument("--spec", default=None, metavar="FILE", help="a JSON or TOML specification (read as data, never "
-                                                                "executed); the options below override it")
-    p.add_argument("--scenarios", default=None, help="comma-separated scenarios (paper, acc, robot, timevarying, "
-                                                     "linear, pendulum)")
-    p.add_argument("--modes", default=None, help="comma-separated controller modes: rise, robust, model (default rise)")
-    p.add_argument("--tools", default=None, help="comma-separated engines: fmpy, libcosim (default fmpy; libcosim "
-                                                 "runs FMI 2 co-simulation only, other combinations are skipped)")
-    p.add_argument("--fmi", default=None, help="comma-separated FMI versions: 2, 3 (default 2)")
-    p.add_argument("--interfaces", default=None, help="comma-separated plant interfaces: cs, me (me: FMI 3 only; "
-                                                      "default cs)")
-    p.add_argument("--vary", action="append", default=[], metavar="NAME=VALUES",
-                   help="a varied parameter (repeatable), e.g. beta=0,0.5,1  step=1e-3,2e-3  beta=log:0.1:10:9  "
-                        "robot.x0=-3,1.5;-3,1  alpha=log:4:32 (with --random)")
-    from harness.runs.own_plant import add_own_plant_arguments
-
-    add_own_plant_arguments(p, plant_set=False)  # your own description and plant instead of --scenarios
-    p.add_argument("--random", action="store_true", help="draw --samples points instead of the grid")
-    p.add_argument("--samples", type=int, default=None, help="draws of a random sweep")
-    p.add_argument("--seed", type=int, default=None, help="seed of a random sweep (default 0)")
-    p.add_argument("--stop-time", type=float, default=None, help="horizon of every point, s (default: each "
-                                                                  "scenario's)")
-    p.add_argument("--step", type=float, default=None, help="communication step of every point, s (default: each "
-                                                            "scenario's)")
-    from harness.runs.loop_settings import add_loop_arguments
-
-    add_loop_arguments(p, set_option=False, unset_default=True)  # --bound, --sensor-noise, --noise-seed
-    p.add_argument("--backend", choices=("python", "native"), default=None,
-                   help="which FMUs the client builds: python (pythonfmu; default) or native (C: the controller, and "
-                        "the library's plant (FMI 2 and 3 co-simulation) and tracker; all-native FMI 2 points are "
-                        "stepped in C); needs "
-                        "gcc and casadi on the client (a worker without gcc steps in Python)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="an existing dask scheduler: tls://host:8786 with the --tls-* options (or tcp:// to this "
-                        "machine; tcp:// elsewhere needs --allow-insecure-remote); it and its workers need this "
-                        "package installed, not a shared disk. Default: a LocalCluster")
-    from harness.sweep.security import add_security_arguments
-
-    add_security_arguments(p)
-    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core)")
-    p.add_argument("--out", default="sweep", help="output folder (default: ./sweep)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=main)
-    return p
-
-
 def spec_from_args(args) -> SweepSpec:
     """The :class:`SweepSpec` of parsed ``rise-cbf sweep`` arguments (spec file first)."""
     data = read_spec_file(Path(args.spec)) if args.spec else None
@@ -433,9 +364,6 @@ def spec_from_args(args) -> SweepSpec:
             raise SpecError("--system and --plant: got one of them, expected both")
         if args.fmi is not None or args.interfaces is not None:
             raise SpecError("--fmi, --interfaces: got them with --plant, expected none (the plant's own are used)")
-        from harness.runs.own_plant import own_plant_scenario
-        from harness.runs.plant_binding import read_connect_map
-
         try:
             found = own_plant_scenario(Path(args.system), Path(args.plant),
                                        Path(args.nominal) if args.nominal else None,
@@ -453,10 +381,6 @@ def spec_from_args(args) -> SweepSpec:
 
 def main(args) -> int:
     """``rise-cbf sweep``: 0 when every point completed, 1 when some failed, 2 for a bad spec."""
-    from harness.build.native_controller import NativeBuildError
-    from harness.runs.scenario_run import check_backend
-    from harness.sweep.security import SchedulerSecurityError, scheduler_security
-
     try:
         if args.workers is not None and args.workers < 1:
             raise SpecError(f"--workers: got {args.workers}, expected an integer >= 1")
@@ -480,8 +404,6 @@ def main(args) -> int:
     print(f"{n} point{'s' if n != 1 else ''}: building the FMUs into {Path(args.out) / 'fmus'} and checking the "
           "parameters against them")
     if spec.backend != "python":  # what each component is, per scenario and variant (the run's header)
-        from harness.runs.scenario_run import RunOptions, backend_plan, plan_text
-
         seen = set()
         for point in spec.points():
             noise = float(point.get("sensor_noise") or 0.0)

@@ -24,6 +24,8 @@ import socket
 from pathlib import Path
 from typing import Optional
 
+from distributed import Security
+
 
 class SchedulerSecurityError(ValueError):
     """A scheduler address and security options that do not go together."""
@@ -90,8 +92,6 @@ def scheduler_security(address: str, ca_file: Optional[str] = None, cert: Option
         for name, value in given.items():
             if not Path(value).is_file():
                 raise SchedulerSecurityError(f"{name}: got {value!r}, expected an existing PEM file")
-        from distributed import Security
-
         return Security(tls_ca_file=str(ca_file), tls_client_cert=str(cert), tls_client_key=str(key),
                         require_encryption=True)
     if scheme != "tcp":
@@ -106,16 +106,3 @@ def scheduler_security(address: str, ca_file: Optional[str] = None, cert: Option
             "run code on its workers and on this machine (dask pickles the tasks and results); expected a tls:// "
             "address with --tls-ca-file, --tls-cert and --tls-key, or --allow-insecure-remote on a network you trust")
     return None
-
-
-def add_security_arguments(parser) -> None:
-    """``--tls-ca-file``, ``--tls-cert``, ``--tls-key`` and ``--allow-insecure-remote``."""
-    parser.add_argument("--tls-ca-file", default=None, metavar="PEM",
-                        help="with --scheduler tls://...: the CA that signed the scheduler's certificate")
-    parser.add_argument("--tls-cert", default=None, metavar="PEM", help="with --scheduler tls://...: this client's "
-                                                                         "certificate")
-    parser.add_argument("--tls-key", default=None, metavar="PEM", help="with --scheduler tls://...: this client's "
-                                                                        "private key")
-    parser.add_argument("--allow-insecure-remote", action="store_true",
-                        help="accept --scheduler tcp:// to a non-loopback address (anyone who reaches it can run "
-                             "code on the workers); default: refused")

@@ -59,11 +59,25 @@ import itertools
 import json
 import math
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Optional, Sequence
 
 import numpy as np
+from fmpy import read_model_description
+
+from plants.plant_model import resolve_model
+from scenarios.library import SCENARIOS
+
+from harness.engines.tools import TOOLS
+from harness.runs.loop_settings import LoopSettings, SettingError
+from harness.runs.scenario_run import BACKENDS, FMI_VERSIONS, INTERFACES, RunOptions
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: no TOML reader in the standard library
+    tomllib = None
 
 KINDS = ("grid", "random")
 MODES = ("rise", "robust", "model")
@@ -78,18 +92,6 @@ _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\[[0-9]+\])?$")
 
 class SpecError(ValueError):
     """A sweep specification that cannot be run (the message says what was got and expected)."""
-
-
-def _scenario_names() -> tuple:
-    from scenarios.library import SCENARIOS
-
-    return tuple(SCENARIOS)
-
-
-def _tools() -> tuple:
-    from harness.engines.dispatch import TOOLS
-
-    return TOOLS
 
 
 def _finite(text: str, what: str) -> float:
@@ -192,12 +194,12 @@ def _split_name(name: str, what: str) -> tuple:
     name = name.strip()
     scenario = None
     head, dot, rest = name.partition(".")
-    if dot and head in _scenario_names():
+    if dot and head in tuple(SCENARIOS):
         scenario, name = head, rest
     bare = name[len("plant."):] if name.startswith("plant.") else name
     if not name or not _NAME.match(bare):
         raise SpecError(f"{what}: got name {name!r}, expected [SCENARIO.]NAME with NAME a parameter name "
-                        "(beta, x0[2], plant.wind_1, ...) and SCENARIO one of " + ", ".join(_scenario_names()))
+                        "(beta, x0[2], plant.wind_1, ...) and SCENARIO one of " + ", ".join(tuple(SCENARIOS)))
     if name in ("scenario", "scenarios", "mode", "modes", "tool", "tools", "fmi", "interface", "interfaces"):
         raise SpecError(f"{what}: got {name!r} as a varied parameter, expected it as --{name.rstrip('s')}s "
                         "(categories are always crossed with the axes)")
@@ -416,14 +418,9 @@ class SweepSpec:
         """The :class:`scenarios.scenario.Scenario` called ``name`` (the user's own, or the library's)."""
         if self.own is not None and name == self.own.name:
             return self.own
-        from scenarios.library import SCENARIOS
-
         return SCENARIOS[name]
 
     def __post_init__(self):
-        from harness.runs.loop_settings import LoopSettings, SettingError
-        from harness.runs.scenario_run import FMI_VERSIONS, INTERFACES
-
         if isinstance(self.sensor_noise, int) and not isinstance(self.sensor_noise, bool):
             object.__setattr__(self, "sensor_noise", float(self.sensor_noise))
         try:
@@ -433,8 +430,6 @@ class SweepSpec:
 
         if self.kind not in KINDS:
             raise SpecError(f"kind: got {self.kind!r}, expected one of {', '.join(KINDS)}")
-        from harness.runs.scenario_run import BACKENDS
-
         if self.backend not in BACKENDS:
             raise SpecError(f"backend: got {self.backend!r}, expected one of {', '.join(BACKENDS)}")
         if self.own is not None:
@@ -446,9 +441,9 @@ class SweepSpec:
                     raise SpecError(f"--vary {axis.label}: got an initial-state axis for your own plant, expected "
                                     "the plant's own start parameters as plant.NAME")
         else:
-            object.__setattr__(self, "scenarios", _category(self.scenarios, _scenario_names(), "scenarios"))
+            object.__setattr__(self, "scenarios", _category(self.scenarios, tuple(SCENARIOS), "scenarios"))
         object.__setattr__(self, "modes", _category(self.modes, MODES, "modes"))
-        object.__setattr__(self, "tools", _category(self.tools, _tools(), "tools"))
+        object.__setattr__(self, "tools", _category(self.tools, TOOLS, "tools"))
         object.__setattr__(self, "fmi", _category(self.fmi, FMI_VERSIONS, "fmi", convert=int))
         object.__setattr__(self, "interfaces", _category(self.interfaces, INTERFACES, "interfaces"))
         for key in ("stop_time", "step"):
@@ -496,8 +491,6 @@ class SweepSpec:
         SpecError
             When no combination is valid.
         """
-        from harness.runs.scenario_run import RunOptions
-
         valid, skipped = [], []
         for mode, tool, fmi, interface in itertools.product(self.modes, self.tools, self.fmi, self.interfaces):
             try:
@@ -592,12 +585,13 @@ def read_spec_file(path: Path) -> dict:
     suffix = path.suffix.lower()
     if suffix not in (".json", ".toml"):
         raise SpecError(f"--spec: got {path.name!r}, expected a .json or .toml file")
+    if suffix == ".toml" and tomllib is None:
+        raise SpecError(f"--spec {path}: got a TOML file in Python {sys.version_info[0]}.{sys.version_info[1]}, "
+                        "expected Python 3.11 or later for TOML (tomllib), or a .json specification")
     try:
         if suffix == ".json":
             data = json.loads(path.read_text())
         else:
-            import tomllib
-
             data = tomllib.loads(path.read_text())
     except OSError as err:
         raise SpecError(f"--spec {path}: got {type(err).__name__}: {err}, expected a readable file") from None
@@ -654,7 +648,7 @@ def build_spec(data: Optional[Mapping] = None, vary: Iterable[str] = (), own=Non
         data["scenarios"] = (own.name,)
     if "scenarios" not in data:
         raise SpecError(f"scenarios: got none, expected --scenarios NAME[,NAME...] (or 'scenarios' in the spec "
-                        f"file) from {', '.join(_scenario_names())}")
+                        f"file) from {', '.join(tuple(SCENARIOS))}")
     fixed = {k: data[k] for k in ("modes", "tools", "fmi", "interfaces", "samples", "seed", "stop_time", "step",
                                   "bound", "sensor_noise", "noise_seed", "backend") if k in data}
     for key in ("samples", "seed", "noise_seed"):
@@ -682,8 +676,6 @@ class FmuParameters:
     @classmethod
     def from_fmus(cls, fmus: Mapping) -> "FmuParameters":
         """Read the controller's and plant's parameters from ``fmus`` ({role: path})."""
-        from fmpy import read_model_description
-
         tables = {}
         for role in ("controller", "plant"):
             md = read_model_description(str(fmus[role]), validate=False)
@@ -797,9 +789,6 @@ def _converter(axis: Axis, table: FmuParameters, scenario: str, fmi: int):
 def point_run(point: Mapping, spec: SweepSpec, converters: Mapping) -> dict:
     """What a point runs: {"x0": tuple or None, "plant": {..}, "controller": {..}} overrides,
     each value coerced by :func:`check_against_fmus`'s converters."""
-    from plants.plant_model import resolve_model
-    from scenarios.library import SCENARIOS
-
     scenario = point["scenario"]
     run = {"x0": None, "plant": {}, "controller": {}}
     components = {}

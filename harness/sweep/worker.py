@@ -26,9 +26,14 @@ import time
 from pathlib import Path
 from typing import Optional
 
+from distributed import get_worker
 from distributed.diagnostics.plugin import WorkerPlugin
+from rise_cbf_filter.system import load_description
+
+from scenarios.library import SCENARIOS
 
 from harness.fmi.instance_pool import InstancePool
+from harness.runs.scenario_run import RunOptions, run_scenario
 from harness.sweep.report import VERDICT_KEYS
 
 #: Name of the worker plugin (re-registering it replaces the previous one).
@@ -63,8 +68,6 @@ class SweepWorker:
 
     def system_of(self, description: Path):
         """The loaded description, loaded once per file content (a sweep's points share it)."""
-        from rise_cbf_filter.system import load_description
-
         path = Path(description).resolve()
         key = (path, hashlib.sha256(path.read_bytes()).hexdigest())
         with self._lock:
@@ -111,10 +114,6 @@ class SweepWorker:
 
     def run_point(self, point: dict, run: dict, files: dict) -> dict:
         """Run one point; a flat row (the point, the verdicts, ``task_s``)."""
-        from scenarios.library import SCENARIOS
-
-        from harness.runs.scenario_run import RunOptions, run_scenario
-
         t0 = time.perf_counter()
         self.points_run += 1
         scenario = run.get("definition") or SCENARIOS[point["scenario"]]  # a user's own travels with the run
@@ -208,8 +207,6 @@ def run_point_task(point: dict, run: dict, files: dict) -> dict:
 
 def _worker_address() -> str:
     try:
-        from distributed import get_worker
-
         return get_worker().address
     except ValueError:  # not in a dask worker
         return f"pid {os.getpid()}"

@@ -224,7 +224,7 @@ def make_dataset(settings: TrainingSettings) -> tuple[np.ndarray, np.ndarray]:
 def _import_torch():
     """Import torch, or raise ImportError saying that training needs it."""
     try:
-        import torch
+        import torch  # optional dependency (the [train] extra), needed only to train
     except ImportError as exc:
         raise ImportError("training the secondary model needs torch (pip install "
                           "torch); the run-time model needs numpy only") from exc

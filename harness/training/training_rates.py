@@ -28,8 +28,11 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from plants.models.paper_example import f_k_batch
-from rise_cbf_filter.rates import estimate_derivative_bounds
+from plants.models.paper_example import f_k_batch, simulate_tracking
+from rise_cbf_filter.rates import estimate_derivative_bounds, required_beta
+from rise_cbf_filter.secondary_model import DEFAULT_WEIGHTS_PATH, MlpModel
+
+from harness.training.secondary_model import TrainingSettings  # torch is not imported
 
 #: Default time spacing of the central differences, s (that of the closed-loop estimate).
 DEFAULT_SPACING = 0.01
@@ -212,9 +215,6 @@ def training_trajectory(settings=None) -> tuple[np.ndarray, np.ndarray]:
     times : ndarray, shape (settings.n_trajectory_points,)
     states : ndarray, shape (settings.n_trajectory_points, 2)
     """
-    from harness.training.secondary_model import TrainingSettings  # torch is not imported
-    from plants.models.paper_example import simulate_tracking
-
     settings = TrainingSettings() if settings is None else settings
     for name in ("stop_time", "step", "x0", "tracker_gain"):
         if not hasattr(settings, name):
@@ -238,9 +238,6 @@ def add_training_rates(summaries: list, weights=None) -> list:
     weights : path, optional
         The DNN's weights (default: the shipped ones, which the controller FMU bundles).
     """
-    from rise_cbf_filter.rates import required_beta
-    from rise_cbf_filter.secondary_model import DEFAULT_WEIGHTS_PATH, MlpModel
-
     t, x = training_trajectory()
     rates = {}
     for s in summaries:

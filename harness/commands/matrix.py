@@ -1,0 +1,103 @@
+"""``rise-cbf matrix``: every scenario in every mode, FMI version and interface, or your own
+plant in every mode and engine that can load it."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from scenarios.library import SCENARIOS
+
+from harness.commands.checks import check_multiple, check_out, check_settings, scenario_names
+from harness.commands.results import print_backend, run_jobs_and_report
+from harness.commands.run import scenario_of
+from harness.commands.user_errors import description_failure
+from harness.engines.tools import TOOLS
+from harness.runs.jobs import Job
+from harness.runs.loop_settings import loop_from_args, parse_settings
+from harness.runs.scenario_run import RunOptions, check_backend
+
+
+def main(args) -> int:
+    """``rise-cbf matrix``: the jobs of every scenario, mode, variant and tool asked for."""
+    if args.system is not None or args.plant is not None:
+        return _own_plant_matrix(args)
+    allowed = list(SCENARIOS)
+    try:
+        overrides = parse_settings(args.set)
+        loop = loop_from_args(args)
+        if loop.noisy and "libcosim" in scenario_names(args.tools, TOOLS):
+            loop.check_tool("libcosim")
+        scenarios = scenario_names(args.scenarios, allowed) if args.scenarios else allowed
+        modes = scenario_names(args.modes, ("rise", "robust", "model"))
+        variants = scenario_names(args.variants, ("fmi2-cs", "fmi3-cs", "fmi3-me"))
+        tools = scenario_names(args.tools, TOOLS)
+        if "libcosim" in tools and "fmi2-cs" not in variants:
+            raise ValueError(f"--tools libcosim: got --variants {args.variants}, expected fmi2-cs among them "
+                             "(libcosim loads FMI 1/2 co-simulation FMUs only)")
+        for name in scenarios:
+            stop = args.paper_stop_time if name == "paper" else SCENARIOS[name].stop_time
+            check_multiple(stop, args.step or SCENARIOS[name].step, f"scenario {name}: ")
+            check_settings(SCENARIOS[name], RunOptions(controller_parameters=overrides, bound=loop.bound,
+                                                       sensor_noise=loop.sensor_noise,
+                                                       coupling=args.coupling if "fmpy" in tools else None,
+                                                       tool="fmpy" if "fmpy" in tools else "libcosim"))
+        check_out(Path(args.out), args.force)
+        check_backend(args.backend)
+    except ValueError as err:
+        print(f"rise-cbf matrix: {err}", file=sys.stderr)
+        return 2
+    if "libcosim" in tools and len(variants) > 1:
+        print("rise-cbf matrix: libcosim runs the fmi2-cs variant only (it loads FMI 1/2 co-simulation FMUs); "
+              "fmpy runs every variant")
+    jobs = []
+    for name in scenarios:
+        for mode in modes:
+            for variant in variants:
+                fmi, interface = int(variant[3]), variant[5:]
+                stop = args.paper_stop_time if name == "paper" else None
+                for tool in tools:
+                    if tool == "libcosim" and variant != "fmi2-cs":
+                        continue
+                    jobs.append(Job(name, RunOptions(fmi=fmi, interface=interface, mode=mode, stop_time=stop,
+                                                     step=args.step, tool=tool,
+                                                     coupling=args.coupling if tool == "fmpy" else None,
+                                                     controller_parameters=overrides, bound=loop.bound,
+                                                     sensor_noise=loop.sensor_noise, noise_seed=loop.noise_seed,
+                                                     backend=args.backend)))
+    print_backend(jobs)
+    return run_jobs_and_report(jobs, args, "matrix.json", keep_ssp=args.keep_ssp)
+
+
+def _own_plant_matrix(args) -> int:
+    """``matrix --system D --plant P``: the user's loop in every mode, with each engine
+    that can load the plant (its FMI version and interface are the plant's)."""
+    try:
+        scenario, fmi, interface = scenario_of(args)
+        overrides = parse_settings(args.set)
+        plant_overrides = parse_settings(args.plant_set, option="--plant-set")
+        loop = loop_from_args(args)
+        modes = scenario_names(args.modes, ("rise", "robust", "model"))
+        tools = scenario_names(args.tools, TOOLS)
+        if "libcosim" in tools and (fmi, interface) != (2, "cs"):
+            raise ValueError(f"--tools libcosim: the plant is FMI {fmi} {interface}, expected FMI 2 co-simulation "
+                             "(libcosim loads FMI 1/2 co-simulation FMUs only)")
+        if loop.noisy and "libcosim" in tools:
+            loop.check_tool("libcosim")
+        jobs = [Job(scenario, RunOptions(fmi=fmi, interface=interface, mode=mode, stop_time=args.stop_time,
+                                         step=args.step, tool=tool, coupling=args.coupling if tool == "fmpy" else None,
+                                         me_solver=args.me_solver, controller_parameters=overrides, bound=loop.bound,
+                                         sensor_noise=loop.sensor_noise, noise_seed=loop.noise_seed,
+                                         plant_parameters=plant_overrides or None, backend=args.backend))
+                for mode in modes for tool in tools]
+        check_multiple(args.stop_time or scenario.stop_time, args.step or scenario.step)
+        for job in jobs:
+            check_settings(scenario, job.options)
+        check_out(Path(args.out), args.force)
+        check_backend(args.backend)
+    except ValueError as err:
+        if description_failure(err):  # the description's own code failed: main names it
+            raise
+        print(f"rise-cbf matrix: {err}", file=sys.stderr)
+        return 2
+    print_backend(jobs)
+    return run_jobs_and_report(jobs, args, "matrix.json", keep_ssp=args.keep_ssp)
