@@ -33,7 +33,7 @@ COMMANDS = {
     "matrix": "harness.commands.matrix",
     "ssp": "harness.commands.ssp",
     "cross-check": "harness.cross_check.references",
-    "sweep": "harness.sweep.run",
+    "sweep": "harness.sweep.command",
     "train-model": "harness.training.secondary_model",
 }
 
@@ -204,7 +204,7 @@ def make_parser() -> argparse.ArgumentParser:
     _add_engine_arguments(sp)
 
     add_cross_check_parser(sub)  # rise-cbf cross-check (runs harness.cross_check.references.main)
-    add_sweep_parser(sub)  # rise-cbf sweep (runs harness.sweep.run.main)
+    add_sweep_parser(sub)  # rise-cbf sweep (runs harness.sweep.command.main)
 
     sub.add_parser("train-model", add_help=False,  # main() hands the words after it to its own parser
                    help="retrain the secondary model (needs torch==2.13.0: pip install '.[train]'); writes "

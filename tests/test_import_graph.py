@@ -164,7 +164,7 @@ def test_the_graph_is_read():
     assert len(MODULES) > 80
     assert "harness.runs.scenario_run" in GRAPH["harness.commands.run"][0]
     # the commands the CLI imports by name, at dispatch, are edges of the graph too
-    assert {"harness.commands.run", "harness.sweep.run", "harness.training.secondary_model"} <= GRAPH["harness.cli"][0]
+    assert {"harness.commands.run", "harness.sweep.command", "harness.training.secondary_model"} <= GRAPH["harness.cli"][0]
 
 
 def test_no_import_circles():
@@ -246,6 +246,9 @@ LOCAL_IMPORTS = {
     ("harness/build/cache.py", "msvcrt"): "platform: Windows only",
     ("harness/build/cache.py", "fcntl"): "platform: POSIX only",
     ("harness/sweep/run.py", "resource"): "platform: POSIX only",
+    ("harness/sweep/command.py", "harness.sweep.run"):
+        "start-up: dask.distributed costs about 0.5 s, loaded once the sweep's specification is accepted",
+    ("harness/sweep/security.py", "distributed"): "start-up (see harness/sweep/command.py): a tls:// scheduler only",
 }
 #: Files held by other branches when the rule came in: their function-local imports, counted
 #: (the comment check skips them). Fold them when merging and lower these counts; the goal is none.

@@ -24,8 +24,6 @@ import socket
 from pathlib import Path
 from typing import Optional
 
-from distributed import Security
-
 
 class SchedulerSecurityError(ValueError):
     """A scheduler address and security options that do not go together."""
@@ -92,6 +90,10 @@ def scheduler_security(address: str, ca_file: Optional[str] = None, cert: Option
         for name, value in given.items():
             if not Path(value).is_file():
                 raise SchedulerSecurityError(f"{name}: got {value!r}, expected an existing PEM file")
+        # dask.distributed costs about 0.5 s to import (measured): the checks above run
+        # before any sweep starts (harness.sweep.command), and most sweeps never get here
+        from distributed import Security
+
         return Security(tls_ca_file=str(ca_file), tls_client_cert=str(cert), tls_client_key=str(key),
                         require_encryption=True)
     if scheme != "tcp":

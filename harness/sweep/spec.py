@@ -550,6 +550,10 @@ class SweepSpec:
                     points.append(point)
         return points
 
+    def axis_names(self) -> list:
+        """Column names of every axis, in axis order (each once)."""
+        return list(dict.fromkeys(axis.name for axis in self.axes))
+
     def varied(self) -> list:
         """Column names of the axes with more than one value (or a range), in axis order."""
         out = []
