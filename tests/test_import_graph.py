@@ -389,3 +389,14 @@ def test_the_counter_finds_a_planted_local_import(tmp_path):
     assert not any("torch" in p or "casadi" in p for p in problems), problems  # the block's comment covers casadi
     lone = local_imports_of("def f():\n    x = 1\n    import torch\n    return x, torch\n", "harness/lone.py")
     assert not_allowed(lone) == ["harness/lone.py:3: import of torch inside a function without a comment saying why"]
+
+
+def test_every_package_is_installed():
+    # a package split off (harness/commands/) must be in pyproject's list, or a wheel lacks it
+    tomllib = pytest.importorskip("tomllib")
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    packages = {".".join(init.parent.relative_to(base).parts)
+                for top, base in SOURCE_ROOTS.items() if (base / top).is_dir()
+                for init in (base / top).rglob("__init__.py")}
+    assert packages - listed == set()
+    assert "harness.commands" in packages  # the check sees the packages (negative control of an empty set)
