@@ -20,7 +20,7 @@ from scenarios.library import PAPER_STEP, PAPER_STOP_TIME
 from harness.commands.user_errors import user_error
 from harness.cross_check.arguments import add_parser as add_cross_check_parser
 from harness.engines.tools import TOOLS
-from harness.runs.arguments import add_loop_arguments, add_own_plant_arguments
+from harness.runs.arguments import add_loop_arguments, add_own_plant_arguments, integer_at_least
 from harness.ssp.system_structure import COUPLINGS
 from harness.sweep.arguments import add_parser as add_sweep_parser
 
@@ -63,16 +63,6 @@ def _positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"got {value!r}, expected a finite number > 0")
     if not value > 0.0:
         raise argparse.ArgumentTypeError(f"got {value!r}, expected > 0")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"got {text!r}, expected an integer >= 1") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"got {text!r}, expected an integer >= 1")
     return value
 
 
@@ -124,7 +114,8 @@ def make_parser() -> argparse.ArgumentParser:
                    help=f"communication step in s (default {PAPER_STEP:g}, the paper's dt)")
     p.add_argument("--cases", default=None, help="comma-separated subset of dnn-rise,rise,dnn-only,robust (the "
                                                  "paper scenario's presets; default: all)")
-    p.add_argument("--workers", type=_positive_int, default=None, help="parallel processes (default: one per core)")
+    p.add_argument("--workers", type=integer_at_least(1), default=None,
+                   help="parallel processes (default: one per core)")
     p.add_argument("--force", action="store_true", help="overwrite the results of another run in --out")
     p.add_argument("--csv-interval", type=_positive_float, default=0.01, help="time between CSV rows in s (default 0.01)")
     p.add_argument("--tolerance", type=_positive_float, default=0.01,
@@ -156,7 +147,7 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--step", type=_positive_float, default=None,
                    help="communication step in s (default: the scenario's; with --plant: its DefaultExperiment)")
     r.add_argument("--out", default="results", help="output folder (default: ./results)")
-    r.add_argument("--workers", type=_positive_int, default=1, help="parallel processes (default 1)")
+    r.add_argument("--workers", type=integer_at_least(1), default=1, help="parallel processes (default 1)")
     r.add_argument("--force", action="store_true", help="overwrite the results of another run in --out")
     r.add_argument("--no-progress", action="store_true", help="no progress bar (default: one on stderr)")
     _add_engine_arguments(r)
@@ -175,7 +166,8 @@ def make_parser() -> argparse.ArgumentParser:
                     help="comma-separated FMI version and plant interface of the runs: fmi2-cs, fmi3-cs, fmi3-me "
                          "(model exchange; default: all three); ignored with --plant (the plant's own)")
     mx.add_argument("--out", default="matrix", help="output folder (default: ./matrix)")
-    mx.add_argument("--workers", type=_positive_int, default=None, help="parallel processes (default: one per core)")
+    mx.add_argument("--workers", type=integer_at_least(1), default=None,
+                    help="parallel processes (default: one per core)")
     mx.add_argument("--force", action="store_true", help="overwrite the results of another run in --out")
     mx.add_argument("--no-progress", action="store_true", help="no progress bar (default: one on stderr)")
     mx.add_argument("--keep-ssp", action="store_true",

@@ -164,7 +164,8 @@ def test_the_graph_is_read():
     assert len(MODULES) > 80
     assert "harness.runs.scenario_run" in GRAPH["harness.commands.run"][0]
     # the commands the CLI imports by name, at dispatch, are edges of the graph too
-    assert {"harness.commands.run", "harness.sweep.command", "harness.training.secondary_model"} <= GRAPH["harness.cli"][0]
+    commands = {"harness.commands.run", "harness.sweep.command", "harness.training.secondary_model"}
+    assert commands <= GRAPH["harness.cli"][0]
 
 
 def test_no_import_circles():

@@ -24,14 +24,18 @@ def _nonnegative_float(text: str) -> float:
     return value
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"got {text!r}, expected an integer >= 0")
-    return value
+def integer_at_least(low: int):
+    """An argparse type: an integer >= ``low``, else ArgumentTypeError saying what was got."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < low:
+            raise argparse.ArgumentTypeError(f"got {text!r}, expected an integer >= {low}")
+        return value
+
+    return parse
 
 
 def add_loop_arguments(parser, set_option: bool = True, unset_default: bool = False) -> None:
@@ -46,7 +50,7 @@ def add_loop_arguments(parser, set_option: bool = True, unset_default: bool = Fa
                         help="seeded Gaussian noise of standard deviation SIGMA on every state value the plant sends "
                              "(what the controller and tracker measure; fmpy only); safety is judged on the true "
                              "state; sets the controller's noise_bound to 4 SIGMA sqrt(n) unless --set (default 0)")
-    parser.add_argument("--noise-seed", type=_seed, default=None if unset_default else 0,
+    parser.add_argument("--noise-seed", type=integer_at_least(0), default=None if unset_default else 0,
                         help="seed of --sensor-noise (default 0)")
     if set_option:
         parser.add_argument("--set", action="append", metavar="NAME=VALUE",
