@@ -244,8 +244,10 @@ LOCAL_IMPORTS = {
     ("harness/runs/plot_style.py", "matplotlib.pyplot"): "start-up (see matplotlib); after the backend is chosen",
     ("harness/engines/integration.py", "fmpy.sundials"):
         "platform: fmpy ships SUNDIALS for x86_64 Linux and Windows and macOS only (RK4 runs everywhere)",
-    ("harness/build/cache.py", "msvcrt"): "platform: Windows only",
-    ("harness/build/cache.py", "fcntl"): "platform: POSIX only",
+    ("harness/build/file_lock.py", "msvcrt"): "platform: Windows only",
+    ("harness/build/file_lock.py", "fcntl"): "platform: POSIX only",
+    ("harness/fmi/fmi2_instance.py", "fmpy.logging"):
+        "platform: loads fmpy's logger binary, which ships for darwin64, linux64, win32 and win64 only",
     ("harness/sweep/run.py", "resource"): "platform: POSIX only",
     ("harness/sweep/command.py", "harness.sweep.run"):
         "start-up: dask.distributed costs about 0.5 s, loaded once the sweep's specification is accepted",
@@ -259,8 +261,6 @@ OTHER_BRANCHES = {
     "harness/build/native_controller.py": 5,
     "harness/build/model_annotations.py": 4,
     "fmu_src/native_controller/generate.py": 4,
-    "harness/fmi/fmi2_instance.py": 3,
-    "harness/fmi/fmi3_instance.py": 1,
 }
 
 

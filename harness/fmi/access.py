@@ -33,6 +33,7 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
 from harness.fmi.archive import extract_fmu, remove_extraction
+from harness.fmi.diagnosis import guid_mismatch
 from harness.fmi.errors import STATUS_NAMES, FmuCallError, FmuLog, instantiation_error
 from harness.fmi.lifecycle import InstanceLifecycle
 
@@ -86,8 +87,6 @@ class FmuAccess(InstanceLifecycle):
         self._instantiated = False
         self._unzipdir = extract_fmu(self.path)
         function = self.INSTANTIATE[interface]
-        from harness.fmi.diagnosis import guid_mismatch
-
         mismatch = guid_mismatch(Path(self._unzipdir), self.description.guid)
         if mismatch is not None:
             raise FmuCallError(name, function, "refused", None, [], detail=f" ({mismatch})")

@@ -119,7 +119,7 @@ class Fmu2Access(FmuAccess):
         self._callbacks.componentEnvironment = self._environment
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:  # formats the variadic C log messages before they reach Python
+        try:  # formats the variadic C log messages; a platform binary of fmpy's, not on every platform
             from fmpy.logging import addLoggerProxy
             addLoggerProxy(ctypes.byref(self._callbacks))
         except (ImportError, OSError, AttributeError):
