@@ -153,7 +153,8 @@ def test_sampled_bound_refuses_k_b_h_above_one():
 def test_configuration_of_the_extension_is_validated():
     with pytest.raises(ConfigError, match=r"'lipschitz_d': got -1\.0, expected lipschitz_d >= 0"):
         FilterConfig(lipschitz_d=-1.0)
-    with pytest.raises(ConfigError, match=r"'input_delay': got 2, expected 0 \(Gauss-Seidel"):
+    with pytest.raises(ConfigError, match=r"'input_delay': got 2, expected an integer input_delay >= 0 and <= 1 "
+                                          r"\(0: Gauss-Seidel"):
         FilterConfig(input_delay=2)
     with pytest.raises(ConfigError, match=r"'observer_integrator': got 'rk4', expected one of 'euler', 'matched'"):
         FilterConfig(observer_integrator="rk4")

@@ -29,7 +29,10 @@ or a constant) is an error too, never a wrong FMU.
 
 The variable list is the Python FMU's: :func:`model_header` reads that FMU's
 ``modelDescription.xml`` (FMI 2 or 3) and writes the value-reference tables the
-hand-written filter (``c/filter.c``) and FMI wrappers (``c/fmi2.c``, ``c/fmi3.c``) use.
+hand-written filter (``c/filter.c``) and FMI wrappers (``c/fmi2.c``, ``c/fmi3.c``) use, and,
+from the variable table (:data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`), the
+configuration's checks: which parameters are real, their allowed choices and ranges with the
+validation messages' words, and which are tunable.
 """
 from __future__ import annotations
 
@@ -42,6 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rise_cbf_filter.variables import TUNABLE, VARIABLES, entries, names, nominal_name
+
 #: The hand-written C beside this module.
 C_DIR = Path(__file__).resolve().parent / "c"
 
@@ -51,12 +56,13 @@ MAX_BOOLS = 4
 #: Function ids of the generated system functions (also the C enum order).
 FUNCTIONS = ("F", "G", "B", "J", "DBDT", "ROWS", "NOM")
 
-#: The filter's configuration parameters and the C macro each one's value reference gets.
-CONFIG_NAMES = ("alpha", "k_d", "beta", "d_bar", "d_ub_floor", "k_b", "mode", "bound_form", "qp_max_iter",
-                "lipschitz_d", "noise_bound", "barrier_curvature", "input_delay", "observer_integrator",
-                "monitor_floor", "monitor_hold", "sampled_window")
-SCALAR_OUTPUTS = ("d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack", "d_residual")
-INTEGER_OUTPUTS = ("qp_status", "n_active", "fault", "qp_events", "guarantee", "monitor_trips")
+#: The filter's configuration parameters (each one's value reference gets a C macro VR_<NAME>).
+CONFIG_NAMES = names(2, causality="parameter")
+#: The scalar outputs (each gets a VR_<NAME> macro too).
+SCALAR_OUTPUTS = names(2, causality="output", kind="real")
+INTEGER_OUTPUTS = names(2, causality="output", kind="integer")
+#: Most choices of one string parameter in the generated tables.
+MAX_CHOICES = 8
 
 
 class TraceError(ValueError):
@@ -451,8 +457,6 @@ def _c_double(v: float) -> str:
 
 def model_header(system, traced: TracedSystem, variables: list) -> str:
     """``model.h``: sizes, value references, start values, ranges of one description."""
-    from rise_cbf_fmu.controller_core import nominal_name
-
     by_name = {v.name: v for v in variables}
     nvr = max(v.vr for v in variables) + 1
 
@@ -499,7 +503,7 @@ def model_header(system, traced: TracedSystem, variables: list) -> str:
     lines.append(f"static const double NC_BOX_LO[{m}] = {{{', '.join(_c_double(v) for v in lo)}}};")
     lines.append(f"static const double NC_BOX_UP[{m}] = {{{', '.join(_c_double(v) for v in up)}}};")
     # every variable: vr, kind, causality, tunable, start values, name
-    tunable = ("beta", "d_bar", "d_ub_floor", "k_b")
+    tunable = TUNABLE
     lines.append("typedef struct { int vr; char kind; char causality; char tunable; char config; double start_r; "
                  "int start_i; const char* start_s; const char* name; } nc_var_t;")
     rows = []
@@ -512,17 +516,13 @@ def model_header(system, traced: TracedSystem, variables: list) -> str:
                     f"{start_r}, {start_i}, {start_s}, {_c_string(v.name)}}}")
     lines.append(f"static const nc_var_t NC_VARS[{len(variables)}] = {{\n" + ",\n".join(rows) + "\n};")
     # ranges of the description's numeric parameters ("parameter 'c': got 0.0, expected a number > 0")
-    rrows = []
-    for name, interval in system.ranges.items():
-        lo_, up_ = interval.lower, interval.upper
-        rrows.append(f"  {{{vr(name)}, {int(lo_ is not None)}, {_c_double(lo_ or 0.0)}, {int(interval.lower_open)}, "
-                     f"{int(up_ is not None)}, {_c_double(up_ or 0.0)}, {int(interval.upper_open)}, "
-                     f"{_c_string('a number ' + interval.text())}}}")
+    rrows = [_range_row(vr(name), interval, "a number " + interval.text()) for name, interval in system.ranges.items()]
     lines.append("typedef struct { int vr; int has_lo; double lo; int lo_open; int has_up; double up; int up_open; "
                  "const char* text; } nc_range_t;")
     lines.append(f"#define NC_NRANGE {len(rrows)}")
     lines.append(f"static const nc_range_t NC_RANGES[{max(1, len(rrows))}] = {{\n"
                  + (",\n".join(rrows) if rrows else "  {0, 0, 0.0, 0, 0, 0.0, 0, 0}") + "\n};")
+    lines += config_checks(vr)
     # integer / string parameters traced at their defaults
     frows = []
     for name, value in traced.fixed_params.items():
@@ -539,6 +539,49 @@ def model_header(system, traced: TracedSystem, variables: list) -> str:
     lines.append("int nc_sys_eval(int fun, int variant, double t, const double* x, const double* p, double* out);")
     lines += ["", "#endif", ""]
     return "\n".join(lines)
+
+
+def _range_row(vr: int, interval, text: str) -> str:
+    lo, up = interval.lower, interval.upper
+    return (f"  {{{vr}, {int(lo is not None)}, {_c_double(lo or 0.0)}, {int(interval.lower_open)}, "
+            f"{int(up is not None)}, {_c_double(up or 0.0)}, {int(interval.upper_open)}, {_c_string(text)}}}")
+
+
+def config_checks(vr) -> list:
+    """The lines of ``model.h`` that state the configuration's checks, from the variable table,
+    in its order (``c/filter.c`` runs them as :class:`rise_cbf_filter.config.FilterConfig` does:
+    every real finite, then the choices, then the ranges).
+
+    Parameters
+    ----------
+    vr : callable
+        The value reference of a variable name.
+    """
+    config = entries(2, causality="parameter", per=None)
+    reals = [e.name for e in config if e.kind == "real"]
+    lines = [f"#define NC_TUNABLE_TEXT {_c_string(', '.join(TUNABLE))}",
+             f"#define NC_NCONFIG_REAL {len(reals)}",
+             f"static const int NC_CONFIG_REAL_VR[{len(reals)}] = {{{', '.join(str(vr(n)) for n in reals)}}};"]
+    choices = [e for e in config if e.choices]
+    rows = []
+    for row, e in enumerate(choices):
+        if len(e.choices) > MAX_CHOICES:
+            raise TraceError(f"variable table: got {len(e.choices)} choices of {e.name}, expected at most "
+                             f"{MAX_CHOICES}")
+        lines.append(f"#define NC_CHOICE_{e.name.upper()} {row}")
+        lines += [f"#define NC_CHOICE_{e.name.upper()}_{c.upper()} {k}" for k, c in enumerate(e.choices)]
+        rows.append(f"  {{{vr(e.name)}, {len(e.choices)}, {{{', '.join(_c_string(c) for c in e.choices)}}}, "
+                    f"{_c_string(e.expected())}}}")
+    lines.append(f"typedef struct {{ int vr; int n; const char* values[{MAX_CHOICES}]; const char* expected; }} "
+                 "nc_choice_t;")
+    lines.append(f"#define NC_NCONFIG_CHOICE {len(rows)}")
+    lines.append(f"static const nc_choice_t NC_CONFIG_CHOICES[{len(rows)}] = {{\n" + ",\n".join(rows) + "\n};")
+    ranged = [e for e in config if e.range is not None]
+    lines.append(f"#define NC_NCONFIG_RANGE {len(ranged)}")
+    lines.append(f"static const nc_range_t NC_CONFIG_RANGES[{len(ranged)}] = {{\n"
+                 + ",\n".join(_range_row(vr(e.name), e.range, e.expected()) for e in ranged) + "\n};")
+    lines.append(f"#define NC_CONFIG_MAX_SAMPLED_WINDOW {int(VARIABLES['sampled_window'].range.upper)}")
+    return lines
 
 
 def glue_source(traced: TracedSystem) -> str:

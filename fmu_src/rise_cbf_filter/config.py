@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass, fields
-from enum import Enum
+from dataclasses import dataclass
 
-from .qp import QP_SOLVERS, daqp_available
+from .choices import BoundForm, Mode, ObserverIntegrator
+from .qp import daqp_available
+from .variables import CONFIG_FIELDS, TUNABLE, VARIABLES
 
 
 class ConfigError(ValueError):
@@ -33,63 +34,50 @@ class ConfigError(ValueError):
         super().__init__(f"parameter '{parameter}': got {value!r}, expected {expected}")
 
 
-class Mode(str, Enum):
-    """Which bound chi_i the QP (14) uses (the three controllers of Sec. V)."""
-
-    #: observer bound: chi_i = min(d_bar |grad B_i|, grad B_i^T d_hat + d_UB(t) |grad B_i|)
-    RISE = "rise"
-    #: worst case: chi_i = d_bar |grad B_i|, no observer
-    ROBUST = "robust"
-    #: secondary model alone: chi_i = 0, no observer, no RISE terms
-    MODEL = "model"
-
-
-class BoundForm(str, Enum):
-    """Which form of the estimation-error bound d_UB(t) is used."""
-
-    #: Sec. V: d_UB(t) = max(d_bar exp(-lambda t), floor)
-    FLOORED = "floored"
-    #: Sec. III-B: d_UB(t) = 2 d_bar exp(-lambda t)
-    THEOREM = "theorem"
-    #: our sampled-data extension (docs/sampled_bound.md): d_UB_k measured from the last
-    #: state increment, ||d_m - d_hat_k|| + 2 L_d ||x_k - x_{k-1}|| + model variation + noise
-    SAMPLED = "sampled"
-
-
-class ObserverIntegrator(str, Enum):
-    """How the observer (5)-(6) is advanced over one sample."""
-
-    #: explicit Euler, as the paper's simulation (stable only for h below
-    #: :func:`rise_cbf_filter.observer.euler_step_limit`; larger steps are refused)
-    EULER = "euler"
-    #: pole-matched: the error dynamics' linear part has the eigenvalues exp(s_i h) of the
-    #: continuous flow, stable at every h (docs/sampled_bound.md)
-    MATCHED = "matched"
-
-
-#: Fields that are not real numbers (validated on their own).
-_NON_REAL = ("mode", "bound_form", "qp_max_iter", "input_delay", "observer_integrator", "sampled_window",
-             "qp_solver")
-
 #: Largest ``sampled_window`` (each step costs O(W)).
-MAX_WINDOW = 1000
-
-
-def _parse_enum(enum_cls, name: str, value):
-    try:
-        return enum_cls(value)
-    except ValueError:
-        allowed = ", ".join(repr(m.value) for m in enum_cls)
-        raise ConfigError(name, value, f"one of {allowed}") from None
-
-
-#: Gains a running filter may change (FMU variability "tunable"); all others are fixed.
-TUNABLE = ("beta", "d_bar", "d_ub_floor", "k_b")
+MAX_WINDOW = int(VARIABLES["sampled_window"].range.upper)
 
 #: Input delays (in samples) the filter can account for: 0 (Gauss-Seidel coupling, the
 #: input computed at t_k acts over [t_k, t_k+1)) and 1 (Jacobi coupling: it acts one
 #: sample later, over [t_k+1, t_k+2)).
-INPUT_DELAYS = (0, 1)
+INPUT_DELAYS = tuple(range(int(VARIABLES["input_delay"].range.lower), int(VARIABLES["input_delay"].range.upper) + 1))
+
+
+def _default(name: str):
+    return VARIABLES[name].default
+
+
+def _integer(value):
+    """``value`` as an int if it is an integer (an integral float too), else None."""
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        return None
+    return int(value)
+
+
+def validated_value(entry, value):
+    """A configuration field's value, checked against its table entry and normalized (a
+    float, an int, an Enum member or a str), except the finiteness of reals, which
+    :class:`FilterConfig` checks for all of them first.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field, the value and :meth:`ControllerVariable.expected`.
+    """
+    if entry.choices:
+        if not isinstance(value, str) or value not in entry.choices:
+            raise ConfigError(entry.name, value, entry.expected())
+        return entry.choice_type(value) if entry.choice_type is not None else str(value)
+    if entry.kind == "integer":
+        number = _integer(value)
+        if number is None or not entry.range.contains(number):
+            raise ConfigError(entry.name, value, entry.expected())
+        return number
+    if entry.range is not None and not entry.range.contains(value):
+        raise ConfigError(entry.name, value, entry.expected())
+    return value
 
 
 @dataclass(frozen=True)
@@ -154,89 +142,55 @@ class FilterConfig:
 
     Notes
     -----
-    :data:`TUNABLE` lists the gains a running filter may change
-    (:meth:`rise_cbf_filter.safety_filter.SafetyFilter.set_gains`); the others fix the
+    The fields, their defaults and their ranges are the configuration entries of
+    :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`. :data:`TUNABLE` lists the gains
+    a running filter may change (:meth:`rise_cbf_filter.safety_filter.SafetyFilter.set_gains`); the others fix the
     observer's dynamics (alpha, k_d set lambda and so the envelope d_UB(t)), the QP's
     structure or its solver, and are fixed once the filter is built.
     """
 
-    alpha: float = 8.0
-    k_d: float = 2.0
-    beta: float = 1.5
-    d_bar: float = 3.0
-    d_ub_floor: float = 0.01
-    k_b: float = 10.0
-    mode: Mode = Mode.RISE
-    bound_form: BoundForm = BoundForm.FLOORED
-    residual_tol: float = 1e-8
-    qp_max_iter: int = 20000
-    lipschitz_d: float = 0.0
-    noise_bound: float = 0.0
-    barrier_curvature: float = 0.0
-    input_delay: int = 0
-    observer_integrator: ObserverIntegrator = ObserverIntegrator.EULER
-    monitor_floor: float = 1e-3
-    monitor_hold: float = 0.0
-    sampled_window: int = 1
-    qp_solver: str = "auto"
+    alpha: float = _default("alpha")
+    k_d: float = _default("k_d")
+    beta: float = _default("beta")
+    d_bar: float = _default("d_bar")
+    d_ub_floor: float = _default("d_ub_floor")
+    k_b: float = _default("k_b")
+    mode: Mode = Mode(_default("mode"))
+    bound_form: BoundForm = BoundForm(_default("bound_form"))
+    residual_tol: float = _default("residual_tol")
+    qp_max_iter: int = _default("qp_max_iter")
+    lipschitz_d: float = _default("lipschitz_d")
+    noise_bound: float = _default("noise_bound")
+    barrier_curvature: float = _default("barrier_curvature")
+    input_delay: int = _default("input_delay")
+    observer_integrator: ObserverIntegrator = ObserverIntegrator(_default("observer_integrator"))
+    monitor_floor: float = _default("monitor_floor")
+    monitor_hold: float = _default("monitor_hold")
+    sampled_window: int = _default("sampled_window")
+    qp_solver: str = _default("qp_solver")
 
     def __post_init__(self):
-        for f in fields(self):
-            if f.name in _NON_REAL:
-                continue
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ConfigError(f.name, value, "a finite real number")
-            object.__setattr__(self, f.name, float(value))
-        object.__setattr__(self, "mode", _parse_enum(Mode, "mode", self.mode))
-        object.__setattr__(self, "bound_form", _parse_enum(BoundForm, "bound_form", self.bound_form))
-        object.__setattr__(self, "observer_integrator",
-                           _parse_enum(ObserverIntegrator, "observer_integrator", self.observer_integrator))
-        if self.alpha <= 1.0:
-            raise ConfigError("alpha", self.alpha, "alpha > 1 (lambda = min(alpha - 1, k_d)/2 must be > 0)")
-        if self.k_d <= 0.0:
-            raise ConfigError("k_d", self.k_d, "k_d > 0")
-        if self.beta < 0.0:
-            raise ConfigError("beta", self.beta, "beta >= 0")
-        if self.d_bar < 0.0:
-            raise ConfigError("d_bar", self.d_bar, "d_bar >= 0")
-        if self.d_ub_floor < 0.0:
-            raise ConfigError("d_ub_floor", self.d_ub_floor, "d_ub_floor >= 0")
-        if self.k_b <= 0.0:
-            raise ConfigError("k_b", self.k_b, "k_b > 0")
-        if not 0.0 < self.residual_tol <= 1e-6:
-            raise ConfigError("residual_tol", self.residual_tol, "0 < residual_tol <= 1e-6")
-        n = self.qp_max_iter
-        if isinstance(n, float) and n.is_integer():
-            n = int(n)
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
-            raise ConfigError("qp_max_iter", self.qp_max_iter, "an integer qp_max_iter >= 1")
-        object.__setattr__(self, "qp_max_iter", int(n))
-        for name in ("lipschitz_d", "noise_bound", "barrier_curvature", "monitor_floor", "monitor_hold"):
-            if getattr(self, name) < 0.0:
-                raise ConfigError(name, getattr(self, name), f"{name} >= 0")
-        delay = self.input_delay
-        if isinstance(delay, float) and delay.is_integer():
-            delay = int(delay)
-        if isinstance(delay, bool) or not isinstance(delay, numbers.Integral) or delay not in INPUT_DELAYS:
-            raise ConfigError("input_delay", self.input_delay,
-                              "0 (Gauss-Seidel coupling) or 1 (Jacobi coupling: the input acts one sample later)")
-        object.__setattr__(self, "input_delay", int(delay))
-        w = self.sampled_window
-        if isinstance(w, float) and w.is_integer():
-            w = int(w)
-        if isinstance(w, bool) or not isinstance(w, numbers.Integral) or not 1 <= w <= MAX_WINDOW:
-            raise ConfigError("sampled_window", self.sampled_window, f"an integer 1 <= sampled_window <= {MAX_WINDOW}")
-        object.__setattr__(self, "sampled_window", int(w))
-        solver = self.qp_solver
-        if not isinstance(solver, str) or solver not in QP_SOLVERS:
-            raise ConfigError("qp_solver", solver, "one of " + ", ".join(repr(v) for v in QP_SOLVERS))
-        if solver == "daqp" and not daqp_available():
-            raise ConfigError("qp_solver", solver, "'auto' or 'osqp' (the DAQP package is not installed here: "
-                                                   "pip install daqp==0.11.0)")
-        object.__setattr__(self, "qp_solver", str(solver))
+        # the order of the checks (and so which of several bad values is reported): every
+        # real field finite, then the choices, then the ranges, in the fields' order
+        for entry in CONFIG_FIELDS:
+            if entry.kind == "real":
+                value = getattr(self, entry.name)
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                    raise ConfigError(entry.name, value, "a finite real number")
+                object.__setattr__(self, entry.name, float(value))
+        for checks_choices in (True, False):
+            for entry in CONFIG_FIELDS:
+                if bool(entry.choices) == checks_choices:
+                    object.__setattr__(self, entry.name, validated_value(entry, getattr(self, entry.name)))
+        if self.qp_solver == "daqp" and not daqp_available():
+            raise ConfigError("qp_solver", self.qp_solver, "'auto' or 'osqp' (the DAQP package is not installed "
+                                                           "here: pip install daqp==0.11.0)")
 
     @property
     def rate(self) -> float:
         """lambda = min(alpha - 1, k_d) / 2, eq. (8)."""
         return min(self.alpha - 1.0, self.k_d) / 2.0
+
+
+__all__ = ["ConfigError", "FilterConfig", "Mode", "BoundForm", "ObserverIntegrator", "TUNABLE", "MAX_WINDOW",
+           "INPUT_DELAYS", "validated_value"]

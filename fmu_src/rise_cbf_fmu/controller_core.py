@@ -36,7 +36,6 @@ offending values, and shows in the ``fault`` / ``qp_status`` outputs):
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
@@ -44,10 +43,11 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from rise_cbf_filter.config import TUNABLE, ConfigError, FilterConfig
+from rise_cbf_filter.config import ConfigError, FilterConfig
 from rise_cbf_filter.qp import QPStatus
 from rise_cbf_filter.safety_filter import ComputedValueError, Fault, SafetyFilter, StepRefusedError, _first_bad
 from rise_cbf_filter.system import DescriptionError, load_description
+from rise_cbf_filter.variables import FMU_CONFIG_NAMES, TUNABLE, VARIABLES, entries
 
 DESCRIPTION_FILE = "system_description.py"
 
@@ -55,47 +55,15 @@ DESCRIPTION_FILE = "system_description.py"
 EVENT_LOG_FIRST = 10
 EVENT_LOG_EVERY = 1000
 
-#: The scalar Real outputs, in the order of the FMU's variables (and of ``io``'s tail).
-SCALARS = ("d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack")
+#: The Real outputs one step writes from :class:`~rise_cbf_filter.safety_filter.StepValues`,
+#: in one slice of ``io`` (the table's order: :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`).
+STEP_OUTPUTS = ("u", "x_hat", "d_hat", "f_hat", "B", "d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack")
 
 #: Version of the :meth:`ControllerCore.get_state` layout.
-STATE_VERSION = 2
+STATE_VERSION = 3
 
-GAINS = (
-    ("alpha", "observer gain alpha of (5), > 1"),
-    ("k_d", "observer gain k_d of (6), > 0"),
-    ("beta", "RISE gain beta of (6), >= 0; condition (7) needs beta > c1 + c2/max(1, alpha - k_d)"),
-    ("d_bar", "bound of ||d(x)|| on the safe set (Assumption 3), >= 0"),
-    ("d_ub_floor", "floor of d_UB(t) = max(d_bar exp(-lambda t), floor), >= 0"),
-    ("k_b", "gamma(x) = k_b B(x), > 0"),
-)
-
-#: The parameters of the sampled-data extension, the observer integrator and the online
-#: monitor (registered after every variable of version 0.1): (name, kind, description).
-SAMPLED_PARAMETERS = (
-    ("lipschitz_d", "real", "L_d >= 0, a Lipschitz bound of d on S (bound_form 'sampled')"),
-    ("noise_bound", "real", "bound >= 0 of ||x_measured - x_true|| (bound_form 'sampled')"),
-    ("barrier_curvature", "real", "Lipschitz bound >= 0 of grad B_i on S, the inter-sample margin of a nonlinear "
-                                  "B (bound_form 'sampled'; 0 for a linear B)"),
-    ("input_delay", "integer", "samples between computing u and its application: 0 (Gauss-Seidel coupling) or 1 "
-                               "(Jacobi coupling, e.g. libcosim); the observer integrates the applied input"),
-    ("observer_integrator", "string", "'euler' (the paper's; steps beyond its stability limit are refused) or "
-                                      "'matched' (stable at every step)"),
-    ("monitor_floor", "real", "floor >= 0 of the monitor's envelope max(d_bar exp(-lambda t), floor) of ||x_tilde||"),
-    ("monitor_hold", "real", "seconds >= 0 the bound falls back to d_bar after the monitor trips (0: no fallback)"),
-    ("sampled_window", "integer", "intervals 1 .. 1000 the sampled bound averages its measured disturbance over (1: "
-                                  "the last; more divides the noise term 2 noise_bound / h by it)"),
-)
-
-#: Names of the filter's configuration fields that the FMU exposes as parameters.
-CONFIG_PARAMETERS = (tuple(name for name, _ in GAINS) + ("mode", "bound_form", "qp_max_iter")
-                     + tuple(name for name, _, _ in SAMPLED_PARAMETERS))
-
-
-def nominal_name(input_name: str) -> str:
-    """``u[1]`` -> ``u_nom[1]``; ``accel`` -> ``accel_nom``."""
-    m = re.fullmatch(r"(.*)\[(\d+)\]", input_name)
-    return f"{m.group(1)}_nom[{m.group(2)}]" if m else f"{input_name}_nom"
+#: The table's kind of a description parameter's value.
+_PARAMETER_KINDS = ((bool, "boolean"), (int, "integer"), (str, "string"))
 
 
 @dataclass(frozen=True)
@@ -108,7 +76,7 @@ class VariableSpec:
     kind : str
         'real', 'integer', 'boolean' or 'string'.
     causality : str
-        'parameter', 'input' or 'output'.
+        'parameter', 'input', 'output' or 'independent' (FMI 3's time).
     description : str
     getter, setter : callable
         Read / write the value (setter None for outputs).
@@ -146,30 +114,37 @@ class ControllerCore:
         self.n, self.m = s.n, s.m
         self.r = len(s.barrier_value(s.sample_center, s.params))
         cfg = s.config
-        self.gains = {name: getattr(cfg, name) for name, _ in GAINS}
-        self.gains.update(mode=cfg.mode.value, bound_form=cfg.bound_form.value, qp_max_iter=cfg.qp_max_iter)
-        for name, _, _ in SAMPLED_PARAMETERS:
+        self.gains = {}
+        for name in FMU_CONFIG_NAMES:
             value = getattr(cfg, name)
-            self.gains[name] = value.value if hasattr(value, "value") else value
+            self.gains[name] = value.value if hasattr(value, "value") else value  # an Enum as its string
         self.params = dict(s.params)
-        # every Real input and output in one array, in the order of :meth:`variables`; the
-        # named arrays are views into it, and one step writes all its outputs in one go
-        n, m, r = self.n, self.m, self.r
-        layout = (("x", n), ("u_nom", m), ("u", m), ("x_hat", n), ("d_hat", n), ("f_hat", n), ("b", r))
-        self.io = np.zeros(sum(size for _, size in layout) + len(SCALARS))
-        self._io_start = {}
-        start = 0
-        for name, size in layout:
-            setattr(self, name, self.io[start:start + size])
-            self._io_start[name] = start
-            start += size
-        self._scalar_start = start
-        self._outputs = self.io[self._io_start["u"]:]  # u, x_hat, d_hat, f_hat, b, then SCALARS
-        #: io index of every Real variable stored in ``io``, by FMU variable name
+        #: the component labels of each kind of family (rise_cbf_filter.variables.PER)
+        self.labels = {"state": list(s.state_names), "input": list(s.input_names), "parameter": list(self.params),
+                       "barrier": list(s.barrier_names or [f"B[{i + 1}]" for i in range(self.r)])}
+        # every Real input and output in one array, in the table's order; the families are
+        # views into it, and one step writes all its outputs in one go
+        #: io index of every Real input and output, by FMU variable name
         self.io_index = {}
-        self.integers = dict(qp_status=int(QPStatus.OPTIMAL), n_active=0, fault=int(Fault.NONE), qp_events=0,
-                             guarantee=0 if cfg.mode.value == "model" else 1, monitor_trips=0)
-        self.monitor_reals = {"d_residual": 0.0}
+        spans = {}
+        for entry in entries(kind="real", causality=("input", "output")):
+            start = len(self.io_index)
+            for name, _ in self._components(entry):
+                self.io_index[name] = len(self.io_index)
+            spans[entry.name] = (start, len(self.io_index))
+        self.io = np.zeros(len(self.io_index))
+        self.arrays = {name: self.io[start:stop] for name, (start, stop) in spans.items()
+                       if VARIABLES[name].per is not None}
+        step_spans = [spans[name] for name in STEP_OUTPUTS]
+        if any(a[1] != b[0] for a, b in zip(step_spans, step_spans[1:])):
+            raise RuntimeError(f"the variable table's Real outputs: got {list(spans)}, expected {STEP_OUTPUTS} in "
+                               "one run (a step writes them as one slice)")
+        self._outputs = self.io[step_spans[0][0]:step_spans[-1][1]]
+        self.x, self.u_nom = self.arrays["x"], self.arrays["u_nom"]
+        self._d_residual_at = self.io_index["d_residual"]
+        self.integers = {e.name: e.default for e in entries(kind="integer", causality="output")}
+        if cfg.mode.value == "model":
+            self.integers["guarantee"] = 0
         self.has_nominal_input = s.nominal is None
         self.filter = None
         self.time = 0.0
@@ -178,91 +153,50 @@ class ControllerCore:
         self._event_summary = self._no_events()
 
     @property
-    def scalars(self) -> dict:
-        """The scalar outputs (``SCALARS``) by name, as floats (a copy)."""
-        values = self.io[self._scalar_start:].tolist()
-        return dict(zip(SCALARS, values))
-
-    @property
     def events(self) -> int:
         """Steps whose QP was not solved to optimality since initialization."""
         return self.integers["qp_events"]
 
     # --- layout -----------------------------------------------------------------------
-    def variables(self) -> list:
-        """Every variable, in registration order (new ones only ever appended)."""
-        s = self.system
+    def _components(self, entry) -> list:
+        """(name, description) of the variables of one table entry for this description."""
+        return entry.components(self.labels.get(entry.per, ()), self.system.name)
+
+    def variables(self, fmi_version: int = 2) -> list:
+        """Every variable of the FMU of ``fmi_version``, in the table's (registration) order."""
         out = []
-        for name, desc in GAINS:
-            out.append(self._parameter(self.gains, name, "real", desc))
-        out.append(self._parameter(self.gains, "mode", "string",
-                                   "'rise' (observer bound), 'robust' (d_bar bound), 'model' (known drift only)"))
-        out.append(self._parameter(self.gains, "bound_form", "string",
-                                   "'floored' (Sec. V), 'theorem' (2 d_bar exp(-lambda t), Sec. III-B) or 'sampled' "
-                                   "(measured from the state increment, docs/sampled_bound.md)"))
-        for key, value in s.params.items():
-            kind = "boolean" if isinstance(value, bool) else "integer" if isinstance(value, int) else \
-                "string" if isinstance(value, str) else "real"
-            out.append(self._parameter(self.params, key, kind, f"system parameter '{key}' of {s.name}"))
-        for i, name in enumerate(s.state_names):
-            out.append(self._array_var("x", i, name, "input", f"measured state {name}"))
-        for i, name in enumerate(s.input_names):
-            out.append(self._array_var("u_nom", i, nominal_name(name),
-                                       "input" if self.has_nominal_input else "output", f"nominal input for {name}"))
-        for i, name in enumerate(s.input_names):
-            out.append(self._array_var("u", i, name, "output", f"safe input {name}, held over the step"))
-        for label, desc in (("x_hat", "observer state x_hat"), ("d_hat", "disturbance estimate d_hat"),
-                            ("f_hat", "known drift used, f(t, x)")):
-            for i, name in enumerate(s.state_names):
-                out.append(self._array_var(label, i, f"{label}[{i + 1}]", "output", f"{desc}, component {name}"))
-        names = s.barrier_names or [f"B[{i + 1}]" for i in range(self.r)]
-        for i in range(self.r):
-            out.append(self._array_var("b", i, f"B[{i + 1}]", "output", f"barrier {names[i]} (safe iff <= 0)"))
-        descriptions = {"d_ub": "bound d_UB(t) of ||d_tilde||", "du_norm": "||u - u_nom||",
-                        "x_tilde_norm": "||x - x_hat|| (measurable, Remark 6)",
-                        "qp_residual": "worst QP constraint violation of u",
-                        "slack": "largest slack of the relaxed QP (0 when qp_status = 1)"}
-        io = self.io
-        for j, name in enumerate(SCALARS):
-            index = self._scalar_start + j
-            self.io_index[name] = index
-            out.append(VariableSpec(name, "real", "output", descriptions[name], lambda i=index: float(io[i]), None))
-        for name, desc in (("qp_status", "1 optimal, 2 infeasible (relaxed), 3 inaccurate (relaxed), 4 failed (u held)"),
-                           ("n_active", "number of active QP constraints"),
-                           ("fault", "why the last doStep (or a parameter set since) was refused or failed: 0 none, "
-                                     "1 non-finite input, 2 input beyond 1e100, 3 parameter set refused, 4 QP failed "
-                                     "(u held), 5 step size or time refused, 6 non-finite or out-of-range computed "
-                                     "value, 7 exception in the description"),
-                           ("qp_events", "steps since initialization whose QP was not optimal (qp_status > 1)")):
-            out.append(VariableSpec(name, "integer", "output", desc, lambda k=name: self.integers[k], None,
-                                    "discrete"))
-        out.append(self._parameter(self.gains, "qp_max_iter", "integer",
-                                   "OSQP iteration budget of one QP solve, >= 1 (the relaxed QP of a failed step gets "
-                                   "5 times it)"))
-        # the sampled-data extension and the online monitor (Remark 6), appended last
-        for name, kind, desc in SAMPLED_PARAMETERS:
-            out.append(self._parameter(self.gains, name, kind, desc))
-        reals = self.monitor_reals
-        out.append(VariableSpec("d_residual", "real", "output", "||d_m - d_hat||: the disturbance measured from the "
-                                "last state increment against the estimate (Remark 6 monitor)",
-                                lambda: reals["d_residual"], None))
-        for name, desc in (("guarantee", "1 while ||x_tilde|| <= max(d_bar exp(-lambda t), monitor_floor), its "
-                                         "Theorem 1 envelope (mode 'robust': 1; 'model': 0)"),
-                           ("monitor_trips", "how often the monitor has tripped (guarantee 1 -> 0)")):
-            out.append(VariableSpec(name, "integer", "output", desc, lambda k=name: self.integers[k], None,
-                                    "discrete"))
+        for entry in entries(fmi_version):
+            for name, description in self._components(entry):
+                out.append(self._spec(entry, name, description))
         return out
 
-    def _parameter(self, store, key, kind, description):
-        variability = "tunable" if store is self.gains and key in TUNABLE else "fixed"
+    def _spec(self, entry, name: str, description: str) -> VariableSpec:
+        if entry.causality == "independent":
+            return VariableSpec(name, entry.kind, entry.causality, description, lambda: self.time, None,
+                                entry.variability)
+        if entry.per == "parameter":
+            value = self.params[name]
+            kind = next((k for t, k in _PARAMETER_KINDS if isinstance(value, t)), "real")
+            return self._parameter(self.params, name, kind, description, "fixed")
+        if entry.causality == "parameter":
+            usage = entry.usage()
+            if usage:
+                description = f"{description} (acts with {usage})"
+            return self._parameter(self.gains, name, entry.kind, description, entry.variability)
+        causality = entry.causality
+        if entry.nominal_law_causality is not None and not self.has_nominal_input:
+            causality = entry.nominal_law_causality
+        if entry.kind == "real":
+            io, i = self.io, self.io_index[name]
+            setter = (lambda v: io.__setitem__(i, v)) if causality != "output" else None
+            return VariableSpec(name, "real", causality, description, lambda: float(io[i]), setter,
+                                entry.variability)
+        ints = self.integers
+        return VariableSpec(name, entry.kind, causality, description, lambda: ints[name], None, entry.variability)
+
+    def _parameter(self, store, key, kind, description, variability):
         return VariableSpec(key, kind, "parameter", description, lambda: store[key],
                             lambda v: self._set_parameter(store, key, v), variability)
-
-    def _array_var(self, array_name, i, name, causality, description):
-        array = getattr(self, array_name)
-        self.io_index[name] = self._io_start[array_name] + i
-        setter = (lambda v: array.__setitem__(i, v)) if causality != "output" else None
-        return VariableSpec(name, "real", causality, description, lambda: float(array[i]), setter)
 
     # --- parameters after initialization ---------------------------------------------
     def _set_parameter(self, store: dict, key: str, value) -> None:
@@ -300,7 +234,7 @@ class ControllerCore:
     # --- behaviour --------------------------------------------------------------------
     def _config(self) -> FilterConfig:
         g = self.gains
-        return FilterConfig(**{name: g[name] for name in CONFIG_PARAMETERS})
+        return FilterConfig(**{name: g[name] for name in FMU_CONFIG_NAMES})
 
     def initialize(self) -> None:
         """Build the filter from the current parameter values.
@@ -314,7 +248,7 @@ class ControllerCore:
         self._built_with = self._fixed_values()
         self.integers.update(qp_events=0, fault=int(Fault.NONE), guarantee=self.filter.monitor.guarantee,
                              monitor_trips=0)
-        self.monitor_reals["d_residual"] = 0.0
+        self.io[self._d_residual_at] = 0.0
         self._refused.clear()
         self._event_summary = self._no_events()
 
@@ -377,7 +311,7 @@ class ControllerCore:
         monitor = self.filter.monitor
         ints["guarantee"] = monitor.guarantee
         ints["monitor_trips"] = monitor.trips
-        self.monitor_reals["d_residual"] = self.filter.d_residual
+        self.io[self._d_residual_at] = self.filter.d_residual
         if v.status is QPStatus.OPTIMAL:
             ints["fault"] = 0  # Fault.NONE
             return True, []
@@ -422,17 +356,15 @@ class ControllerCore:
         Returns
         -------
         dict
-            Plain lists, floats, ints, strings, bools and None; ``filter`` is
+            Plain lists, floats, ints, strings, bools and None; ``reals`` holds every Real
+            input and output by name (``io``), ``filter`` is
             :meth:`SafetyFilter.get_state` (observer, QP warm start, rho, times) or None
             before initialization.
         """
         return {
             "version": STATE_VERSION, "system": self.system.name, "shape": [self.n, self.m, self.r],
             "gains": dict(self.gains), "params": dict(self.params),
-            "arrays": {name: getattr(self, name).tolist() for name in ("x", "u_nom", "u", "x_hat", "d_hat", "f_hat",
-                                                                         "b")},
-            "scalars": {k: float(v) for k, v in self.scalars.items()},
-            "monitor_reals": dict(self.monitor_reals),
+            "reals": dict(zip(self.io_index, self.io.tolist())),
             "integers": {k: int(v) for k, v in self.integers.items()},
             "time": float(self.time), "refused": list(self._refused), "events": dict(self._event_summary),
             "filter": self.filter.get_state() if self.filter is not None else None,
@@ -464,17 +396,13 @@ class ControllerCore:
                 self.filter = self.system.build_filter(self.params, self._config())
                 self._built_with = self._fixed_values()
             self.filter.set_state(state["filter"])
-        for name, values in state["arrays"].items():
-            getattr(self, name)[:] = values
-        scalars = self.scalars
-        scalars.update(state["scalars"])
-        self.io[self._scalar_start:] = [float(scalars[k]) for k in SCALARS]
+        for name, value in state["reals"].items():
+            self.io[self.io_index[name]] = float(value)
         self.integers.update(state["integers"])
-        self.monitor_reals.update(state["monitor_reals"])
         self.time = float(state["time"])
         self._refused[:] = state["refused"]
         self._event_summary = dict(state["events"])
 
 
-__all__ = ["ControllerCore", "VariableSpec", "GAINS", "CONFIG_PARAMETERS", "DESCRIPTION_FILE", "nominal_name",
-           "ConfigError", "DescriptionError"]
+__all__ = ["ControllerCore", "VariableSpec", "DESCRIPTION_FILE", "STEP_OUTPUTS", "STATE_VERSION", "ConfigError",
+           "DescriptionError"]

@@ -110,7 +110,7 @@ def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True
     from harness.build.bundle import isolated_build, stage
 
     template = _SCRIPT if fmi_version == 2 else _SCRIPT3
-    facade = "rise_cbf_fmu.fmi2_controller" + ("" if fmi_version == 2 else "3")
+    facade = f"rise_cbf_fmu.fmi{fmi_version}_controller"
     with tempfile.TemporaryDirectory(prefix="rise_cbf_build_") as tmp:
         tmp = Path(tmp)
         bundled = tmp / "bundle"
@@ -146,15 +146,13 @@ def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True
     return add_documentation(finish(annotate_fmu(path, units, ranges, sampled_outputs=True)))
 
 
-#: FMI 2 types of the controller's variable kinds (:class:`rise_cbf_fmu.controller_core.VariableSpec`).
-_FMI_TYPES = {"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"}
-
 
 def controller_parameter_table(description: Path) -> tuple:
     """({name: FMI type}, {name: start value}) of the parameters the controller FMU built
     from ``description`` will have, without building it: the same
     :class:`~rise_cbf_fmu.controller_core.ControllerCore` lists them (``--set`` is
     checked against this before any build)."""
+    from rise_cbf_filter.variables import FMI_TYPES
     from rise_cbf_fmu.controller_core import ControllerCore
 
     description = Path(description).resolve()
@@ -166,4 +164,4 @@ def controller_parameter_table(description: Path) -> tuple:
             if src.is_file():
                 shutil.copy2(src, Path(tmp) / Path(name).name)
         specs = [v for v in ControllerCore(Path(tmp)).variables() if v.causality == "parameter"]
-        return {v.name: _FMI_TYPES[v.kind] for v in specs}, {v.name: v.getter() for v in specs}
+        return {v.name: FMI_TYPES[v.kind][2] for v in specs}, {v.name: v.getter() for v in specs}

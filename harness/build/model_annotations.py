@@ -26,20 +26,15 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Mapping, Optional
 
-from fmi_units import BASE_UNITS, Interval, UnitError, parse_unit, per_second
+from fmi_units import BASE_UNITS, Interval, UnitError, parse_unit
+
+from rise_cbf_filter.variables import entries, resolve_unit
 
 from harness.fmi.output_timing import declare_sampled_outputs
 
-#: Allowed ranges of the controller's gain parameters, as :class:`rise_cbf_filter.config.FilterConfig`
-#: validates them (tests/test_fmu_units.py checks that the two agree).
-GAIN_RANGES = {"alpha": "> 1", "k_d": "> 0", "beta": ">= 0", "d_bar": ">= 0", "d_ub_floor": ">= 0", "k_b": "> 0",
-               "qp_max_iter": ">= 1", "lipschitz_d": ">= 0", "noise_bound": ">= 0", "barrier_curvature": ">= 0",
-               "input_delay": ">= 0 and <= 1", "monitor_floor": ">= 0", "monitor_hold": ">= 0",
-               "sampled_window": ">= 1 and <= 1000"}
-
-#: Gains whose unit is 1/s whatever the state's unit (the paper's alpha, k_d of (5)-(6) and
-#: gamma = k_b B).
-RATE_GAINS = ("alpha", "k_d", "k_b")
+#: Allowed ranges of the controller's parameters, as :class:`rise_cbf_filter.config.FilterConfig`
+#: validates them: the table :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`'s.
+GAIN_RANGES = {e.name: e.range for e in entries(2, causality="parameter", per=None) if e.range is not None}
 
 #: The words :func:`annotate_fmu` puts before a range in a variable's description.
 RANGE_PREFIX = "allowed: "
@@ -68,45 +63,31 @@ def controller_annotations(system, fmi_version: int = 2) -> tuple:
 
     Notes
     -----
-    From the description's ``units``: the measured states ``x`` and ``x_hat[i]`` in the
-    state's unit; ``d_hat[i]`` and ``f_hat[i]`` in the state's unit per second; ``u``
-    and ``u_nom`` in the input's; ``B[i]`` as given; the float parameters as given.
-    The gains alpha, k_d and k_b are in 1/s. beta (the unit of d per second), d_bar,
-    d_ub_floor and ``d_ub`` (the unit of d), and ``x_tilde_norm`` bound norms of
-    vectors, so they have a unit only when every state has the same one; likewise
-    ``du_norm`` needs one unit for all inputs. ``qp_residual`` and ``slack`` mix
-    constraint rows of different units and have none.
+    Each entry of the table :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES` states its
+    unit (:func:`rise_cbf_filter.variables.resolve_unit`) from the description's ``units``:
+    the measured states ``x`` and ``x_hat[i]`` in the state's unit; ``d_hat[i]`` and
+    ``f_hat[i]`` in the state's unit per second; ``u`` and ``u_nom`` in the input's; ``B[i]``
+    and the description's parameters as given. The gains alpha, k_d and k_b are in 1/s.
+    beta (the unit of d per second), d_bar, d_ub_floor and ``d_ub`` (the unit of d), and
+    ``x_tilde_norm`` bound norms of vectors, so they have a unit only when every state has
+    the same one; likewise ``du_norm`` needs one unit for all inputs. ``qp_residual`` and
+    ``slack`` mix constraint rows of different units and have none.
     """
-    from rise_cbf_fmu.controller_core import nominal_name
-
     if fmi_version not in (2, 3):
         raise ValueError(f"fmi_version: got {fmi_version!r}, expected 2 or 3")
     given = dict(system.units)
-    units = {name: given[name] for name in given if name in system.params or name.startswith("B[")}
-    for gain in RATE_GAINS:
-        units[gain] = "1/s"
-    units["monitor_hold"] = "s"
-    if fmi_version == 3:
-        units["time"] = "s"
-    for i, state in enumerate(system.state_names):
-        unit = given.get(state)
-        if unit is not None:
-            units[state] = units[f"x_hat[{i + 1}]"] = unit
-            units[f"d_hat[{i + 1}]"] = units[f"f_hat[{i + 1}]"] = per_second(unit)
-    for name in system.input_names:
-        if name in given:
-            units[name] = units[nominal_name(name)] = given[name]
-    state_units = {given.get(s) for s in system.state_names}
-    if len(state_units) == 1 and None not in state_units:
-        unit = state_units.pop()
-        units["x_tilde_norm"] = units["noise_bound"] = units["monitor_floor"] = unit
-        units["d_bar"] = units["d_ub_floor"] = units["d_ub"] = units["d_residual"] = per_second(unit)
-        units["lipschitz_d"] = "1/s"
-        units["beta"] = per_second(per_second(unit))
-    input_units = {given.get(u) for u in system.input_names}
-    if len(input_units) == 1 and None not in input_units:
-        units["du_norm"] = input_units.pop()
-    ranges = {name: Interval.parse(text) for name, text in GAIN_RANGES.items()}
+    state_units = [given.get(s) for s in system.state_names]
+    input_units = [given.get(u) for u in system.input_names]
+    r = len(system.barrier_value(system.sample_center, system.params))
+    labels = {"state": list(system.state_names), "input": list(system.input_names), "parameter": list(system.params),
+              "barrier": [f"B[{i + 1}]" for i in range(r)]}
+    units = {}
+    for entry in entries(fmi_version):
+        for i, (name, _) in enumerate(entry.components(labels.get(entry.per, ()))):
+            unit = resolve_unit(entry.unit, state_units, input_units, i, given.get(name))
+            if unit is not None:
+                units[name] = unit
+    ranges = dict(GAIN_RANGES)
     ranges.update(system.ranges)
     return units, ranges
 
@@ -301,5 +282,5 @@ def unit_problems(fmu_path, expected_units: Optional[Mapping[str, str]] = None) 
     return problems
 
 
-__all__ = ["GAIN_RANGES", "RATE_GAINS", "RANGE_PREFIX", "controller_annotations", "annotate_model_description",
+__all__ = ["GAIN_RANGES", "RANGE_PREFIX", "controller_annotations", "annotate_model_description",
            "annotate_fmu", "unit_problems"]

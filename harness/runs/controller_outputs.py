@@ -3,15 +3,29 @@
 The engines (:mod:`harness.engines.dispatch`) record every output of a model description; these
 lists are for the tests and benchmarks that drive the controller FMU with their own
 ports (:class:`harness.fmi.fmi2_instance.FmuInstance`, :class:`harness.engines.master.Component`).
+They are the table's (:data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`) for the paper's
+shape.
 """
 from __future__ import annotations
 
+from rise_cbf_filter.variables import entries
+
+#: The paper's states and inputs (``scenarios/descriptions/paper.py``) and its barrier's size.
+PAPER_STATES = ("x[1]", "x[2]")
+PAPER_INPUTS = ("u[1]", "u[2]")
+PAPER_BARRIERS = 4
+_LABELS = {"state": PAPER_STATES, "input": PAPER_INPUTS, "barrier": tuple(f"B[{i + 1}]" for i in range(PAPER_BARRIERS))}
+
+
+def paper_outputs(kind: str, group: str) -> tuple:
+    """The names of the paper controller's outputs of one kind ('real', 'integer') and table group."""
+    return tuple(name for e in entries(causality="output", kind=kind, group=group)
+                 for name, _ in e.components(_LABELS.get(e.per, ())))
+
+
 #: Real and Integer outputs of every controller built from ``scenarios/descriptions/paper.py``.
-CONTROLLER_REALS = ("u[1]", "u[2]", "x_hat[1]", "x_hat[2]", "d_hat[1]", "d_hat[2]", "f_hat[1]", "f_hat[2]",
-                    "B[1]", "B[2]", "B[3]", "B[4]", "d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack")
-CONTROLLER_INTEGERS = ("qp_status", "n_active", "fault", "qp_events")
+CONTROLLER_REALS = paper_outputs("real", "filter")
+CONTROLLER_INTEGERS = paper_outputs("integer", "filter")
 #: The online monitor's outputs (issue 10), in controllers built since; recorded when present.
-MONITOR_REALS = ("d_residual",)
-MONITOR_INTEGERS = ("guarantee", "monitor_trips")
-
-
+MONITOR_REALS = paper_outputs("real", "monitor")
+MONITOR_INTEGERS = paper_outputs("integer", "monitor")

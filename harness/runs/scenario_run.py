@@ -20,6 +20,7 @@ import numpy as np
 from scenarios.scenario import Scenario
 from rise_cbf_filter.rates import convergence_rate
 from rise_cbf_filter.system import load_description
+from rise_cbf_filter.variables import names
 
 from fmpy import read_model_description
 
@@ -38,7 +39,8 @@ FMI_VERSIONS = (2, 3)
 INTERFACES = ("cs", "me")
 #: Which FMUs a run builds (:func:`build_scenario_fmus`): pythonfmu FMUs, or native (C) ones.
 BACKENDS = ("python", "native")
-GAIN_NAMES = ("alpha", "k_d", "beta", "d_bar", "d_ub_floor", "k_b", "mode", "bound_form")
+#: The controller parameters the verdicts read (the paper's gains, the mode and the bound form).
+GAIN_NAMES = names(group=("gain", "form"))
 
 
 @dataclass(frozen=True)
@@ -463,7 +465,7 @@ def _nominal_of(system, record: Record, x: np.ndarray, p: dict) -> Optional[np.n
     built-in nominal law) or the nominal FMU's outputs of those names (the tracker);
     recomputed from the description's nominal law on the recorded states when neither
     was recorded; None without any."""
-    from rise_cbf_fmu.controller_core import nominal_name
+    from rise_cbf_filter.variables import nominal_name
 
     columns = []
     for v in system.input_names:

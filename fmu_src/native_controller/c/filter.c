@@ -160,98 +160,79 @@ static int config_error(char* err, int len, const char* name, const char* got, c
     return 1;
 }
 
-static int check_tunable(const nc_state_t* s, int vr, double v, char* err, int len) {
+/* The configuration's checks are generated from the variable table (model.h: NC_CONFIG_*,
+   rise_cbf_filter.variables); the C's choice numbering must be the table's order. */
+typedef char nc_choice_order_matches_the_table[
+    (NC_MODE_RISE == NC_CHOICE_MODE_RISE && NC_MODE_ROBUST == NC_CHOICE_MODE_ROBUST &&
+     NC_MODE_MODEL == NC_CHOICE_MODE_MODEL && NC_BOUND_FLOORED == NC_CHOICE_BOUND_FORM_FLOORED &&
+     NC_BOUND_THEOREM == NC_CHOICE_BOUND_FORM_THEOREM && NC_BOUND_SAMPLED == NC_CHOICE_BOUND_FORM_SAMPLED &&
+     NC_CHOICE_OBSERVER_INTEGRATOR_EULER == 0 && NC_CHOICE_OBSERVER_INTEGRATOR_MATCHED == 1 &&
+     NC_MAX_WINDOW >= NC_CONFIG_MAX_SAMPLED_WINDOW) ? 1 : -1];
+
+static const char* var_name(int vr) {
+    for (int j = 0; j < NC_NVAR; j++) if (NC_VARS[j].vr == vr) return NC_VARS[j].name;
+    return "?";
+}
+
+static int in_range(const nc_range_t* r, double v) {
+    int ok = v == v;
+    if (r->has_lo) ok = ok && (r->lo_open ? v > r->lo : v >= r->lo);
+    if (r->has_up) ok = ok && (r->up_open ? v < r->up : v <= r->up);
+    return ok;
+}
+
+/* a tunable gain's new value: finite and in its range (the table's NC_CONFIG_RANGES) */
+static int check_tunable(int vr, double v, char* err, int len) {
     char got[40];
     nc_repr(v, got, sizeof got);
-    const char* name = 0;
-    for (int j = 0; j < NC_NVAR; j++) if (NC_VARS[j].vr == vr) name = NC_VARS[j].name;
-    if (!isfinite(v)) return config_error(err, len, name, got, "a finite real number");
-    if (vr == VR_BETA && v < 0.0) return config_error(err, len, name, got, "beta >= 0");
-    if (vr == VR_D_BAR && v < 0.0) return config_error(err, len, name, got, "d_bar >= 0");
-    if (vr == VR_D_UB_FLOOR && v < 0.0) return config_error(err, len, name, got, "d_ub_floor >= 0");
-    if (vr == VR_K_B && v <= 0.0) return config_error(err, len, name, got, "k_b > 0");
-    (void)s;
+    if (!isfinite(v)) return config_error(err, len, var_name(vr), got, "a finite real number");
+    for (int j = 0; j < NC_NCONFIG_RANGE; j++) {
+        const nc_range_t* r = &NC_CONFIG_RANGES[j];
+        if (r->vr == vr && !in_range(r, v)) return config_error(err, len, var_name(vr), got, r->text);
+    }
     return 0;
+}
+
+/* one row of NC_CONFIG_RANGES or NC_RANGES on the stored value of its variable (Real or Integer) */
+static int check_range(const nc_state_t* s, const nc_range_t* r, char* err, int len) {
+    char got[40];
+    char kind = 'r';
+    for (int q = 0; q < NC_NVAR; q++) if (NC_VARS[q].vr == r->vr) kind = NC_VARS[q].kind;
+    double v = kind == 'r' ? s->rv[r->vr] : (double)s->iv[r->vr];
+    if (kind == 'r') nc_repr(v, got, sizeof got);
+    else snprintf(got, sizeof got, "%d", s->iv[r->vr]);
+    return in_range(r, v) ? 0 : config_error(err, len, var_name(r->vr), got, r->text);
 }
 
 int nc_initialize(nc_state_t* s, char* err, int len) {
     char got[NC_STRLEN + 8];
-    /* FilterConfig: every real field finite, then the enums, then the ranges (its order) */
-    static const int reals[] = {VR_ALPHA, VR_K_D, VR_BETA, VR_D_BAR, VR_D_UB_FLOOR, VR_K_B, VR_LIPSCHITZ_D,
-                                VR_NOISE_BOUND, VR_BARRIER_CURVATURE, VR_MONITOR_FLOOR, VR_MONITOR_HOLD};
-    static const char* real_names[] = {"alpha", "k_d", "beta", "d_bar", "d_ub_floor", "k_b", "lipschitz_d",
-                                       "noise_bound", "barrier_curvature", "monitor_floor", "monitor_hold"};
-    for (int j = 0; j < (int)(sizeof reals / sizeof reals[0]); j++) {
-        if (!isfinite(s->rv[reals[j]])) {
-            nc_repr(s->rv[reals[j]], got, sizeof got);
-            return config_error(err, len, real_names[j], got, "a finite real number");
+    /* FilterConfig's order: every real field finite, then the choices, then the ranges */
+    for (int j = 0; j < NC_NCONFIG_REAL; j++) {
+        int vr = NC_CONFIG_REAL_VR[j];
+        if (!isfinite(s->rv[vr])) {
+            nc_repr(s->rv[vr], got, sizeof got);
+            return config_error(err, len, var_name(vr), got, "a finite real number");
         }
     }
-    const char* mode = s->sv[VR_MODE];
-    snprintf(got, sizeof got, "'%s'", mode);
-    if (!strcmp(mode, "rise")) s->mode = NC_MODE_RISE;
-    else if (!strcmp(mode, "robust")) s->mode = NC_MODE_ROBUST;
-    else if (!strcmp(mode, "model")) s->mode = NC_MODE_MODEL;
-    else return config_error(err, len, "mode", got, "one of 'rise', 'robust', 'model'");
-    const char* form = s->sv[VR_BOUND_FORM];
-    snprintf(got, sizeof got, "'%s'", form);
-    if (!strcmp(form, "floored")) s->bound_form = NC_BOUND_FLOORED;
-    else if (!strcmp(form, "theorem")) s->bound_form = NC_BOUND_THEOREM;
-    else if (!strcmp(form, "sampled")) s->bound_form = NC_BOUND_SAMPLED;
-    else return config_error(err, len, "bound_form", got, "one of 'floored', 'theorem', 'sampled'");
-    const char* integ = s->sv[VR_OBSERVER_INTEGRATOR];
-    snprintf(got, sizeof got, "'%s'", integ);
-    if (!strcmp(integ, "euler")) s->matched = 0;
-    else if (!strcmp(integ, "matched")) s->matched = 1;
-    else return config_error(err, len, "observer_integrator", got, "one of 'euler', 'matched'");
-    nc_repr(RV(ALPHA), got, sizeof got);
-    if (RV(ALPHA) <= 1.0) return config_error(err, len, "alpha", got, "alpha > 1 (lambda = min(alpha - 1, k_d)/2 must be > 0)");
-    nc_repr(RV(K_D), got, sizeof got);
-    if (RV(K_D) <= 0.0) return config_error(err, len, "k_d", got, "k_d > 0");
-    for (int vr = 0; vr < 4; vr++) {
-        int which[4] = {VR_BETA, VR_D_BAR, VR_D_UB_FLOOR, VR_K_B};
-        if (check_tunable(s, which[vr], s->rv[which[vr]], err, len)) return 1;
+    int chosen[NC_NCONFIG_CHOICE];
+    for (int j = 0; j < NC_NCONFIG_CHOICE; j++) {
+        const nc_choice_t* c = &NC_CONFIG_CHOICES[j];
+        chosen[j] = -1;
+        for (int k = 0; k < c->n; k++) if (!strcmp(s->sv[c->vr], c->values[k])) chosen[j] = k;
+        if (chosen[j] < 0) {
+            snprintf(got, sizeof got, "'%s'", s->sv[c->vr]);
+            return config_error(err, len, var_name(c->vr), got, c->expected);
+        }
     }
+    s->mode = chosen[NC_CHOICE_MODE];
+    s->bound_form = chosen[NC_CHOICE_BOUND_FORM];
+    s->matched = chosen[NC_CHOICE_OBSERVER_INTEGRATOR] == NC_CHOICE_OBSERVER_INTEGRATOR_MATCHED;
     /* residual_tol is not an FMU parameter (1e-8) */
-    if (IV(QP_MAX_ITER) < 1) {
-        snprintf(got, sizeof got, "%d", IV(QP_MAX_ITER));
-        return config_error(err, len, "qp_max_iter", got, "an integer qp_max_iter >= 1");
-    }
-    static const int nonneg[] = {VR_LIPSCHITZ_D, VR_NOISE_BOUND, VR_BARRIER_CURVATURE, VR_MONITOR_FLOOR,
-                                 VR_MONITOR_HOLD};
-    static const char* nonneg_names[] = {"lipschitz_d", "noise_bound", "barrier_curvature", "monitor_floor",
-                                         "monitor_hold"};
-    for (int j = 0; j < 5; j++) {
-        if (s->rv[nonneg[j]] < 0.0) {
-            char expected[64];
-            nc_repr(s->rv[nonneg[j]], got, sizeof got);
-            snprintf(expected, sizeof expected, "%s >= 0", nonneg_names[j]);
-            return config_error(err, len, nonneg_names[j], got, expected);
-        }
-    }
-    if (IV(INPUT_DELAY) != 0 && IV(INPUT_DELAY) != 1) {
-        snprintf(got, sizeof got, "%d", IV(INPUT_DELAY));
-        return config_error(err, len, "input_delay", got,
-                            "0 (Gauss-Seidel coupling) or 1 (Jacobi coupling: the input acts one sample later)");
-    }
-    if (IV(SAMPLED_WINDOW) < 1 || IV(SAMPLED_WINDOW) > NC_MAX_WINDOW) {
-        snprintf(got, sizeof got, "%d", IV(SAMPLED_WINDOW));
-        return config_error(err, len, "sampled_window", got, "an integer 1 <= sampled_window <= 1000");
-    }
+    for (int j = 0; j < NC_NCONFIG_RANGE; j++)
+        if (check_range(s, &NC_CONFIG_RANGES[j], err, len)) return 1;
     /* the description's ranges, then its traced-at-default integer and string parameters */
-    for (int j = 0; j < NC_NRANGE; j++) {
-        const nc_range_t* r = &NC_RANGES[j];
-        double v = 0.0;
-        const char* name = 0;
-        char kind = 'r';
-        for (int q = 0; q < NC_NVAR; q++) if (NC_VARS[q].vr == r->vr) { name = NC_VARS[q].name; kind = NC_VARS[q].kind; }
-        if (kind == 'r') { v = s->rv[r->vr]; nc_repr(v, got, sizeof got); }
-        else { v = s->iv[r->vr]; snprintf(got, sizeof got, "%d", s->iv[r->vr]); }
-        int ok = v == v;
-        if (r->has_lo) ok = ok && (r->lo_open ? v > r->lo : v >= r->lo);
-        if (r->has_up) ok = ok && (r->up_open ? v < r->up : v <= r->up);
-        if (!ok) return config_error(err, len, name, got, r->text);
-    }
+    for (int j = 0; j < NC_NRANGE; j++)
+        if (check_range(s, &NC_RANGES[j], err, len)) return 1;
     /* the description's check_params is Python (not translated): what every shipped one checks
        beyond its ranges, finite float parameters, is checked here */
     for (int j = 0; j < NC_NREAL_P; j++) {
@@ -335,13 +316,13 @@ void nc_set_after_init(nc_state_t* s, int vr, double v_r, int v_i, const char* v
     snprintf(when, sizeof when, "t = %.6g", s->time);
     if (!var->tunable) {
         snprintf(text, sizeof text, "%s: parameter '%s' is fixed: set to %s after initialization refused, value %s "
-                 "kept (fixed parameters are set before initialization ends; tunable are beta, d_bar, d_ub_floor, k_b)",
+                 "kept (fixed parameters are set before initialization ends; tunable are " NC_TUNABLE_TEXT ")",
                  when, var->name, val, old);
         refuse(s, text, log, ctx);
         return;
     }
     char err[512];
-    if (check_tunable(s, vr, v_r, err, sizeof err)) {
+    if (check_tunable(vr, v_r, err, sizeof err)) {
         snprintf(text, sizeof text, "%s: %s: set refused, value %s kept", when, err, old);
         refuse(s, text, log, ctx);
         return;
