@@ -525,7 +525,8 @@ COMPONENTS = {
     ),
 }
 COMPONENTS["fmu"] = COMPONENTS["inprocess"][:-1] + (
-    ("pythonfmu facade (get/set/do_step in Python)", (("fmi2_controller.py", None), ("fmi2slave.py", None))),
+    ("pythonfmu facade (get/set/do_step in Python)", (("controller_facade.py", None), ("fmi2_controller.py", None),
+                                                      ("fmi2slave.py", None))),
     ("FMI layer: ctypes + pythonfmu C++ (time in the port and do_step wrappers)", (("fmi2_instance.py", None),)),
     ("benchmark loop", (("bench_step.py", None),)),
 )

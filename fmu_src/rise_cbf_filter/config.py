@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass
+from dataclasses import field, make_dataclass
 
 from .choices import BoundForm, Mode, ObserverIntegrator
 from .qp import daqp_available
@@ -43,10 +43,6 @@ MAX_WINDOW = int(VARIABLES["sampled_window"].range.upper)
 INPUT_DELAYS = tuple(range(int(VARIABLES["input_delay"].range.lower), int(VARIABLES["input_delay"].range.upper) + 1))
 
 
-def _default(name: str):
-    return VARIABLES[name].default
-
-
 def _integer(value):
     """``value`` as an int if it is an integer (an integral float too), else None."""
     if isinstance(value, float) and value.is_integer():
@@ -80,9 +76,39 @@ def validated_value(entry, value):
     return value
 
 
-@dataclass(frozen=True)
-class FilterConfig:
-    """Gains and bounds of the RISE observer and CBF-QP, with the paper's values.
+class _Checks:
+    """The validation and the derived rate of :class:`FilterConfig` (its fields come from the table)."""
+
+    def __post_init__(self):
+        # the order of the checks (and so which of several bad values is reported): every
+        # real field finite, then the choices, then the ranges, in the fields' order
+        for entry in CONFIG_FIELDS:
+            if entry.kind == "real":
+                value = getattr(self, entry.name)
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                    raise ConfigError(entry.name, value, "a finite real number")
+                object.__setattr__(self, entry.name, float(value))
+        for checks_choices in (True, False):
+            for entry in CONFIG_FIELDS:
+                if bool(entry.choices) == checks_choices:
+                    object.__setattr__(self, entry.name, validated_value(entry, getattr(self, entry.name)))
+        if self.qp_solver == "daqp" and not daqp_available():
+            raise ConfigError("qp_solver", self.qp_solver, "'auto' or 'osqp' (the DAQP package is not installed "
+                                                           "here: pip install daqp==0.11.0)")
+
+    @property
+    def rate(self) -> float:
+        """lambda = min(alpha - 1, k_d) / 2, eq. (8)."""
+        return min(self.alpha - 1.0, self.k_d) / 2.0
+
+
+def _field(entry) -> tuple:
+    default = entry.default if entry.choice_type is None else entry.choice_type(entry.default)
+    kind = entry.choice_type or {"real": float, "integer": int, "string": str}[entry.kind]
+    return entry.name, kind, field(default=default)
+
+
+_DOC = """Gains and bounds of the RISE observer and CBF-QP, with the paper's values.
 
     Parameters
     ----------
@@ -143,53 +169,17 @@ class FilterConfig:
     Notes
     -----
     The fields, their defaults and their ranges are the configuration entries of
-    :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`. :data:`TUNABLE` lists the gains
-    a running filter may change (:meth:`rise_cbf_filter.safety_filter.SafetyFilter.set_gains`); the others fix the
+    :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES` (the class is made from them).
+    :data:`TUNABLE` lists the gains a running filter may change
+    (:meth:`rise_cbf_filter.safety_filter.SafetyFilter.set_gains`); the others fix the
     observer's dynamics (alpha, k_d set lambda and so the envelope d_UB(t)), the QP's
     structure or its solver, and are fixed once the filter is built.
-    """
+"""
 
-    alpha: float = _default("alpha")
-    k_d: float = _default("k_d")
-    beta: float = _default("beta")
-    d_bar: float = _default("d_bar")
-    d_ub_floor: float = _default("d_ub_floor")
-    k_b: float = _default("k_b")
-    mode: Mode = Mode(_default("mode"))
-    bound_form: BoundForm = BoundForm(_default("bound_form"))
-    residual_tol: float = _default("residual_tol")
-    qp_max_iter: int = _default("qp_max_iter")
-    lipschitz_d: float = _default("lipschitz_d")
-    noise_bound: float = _default("noise_bound")
-    barrier_curvature: float = _default("barrier_curvature")
-    input_delay: int = _default("input_delay")
-    observer_integrator: ObserverIntegrator = ObserverIntegrator(_default("observer_integrator"))
-    monitor_floor: float = _default("monitor_floor")
-    monitor_hold: float = _default("monitor_hold")
-    sampled_window: int = _default("sampled_window")
-    qp_solver: str = _default("qp_solver")
-
-    def __post_init__(self):
-        # the order of the checks (and so which of several bad values is reported): every
-        # real field finite, then the choices, then the ranges, in the fields' order
-        for entry in CONFIG_FIELDS:
-            if entry.kind == "real":
-                value = getattr(self, entry.name)
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                    raise ConfigError(entry.name, value, "a finite real number")
-                object.__setattr__(self, entry.name, float(value))
-        for checks_choices in (True, False):
-            for entry in CONFIG_FIELDS:
-                if bool(entry.choices) == checks_choices:
-                    object.__setattr__(self, entry.name, validated_value(entry, getattr(self, entry.name)))
-        if self.qp_solver == "daqp" and not daqp_available():
-            raise ConfigError("qp_solver", self.qp_solver, "'auto' or 'osqp' (the DAQP package is not installed "
-                                                           "here: pip install daqp==0.11.0)")
-
-    @property
-    def rate(self) -> float:
-        """lambda = min(alpha - 1, k_d) / 2, eq. (8)."""
-        return min(self.alpha - 1.0, self.k_d) / 2.0
+#: The configuration: one frozen field per configuration entry of the table, in its order,
+#: with its default.
+FilterConfig = make_dataclass("FilterConfig", [_field(e) for e in CONFIG_FIELDS], bases=(_Checks,), frozen=True,
+                              namespace={"__module__": __name__, "__doc__": _DOC})
 
 
 __all__ = ["ConfigError", "FilterConfig", "Mode", "BoundForm", "ObserverIntegrator", "TUNABLE", "MAX_WINDOW",

@@ -1,12 +1,12 @@
 """What a controller FMU does, independent of the FMI version: variables and one step.
 
-:class:`ControllerCore` loads the bundled system description, lays out the variables
-(named from the description) as plain :class:`VariableSpec` records, builds the filter
-when initialization ends, and performs one step. The FMI 2 facade
-(:mod:`rise_cbf_fmu.fmi2_controller`) and the FMI 3 facade
-(:mod:`rise_cbf_fmu.fmi3_controller`) only translate these records into
-their library's variable classes and the returned messages into log calls, so both
-FMUs give the same outputs by construction.
+:class:`ControllerCore` loads the bundled system description, lays out the variables of
+the table :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES` (families named from the
+description) as plain :class:`VariableSpec` records, builds the filter when initialization
+ends, and performs one step. The facade (:mod:`rise_cbf_fmu.controller_facade`, with its
+FMI 2 and FMI 3 adapters) only translates these records into its library's variable
+classes and the returned messages into log calls, so both FMUs give the same outputs by
+construction.
 
 Failure policy (what the FMU does; every case is logged with the time and the
 offending values, and shows in the ``fault`` / ``qp_status`` outputs):

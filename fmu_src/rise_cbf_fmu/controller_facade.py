@@ -8,8 +8,10 @@ messages into log calls. It imports no FMI library: each version's adapter
 library's classes and enums in a few class attributes (the pattern of fmpy's ``_FMU`` and
 ``_FMU2`` / ``_FMU3``), so the two FMUs give the same variables and outputs by construction.
 
-An adapter is ``class Slave(FmiNHostSafety, ControllerFacade, <library base>)`` with its
-own ``__init__`` (:mod:`fmi_guard` guards the ``__init__`` a class defines) that calls
+An adapter is ``class Slave(ControllerFacade, FmiNHostSafety, <library base>)`` (the facade
+first, so that its ``_fmi_step_refused`` overrides the hook of :class:`fmi_guard.HostSafety`,
+which guards every entry point wherever the class has it) with its own ``__init__``
+(:mod:`fmi_guard` guards the ``__init__`` a class defines) that calls
 ``super().__init__(**kwargs)`` and then :meth:`_start_controller`, and these attributes:
 
 * ``variable_types``: ``{kind: variable class}`` (:func:`library_types`);

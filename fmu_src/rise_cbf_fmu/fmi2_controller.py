@@ -62,7 +62,7 @@ from fmi_guard import Fmi2HostSafety
 from rise_cbf_fmu.controller_facade import ControllerFacade, library_types, status_levels
 
 
-class SystemControllerSlave(Fmi2HostSafety, ControllerFacade, Fmi2Slave):
+class SystemControllerSlave(ControllerFacade, Fmi2HostSafety, Fmi2Slave):
     """Adaptive CBF safety filter with a RISE disturbance observer, for a described system."""
 
     variable_types = library_types(pythonfmu.variables, 2)

@@ -26,7 +26,7 @@ from fmi_guard import Fmi3HostSafety
 from rise_cbf_fmu.controller_facade import ControllerFacade, library_types, status_levels
 
 
-class SystemControllerSlave3(Fmi3HostSafety, ControllerFacade, Fmi3SlaveBase, CoSimulation):
+class SystemControllerSlave3(ControllerFacade, Fmi3HostSafety, Fmi3SlaveBase, CoSimulation):
     """Adaptive CBF safety filter with a RISE disturbance observer (FMI 3 co-simulation)."""
 
     variable_types = library_types(pythonfmu3, 3)
