@@ -137,9 +137,9 @@ def test_choices_and_finiteness():
 
 def test_a_bad_entry_is_refused():
     with pytest.raises(ValueError, match="got unit '\\[y\\]'"):
-        ControllerVariable("g", "real", "parameter", "fixed", "a gain", "gain", 1.0, unit="[y]")
+        ControllerVariable("g", "real", "parameter", "fixed", "a gain", "gain", default=1.0, unit="[y]")
     with pytest.raises(ValueError, match="got kind 'float'"):
-        ControllerVariable("g", "float", "parameter", "fixed", "a gain", "gain", 1.0)
+        ControllerVariable("g", "float", "parameter", "fixed", "a gain", "gain", default=1.0)
     with pytest.raises(ValueError, match="expected both or neither"):
         ControllerVariable("g", "real", "output", "continuous", "a vector", "filter", per="state")
 

@@ -22,7 +22,7 @@ shares, per second).
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from enum import Enum
 from typing import Optional, Sequence
 
@@ -39,7 +39,8 @@ VARIABILITIES = ("fixed", "tunable", "continuous", "discrete")
 #: What ``per`` may say: one variable per state, input, barrier component or description parameter.
 PER = (None, "state", "input", "barrier", "parameter")
 
-#: Groups of the table, in words (the user guide's tables show them).
+#: Groups of the table, in words (the harness selects names by them: the gains its verdicts
+#: read, the controller's outputs of version 0.1 and the monitor's).
 GROUPS = {
     "time": "the independent variable (FMI 3)",
     "gain": "the paper's gains",
@@ -124,6 +125,7 @@ class ControllerVariable:
     variability: str
     description: str
     group: str
+    _: KW_ONLY
     default: object = None
     range: Optional[Interval] = None
     choices: tuple = ()
@@ -157,16 +159,6 @@ class ControllerVariable:
             object.__setattr__(self, "choices", tuple(m.value for m in self.choices))
         if self.unit is not None and "[" in self.unit and self.unit not in UNIT_FORMS:
             raise ValueError(f"{self.name}: got unit {self.unit!r}, expected an FMI unit or one of {tuple(UNIT_FORMS)}")
-
-    @property
-    def exposed(self) -> bool:
-        """Whether the controller FMUs have this variable (FMI 2 or 3)."""
-        return bool(self.fmi_versions)
-
-    @property
-    def is_config(self) -> bool:
-        """Whether it is a field of :class:`rise_cbf_filter.config.FilterConfig`."""
-        return self.causality == "parameter" and self.per is None
 
     def expected(self) -> str:
         """What a valid value is, in the words of the validation messages
@@ -242,48 +234,48 @@ def resolve_unit(form: Optional[str], state_units: Sequence[Optional[str]], inpu
 
 
 def _parameter(name, kind, description, group, default, variability="fixed", **kw):
-    return ControllerVariable(name, kind, "parameter", variability, description, group, default, **kw)
+    return ControllerVariable(name, kind, "parameter", variability, description, group, default=default, **kw)
 
 
 def _output(name, kind, description, group, **kw):
     default = kw.pop("default", 0.0 if kind == "real" else 0)
     return ControllerVariable(name, kind, "output", "continuous" if kind == "real" else "discrete", description,
-                              group, default, **kw)
+                              group, default=default, **kw)
 
 
-RISE = (Mode.RISE,)
+_RISE = (Mode.RISE,)
 
 #: The table, in the FMUs' registration order (value references follow it).
 CONTROLLER_VARIABLES = (
-    ControllerVariable("time", "real", "independent", "continuous", "simulation time", "time", 0.0, unit="s",
+    ControllerVariable("time", "real", "independent", "continuous", "simulation time", "time", default=0.0, unit="s",
                        fmi_versions=(3,)),
-    _parameter("alpha", "real", "observer gain alpha of (5)", "gain", 8.0, range="> 1", unit="1/s", modes=RISE,
+    _parameter("alpha", "real", "observer gain alpha of (5)", "gain", 8.0, range="> 1", unit="1/s", modes=_RISE,
                why="(lambda = min(alpha - 1, k_d)/2 must be > 0)"),
-    _parameter("k_d", "real", "observer gain k_d of (6)", "gain", 2.0, range="> 0", unit="1/s", modes=RISE),
+    _parameter("k_d", "real", "observer gain k_d of (6)", "gain", 2.0, range="> 0", unit="1/s", modes=_RISE),
     _parameter("beta", "real", "RISE gain beta of (6); condition (7) needs beta > c1 + c2/max(1, alpha - k_d)", "gain",
-               1.5, "tunable", range=">= 0", unit="[x]/s2", modes=RISE),
+               1.5, "tunable", range=">= 0", unit="[x]/s2", modes=_RISE),
     _parameter("d_bar", "real", "bound of ||d(x)|| on the safe set (Assumption 3)", "gain", 3.0, "tunable",
                range=">= 0", unit="[x]/s", modes=(Mode.RISE, Mode.ROBUST)),
     _parameter("d_ub_floor", "real", "floor of d_UB(t) = max(d_bar exp(-lambda t), floor)", "gain", 0.01, "tunable",
-               range=">= 0", unit="[x]/s", modes=RISE, bound_forms=(BoundForm.FLOORED,)),
+               range=">= 0", unit="[x]/s", modes=_RISE, bound_forms=(BoundForm.FLOORED,)),
     _parameter("k_b", "real", "gamma(x) = k_b B(x)", "gain", 10.0, "tunable", range="> 0", unit="1/s"),
     _parameter("mode", "string", "'rise' (observer bound), 'robust' (d_bar bound), 'model' (known drift only)",
                "form", Mode.RISE.value, choices=Mode),
     _parameter("bound_form", "string", "'floored' (Sec. V), 'theorem' (2 d_bar exp(-lambda t), Sec. III-B) or "
                "'sampled' (measured from the state increment, docs/sampled_bound.md)", "form",
-               BoundForm.FLOORED.value, choices=BoundForm, modes=RISE),
+               BoundForm.FLOORED.value, choices=BoundForm, modes=_RISE),
     ControllerVariable("params", None, "parameter", "fixed", "system parameter '{label}' of {system}", "system",
                        unit="[given]", per="parameter", template="{label}"),
-    ControllerVariable("x", "real", "input", "continuous", "measured state {label}", "filter", 0.0, unit="[x_i]",
-                       per="state", template="{label}"),
-    ControllerVariable("u_nom", "real", "input", "continuous", "nominal input for {label}", "filter", 0.0,
-                       unit="[u_i]", per="input", template="{nominal}", nominal_law_causality="output"),
+    ControllerVariable("x", "real", "input", "continuous", "measured state {label}", "filter", default=0.0,
+                       unit="[x_i]", per="state", template="{label}"),
+    ControllerVariable("u_nom", "real", "input", "continuous", "nominal input for {label}", "filter",
+                       default=0.0, unit="[u_i]", per="input", template="{nominal}", nominal_law_causality="output"),
     _output("u", "real", "safe input {label}, held over the step", "filter", unit="[u_i]", per="input",
             template="{label}"),
     _output("x_hat", "real", "observer state x_hat, component {label}", "filter", unit="[x_i]", per="state",
-            template="x_hat[{i}]", modes=RISE),
+            template="x_hat[{i}]", modes=_RISE),
     _output("d_hat", "real", "disturbance estimate d_hat, component {label}", "filter", unit="[x_i]/s",
-            per="state", template="d_hat[{i}]", modes=RISE),
+            per="state", template="d_hat[{i}]", modes=_RISE),
     _output("f_hat", "real", "known drift used, f(t, x), component {label}", "filter", unit="[x_i]/s",
             per="state", template="f_hat[{i}]"),
     _output("B", "real", "barrier {label} (safe iff <= 0)", "filter", unit="[given]", per="barrier",
@@ -291,7 +283,7 @@ CONTROLLER_VARIABLES = (
     _output("d_ub", "real", "bound d_UB(t) of ||d_tilde|| (d_bar in mode 'robust', 0 in 'model')", "filter",
             unit="[x]/s"),
     _output("du_norm", "real", "||u - u_nom||", "filter", unit="[u]"),
-    _output("x_tilde_norm", "real", "||x - x_hat|| (measurable, Remark 6)", "filter", unit="[x]", modes=RISE),
+    _output("x_tilde_norm", "real", "||x - x_hat|| (measurable, Remark 6)", "filter", unit="[x]", modes=_RISE),
     _output("qp_residual", "real", "worst QP constraint violation of u", "filter"),
     _output("slack", "real", "largest slack of the relaxed QP (0 when qp_status = 1)", "filter"),
     _output("qp_status", "integer", "1 optimal, 2 infeasible (relaxed), 3 inaccurate (relaxed), 4 failed (u held)",
@@ -306,11 +298,11 @@ CONTROLLER_VARIABLES = (
     _parameter("qp_max_iter", "integer", "OSQP iteration budget of one QP solve (the relaxed QP of a failed step "
                "gets 5 times it)", "solver", 20000, range=">= 1"),
     _parameter("lipschitz_d", "real", "L_d, a Lipschitz bound of d on S", "sampled", 0.0, range=">= 0",
-               unit="([x]/s)/[x]", modes=RISE, bound_forms=(BoundForm.SAMPLED,)),
+               unit="([x]/s)/[x]", modes=_RISE, bound_forms=(BoundForm.SAMPLED,)),
     _parameter("noise_bound", "real", "bound of ||x_measured - x_true||", "sampled", 0.0, range=">= 0", unit="[x]",
-               modes=RISE, bound_forms=(BoundForm.SAMPLED,)),
+               modes=_RISE, bound_forms=(BoundForm.SAMPLED,)),
     _parameter("barrier_curvature", "real", "Lipschitz bound of grad B_i on S, the inter-sample margin of a "
-               "nonlinear B (0 for a linear B)", "sampled", 0.0, range=">= 0", modes=RISE,
+               "nonlinear B (0 for a linear B)", "sampled", 0.0, range=">= 0", modes=_RISE,
                bound_forms=(BoundForm.SAMPLED,)),
     _parameter("input_delay", "integer", "samples between computing u and its application: 0 (Gauss-Seidel "
                "coupling) or 1 (Jacobi coupling, e.g. libcosim); the observer integrates the applied input",
@@ -318,11 +310,11 @@ CONTROLLER_VARIABLES = (
                why="(0: Gauss-Seidel coupling; 1: Jacobi coupling, the input acts one sample later)"),
     _parameter("observer_integrator", "string", "'euler' (the paper's; steps beyond its stability limit are "
                "refused) or 'matched' (stable at every step)", "sampled", ObserverIntegrator.EULER.value,
-               choices=ObserverIntegrator, modes=RISE),
+               choices=ObserverIntegrator, modes=_RISE),
     _parameter("monitor_floor", "real", "floor of the monitor's envelope max(d_bar exp(-lambda t), floor) of "
-               "||x_tilde||", "monitor", 1e-3, range=">= 0", unit="[x]", modes=RISE),
+               "||x_tilde||", "monitor", 1e-3, range=">= 0", unit="[x]", modes=_RISE),
     _parameter("monitor_hold", "real", "seconds the bound falls back to d_bar after the monitor trips (0: no "
-               "fallback)", "monitor", 0.0, range=">= 0", unit="s", modes=RISE),
+               "fallback)", "monitor", 0.0, range=">= 0", unit="s", modes=_RISE),
     _parameter("sampled_window", "integer", "intervals the sampled bound (and d_residual) averages its measured "
                "disturbance over (1: the last; more divides the noise term 2 noise_bound / h by it)", "sampled", 1,
                range=">= 1 and <= 1000"),
