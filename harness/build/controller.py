@@ -13,6 +13,7 @@ import rise_cbf_fmu
 from pythonfmu.builder import FmuBuilder as Fmi2Builder
 from pythonfmu3.builder import FmuBuilder as Fmi3Builder
 from rise_cbf_filter.system import DescriptionError, ValidationReport, load_description, validate_description
+from rise_cbf_filter.variables import FMI_TYPES
 from rise_cbf_fmu.controller_core import DESCRIPTION_FILE, ControllerCore
 
 from harness.build.bundle import finish, isolated_build, stage
@@ -140,9 +141,6 @@ def build_controller_fmu(description: Path, out_dir: Path, validate: bool = True
     return add_documentation(finish(annotate_fmu(path, units, ranges, sampled_outputs=True)))
 
 
-#: FMI 2 types of the controller's variable kinds (:class:`rise_cbf_fmu.controller_core.VariableSpec`).
-_FMI_TYPES = {"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"}
-
 
 def controller_parameter_table(description: Path) -> tuple:
     """({name: FMI type}, {name: start value}) of the parameters the controller FMU built
@@ -158,4 +156,4 @@ def controller_parameter_table(description: Path) -> tuple:
             if src.is_file():
                 shutil.copy2(src, Path(tmp) / Path(name).name)
         specs = [v for v in ControllerCore(Path(tmp)).variables() if v.causality == "parameter"]
-        return {v.name: _FMI_TYPES[v.kind] for v in specs}, {v.name: v.getter() for v in specs}
+        return {v.name: FMI_TYPES[v.kind][2] for v in specs}, {v.name: v.getter() for v in specs}

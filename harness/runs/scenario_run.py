@@ -22,7 +22,7 @@ from scenarios.scenario import Scenario
 from native_controller.generate import TraceError
 from rise_cbf_filter.rates import convergence_rate
 from rise_cbf_filter.system import load_description
-from rise_cbf_fmu.controller_core import nominal_name
+from rise_cbf_filter.variables import names, nominal_name
 
 from fmpy import read_model_description
 
@@ -45,7 +45,8 @@ FMI_VERSIONS = (2, 3)
 INTERFACES = ("cs", "me")
 #: Which FMUs a run builds (:func:`build_scenario_fmus`): pythonfmu FMUs, or native (C) ones.
 BACKENDS = ("python", "native")
-GAIN_NAMES = ("alpha", "k_d", "beta", "d_bar", "d_ub_floor", "k_b", "mode", "bound_form")
+#: The controller parameters the verdicts read (the paper's gains, the mode and the bound form).
+GAIN_NAMES = names(group=("gain", "form"))
 
 
 @dataclass(frozen=True)
