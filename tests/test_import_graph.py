@@ -259,8 +259,8 @@ OTHER_BRANCHES = {
     "harness/build/native_plants.py": 11,
     "harness/build/plants.py": 6,
     "harness/build/native_controller.py": 5,
-    "harness/build/model_annotations.py": 4,
-    "fmu_src/native_controller/generate.py": 4,
+    "harness/build/model_annotations.py": 3,
+    "fmu_src/native_controller/generate.py": 3,
 }
 
 

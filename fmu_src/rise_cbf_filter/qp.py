@@ -37,7 +37,7 @@ Failure policy (documented for the FMU too):
   other, lower > upper); u is the previous u (held; 0 before the first solve). Raised
   as :class:`QPFailedError` when ``raise_on_failure`` is set.
 
-Solver choice (``solver`` / ``FilterConfig.qp_solver``, docs/qp_scaling.md): ``"osqp"``
+Solver choice (``solver`` / the configuration's ``qp_solver``, docs/qp_scaling.md): ``"osqp"``
 is the path above. ``"daqp"`` solves the QP first with DAQP (a dense dual active-set method,
 exact to rounding, cold-started at every solve so the state stays history-free): its u is
 ``OPTIMAL`` when it meets every row to ``residual_tol``; a proof of infeasibility gives
@@ -78,7 +78,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-#: Solvers of the QP (14) (``FilterConfig.qp_solver``): OSQP (ADMM, the recorded results'),
+#: Solvers of the QP (14) (the configuration's ``qp_solver``): OSQP (ADMM, the recorded results'),
 #: DAQP (an exact dual active-set method on the dense problem), or the choice by size.
 QP_SOLVERS = ("auto", "osqp", "daqp")
 
