@@ -119,8 +119,9 @@ int main(int argc, char** argv) {
 """
 
 
-def c_host_us_per_step(native_fmu: Path, steps: int) -> float:
-    """us/step of the native FMU driven from a C host (compiled here with gcc)."""
+def build_c_host(native_fmu: Path, folder: Path) -> list:
+    """Unzip ``native_fmu`` into ``folder`` and compile :data:`C_HOST` for it (gcc); the command
+    that runs it, less the number of steps: ``[host, library, guid]``."""
     import subprocess
     import zipfile
 
@@ -130,18 +131,24 @@ def c_host_us_per_step(native_fmu: Path, steps: int) -> float:
 
     md = read_model_description(str(native_fmu), validate=False)
     vr = {v.name: v.valueReference for v in md.modelVariables}
+    with zipfile.ZipFile(native_fmu) as z:
+        z.extractall(folder / "fmu")
+    defines = [f"-DIN{i}={vr[n]}" for i, n in enumerate(INPUTS)] + [f"-DOUT{i}={vr[n]}" for i, n in
+                                                                    enumerate(("u[1]", "u[2]"))]
+    (folder / "host.c").write_text(C_HOST)
+    subprocess.run([c_compiler(), "-O2", "-std=c99", "-D_POSIX_C_SOURCE=199309L", f"-I{fmi_headers()}", *defines,
+                    "-o", str(folder / "host"), str(folder / "host.c"), "-ldl"], check=True)
+    lib = folder / "fmu" / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+    return [str(folder / "host"), str(lib), md.guid]
+
+
+def c_host_us_per_step(native_fmu: Path, steps: int) -> float:
+    """us/step of the native FMU driven from a C host (compiled here with gcc)."""
+    import subprocess
+
     with tempfile.TemporaryDirectory(prefix="bench_native_c_") as tmp:
-        tmp = Path(tmp)
-        with zipfile.ZipFile(native_fmu) as z:
-            z.extractall(tmp / "fmu")
-        defines = [f"-DIN{i}={vr[n]}" for i, n in enumerate(INPUTS)] + [f"-DOUT{i}={vr[n]}" for i, n in
-                                                                        enumerate(("u[1]", "u[2]"))]
-        (tmp / "host.c").write_text(C_HOST)
-        subprocess.run([c_compiler(), "-O2", "-std=c99", "-D_POSIX_C_SOURCE=199309L", f"-I{fmi_headers()}", *defines,
-                        "-o", str(tmp / "host"), str(tmp / "host.c"), "-ldl"], check=True)
-        lib = tmp / "fmu" / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-        proc = subprocess.run([str(tmp / "host"), str(lib), md.guid, str(steps)], capture_output=True, text=True,
-                              check=True)
+        command = build_c_host(native_fmu, Path(tmp))
+        proc = subprocess.run([*command, str(steps)], capture_output=True, text=True, check=True)
         return float(proc.stdout.strip())
 
 

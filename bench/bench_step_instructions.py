@@ -9,9 +9,14 @@ project (for example ``git worktree add /tmp/base <commit>``), in the same run, 
 is printed: how a change of the hot path moves its cost. Both runs use the DNN of version 0.1
 (``tests/data/secondary_model_v0_1.npz``), so the inputs are the same.
 
+With ``--native`` it counts the native (C) controller's step instead: the paper's native
+controller FMU is built from each checkout (in a child Python that imports that checkout) and
+driven by ``bench_native.py``'s C host (set the inputs, doStep, get u; the QP active), under
+callgrind, for N1 and N2 steps.
+
 Usage::
 
-    python bench/bench_step_instructions.py [--baseline DIR] [--steps 200,1200] [--out FILE.json]
+    python bench/bench_step_instructions.py [--native] [--baseline DIR] [--steps 200,1200] [--out FILE.json]
 """
 from __future__ import annotations
 
@@ -53,25 +58,60 @@ for k in range(steps):
 '''
 
 
-def count(tree: Path, steps: int) -> int:
-    """callgrind's instruction total for ``steps`` steps of the checkout ``tree``."""
+#: The child that builds the paper's native controller FMU of the checkout argv[1] into argv[2].
+NATIVE_BUILD = r'''
+import sys
+tree, out = sys.argv[1], sys.argv[2]
+sys.path[:0] = [tree + "/fmu_src", tree]
+from pathlib import Path
+from harness.build.native_controller import build_native_controller
+from harness.build.paper_fmus import PAPER_DESCRIPTION
+import harness
+assert harness.__file__.startswith(tree), harness.__file__
+print(build_native_controller(PAPER_DESCRIPTION, Path(out)))
+'''
+
+
+def callgrind_total(command: list, what: str) -> int:
+    """callgrind's instruction total for running ``command``."""
     with tempfile.TemporaryDirectory(prefix="rise_cbf_cg_") as tmp:
-        script = Path(tmp) / "child.py"
-        script.write_text(CHILD)
         out = Path(tmp) / "callgrind.out"
-        proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
-                               str(script), str(tree), str(steps), str(WEIGHTS)],
+        proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", *command],
                               capture_output=True, text=True)
         if proc.returncode != 0:
-            raise RuntimeError(f"{tree}: the child failed:\n{proc.stderr[-2000:]}")
+            raise RuntimeError(f"{what}: the child failed:\n{proc.stderr[-2000:]}")
         match = re.search(r"Collected : (\d+)", proc.stderr)
         if match is None:
-            raise RuntimeError(f"{tree}: callgrind printed no total:\n{proc.stderr[-2000:]}")
+            raise RuntimeError(f"{what}: callgrind printed no total:\n{proc.stderr[-2000:]}")
         return int(match.group(1))
 
 
-def per_step(tree: Path, steps: tuple) -> float:
-    low, high = (count(tree, n) for n in steps)
+def python_counter(tree: Path, tmp: Path):
+    """``steps -> instructions`` of the checkout's ``SafetyFilter.step_values``."""
+    script = tmp / "child.py"
+    script.write_text(CHILD)
+    return lambda steps: callgrind_total([sys.executable, str(script), str(tree), str(steps), str(WEIGHTS)],
+                                         str(tree))
+
+
+def native_counter(tree: Path, tmp: Path):
+    """``steps -> instructions`` of the checkout's native controller driven by a C host."""
+    sys.path.insert(0, str(ROOT))
+    from bench.bench_native import build_c_host
+
+    (tmp / "build.py").write_text(NATIVE_BUILD)
+    proc = subprocess.run([sys.executable, str(tmp / "build.py"), str(tree), str(tmp / "fmu")],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{tree}: building the native controller failed:\n{proc.stderr[-2000:]}")
+    command = build_c_host(Path(proc.stdout.strip().splitlines()[-1]), tmp)
+    return lambda steps: callgrind_total([*command, str(steps)], str(tree))
+
+
+def per_step(tree: Path, steps: tuple, native: bool = False) -> float:
+    with tempfile.TemporaryDirectory(prefix="rise_cbf_cg_tree_") as tmp:
+        count = (native_counter if native else python_counter)(tree, Path(tmp))
+        low, high = (count(n) for n in steps)
     return (high - low) / (steps[1] - steps[0])
 
 
@@ -80,6 +120,7 @@ def main(argv=None) -> int:
     p.add_argument("--baseline", type=Path, default=None, help="another checkout to count in the same run")
     p.add_argument("--steps", default="200,1200", help="the two step counts N1,N2 (default 200,1200)")
     p.add_argument("--out", type=Path, default=None, help="write the figures as JSON to this file")
+    p.add_argument("--native", action="store_true", help="count the native (C) controller's step, from a C host")
     args = p.parse_args(argv)
     if shutil.which("valgrind") is None:
         print("bench_step_instructions: valgrind not found (apt-get install valgrind)", file=sys.stderr)
@@ -88,10 +129,10 @@ def main(argv=None) -> int:
     if not 0 < n1 < n2:
         print(f"--steps: got {args.steps!r}, expected N1,N2 with 0 < N1 < N2", file=sys.stderr)
         return 2
-    result = {"steps": [n1, n2], "this": per_step(ROOT, (n1, n2))}
+    result = {"steps": [n1, n2], "native": args.native, "this": per_step(ROOT, (n1, n2), args.native)}
     print(f"this checkout: {result['this']:,.0f} instructions per step")
     if args.baseline is not None:
-        result["baseline"] = per_step(args.baseline.resolve(), (n1, n2))
+        result["baseline"] = per_step(args.baseline.resolve(), (n1, n2), args.native)
         result["ratio"] = result["this"] / result["baseline"]
         print(f"baseline {args.baseline}: {result['baseline']:,.0f} instructions per step; "
               f"ratio {result['ratio']:.4f}")
