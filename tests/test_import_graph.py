@@ -16,7 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SOURCE_ROOTS = {"harness": ROOT, "plants": ROOT, "scenarios": ROOT,
                 "rise_cbf_filter": ROOT / "fmu_src", "rise_cbf_fmu": ROOT / "fmu_src",
                 "native_controller": ROOT / "fmu_src", "native_plant": ROOT / "fmu_src",
-                "fmi_units": ROOT / "fmu_src", "fmi_guard": ROOT / "fmu_src", "fmi_namespace": ROOT / "fmu_src"}
+                "fmi_units": ROOT / "fmu_src", "fmi_guard": ROOT / "fmu_src", "fmi_namespace": ROOT / "fmu_src",
+                "fmi_glue": ROOT / "fmu_src", "casadi_trace": ROOT / "fmu_src"}
 FMI_LIBRARIES = {"fmpy", "pythonfmu", "pythonfmu3", "libcosimpy"}
 
 #: The rooms, top to bottom: a room may import its own modules and any room on a lower floor.
@@ -33,7 +34,7 @@ FLOORS = [
     ["plants.models"],
     ["plants.plant_model"],
     ["plants.numeric_perturbation"],
-    ["rise_cbf_filter", "fmi_namespace", "fmi_guard"],
+    ["rise_cbf_filter", "fmi_namespace", "fmi_guard", "fmi_glue", "casadi_trace"],
     ["fmi_units"],
 ]
 #: Packages that are only a name over their rooms: they import nothing.

@@ -2,9 +2,8 @@
 
 :mod:`native_controller.generate` traces a system description with CasADi SX symbols
 and writes the system-specific C (f, g, B, dB/dx, ...), the variable tables taken from
-the Python FMU's model description, and copies the hand-written filter
-(``c/filter.c``: observer, bound, monitor, dense QP; ``c/fmi2.c``: the FMI 2
-co-simulation wrapper, with ``c/nc_fmi2_common.h``, the FMI 2 code it shares with the
-native plant and tracker wrappers; ``c/fmi3.c``: the FMI 3 one). ``harness/build/native_controller.py``
-compiles and zips them.
+the Python FMU's model description, and copies the hand-written filter (``c/filter.c``:
+observer, bound, monitor; ``c/qp.c``: the dense QP; ``c/controller_hooks.c``: the filter's
+hooks for the FMI glue, :mod:`fmi_glue`). ``harness/build/native_controller.py`` adds the
+glue of the FMI version it builds, compiles and zips them.
 """

@@ -19,9 +19,10 @@ boolean parameter doubles the traced variants (one per combination, chosen at ru
 integer and string parameters are traced at their default value and the native FMU
 refuses another value at initialization, naming the parameter.
 
-While tracing, builtin ``min``/``max`` in the description's module and ``np.asarray`` /
-``np.clip`` accept symbols (:func:`symbolic_builtins`: saturated nominal laws trace). What
-cannot be traced raises :class:`TraceError` naming the callback, the construct and what
+The tracing itself is :mod:`casadi_trace` (shared with the native plant builder): while
+tracing, builtin ``min``/``max`` in the description's module and ``np.asarray`` / ``np.clip``
+accept symbols (saturated nominal laws trace), and :class:`~casadi_trace.TraceError` (also
+importable from here) names a callback that cannot be traced, the construct and what
 to change (Python ``if`` on the state, ``float(x[i])``, ``math.*``, in-place array writes).
 Every traced function is then evaluated against the Python callback on points of the
 sample box (:func:`verify_trace`): a trace that silently differs (a symbol turned into NaN
@@ -29,7 +30,8 @@ or a constant) is an error too, never a wrong FMU.
 
 The variable list is the Python FMU's: :func:`model_header` reads that FMU's
 ``modelDescription.xml`` (FMI 2 or 3) and writes the value-reference tables the
-hand-written filter (``c/filter.c``) and FMI wrappers (``c/fmi2.c``, ``c/fmi3.c``) use.
+hand-written filter (``c/filter.c``) and its hooks for the FMI glue (``c/controller_hooks.c``;
+the glue itself, :mod:`fmi_glue`, is added by the builder for the FMI version it builds) use.
 """
 from __future__ import annotations
 
@@ -41,6 +43,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from casadi_trace import TRACE_HINT, TraceError, as_objects, import_casadi, symbolic_builtins, to_sx, trace_forms
 
 #: The hand-written C beside this module.
 C_DIR = Path(__file__).resolve().parent / "c"
@@ -59,25 +63,10 @@ SCALAR_OUTPUTS = ("d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack", "d_
 INTEGER_OUTPUTS = ("qp_status", "n_active", "fault", "qp_events", "guarantee", "monitor_trips")
 
 
-class TraceError(ValueError):
-    """A description callback that CasADi SX symbols cannot trace (the message says which and why)."""
-
-
-def _casadi():
-    try:
-        import casadi
-    except ImportError:
-        raise TraceError("the native controller generator needs CasADi at build time: pip install 'casadi>=3.6'") \
-            from None
-    if hasattr(casadi.GlobalOptions, "setNumpyMode"):
-        casadi.GlobalOptions.setNumpyMode(-1)  # legacy behaviour (numpy ufuncs on SX give SX), silently
-    return casadi
-
-
 @contextlib.contextmanager
 def symbolic_mlp():
     """While active, :class:`MlpModel` evaluates on CasADi SX (weights as constants)."""
-    ca = _casadi()
+    ca = import_casadi()
     from rise_cbf_filter.secondary_model import MlpModel
 
     original = MlpModel.__call__
@@ -110,115 +99,13 @@ def symbolic_mlp():
         MlpModel.__call__ = original
 
 
-def _to_sx(ca, value, shape, what):
-    """A traced callback's return value as a dense SX column of the row-major entries."""
-    rows, cols = shape
-    if isinstance(value, ca.SX):
-        sx = value
-        if sx.numel() != rows * cols:
-            raise TraceError(f"{what}: got {sx.shape[0]}x{sx.shape[1]} entries, expected shape {shape}")
-        if cols > 1 and sx.shape == (rows, cols):
-            sx = sx.T  # column-major of the transpose = row-major
-        return ca.densify(ca.reshape(sx, -1, 1))
-    try:
-        arr = np.asarray(value, dtype=object)
-    except Exception as err:  # noqa: BLE001
-        raise TraceError(f"{what}: got {type(value).__name__}, expected an array of shape {shape}: {err}") from None
-    if arr.size != rows * cols:
-        raise TraceError(f"{what}: got shape {arr.shape}, expected {shape}")
-    entries = []
-    for e in arr.reshape(-1):
-        if isinstance(e, ca.SX):
-            if e.numel() != 1:
-                raise TraceError(f"{what}: got a {e.shape[0]}x{e.shape[1]} entry, expected scalars")
-            entries.append(e)
-        else:
-            entries.append(ca.SX(float(e)))
-    return ca.densify(ca.vertcat(*entries)) if entries else ca.SX(0, 1)
-
-
-_HINT = ("the native generator traces the callbacks with CasADi SX symbols: numpy arithmetic, @, ufuncs "
-         "(np.sin, np.tanh, np.sqrt, ...), indexing x[i], np.array([...]) of traced entries, builtin min/max, "
-         "np.clip and np.asarray(x) work; Python if/while/and/or on the state or on a float parameter, "
-         "float(x[i]), math.* functions and in-place writes into numpy arrays do not (write a branch as "
-         "casadi.if_else(cond, a, b), or make the value a boolean parameter, which is traced per value)")
-
-
-@contextlib.contextmanager
-def symbolic_builtins(fun):
-    """While active, ``min`` and ``max`` in the module of ``fun`` accept CasADi symbols
-    (``casadi.fmin`` / ``fmax``, the same values as the builtins on numbers): saturations
-    like ``min(max(k (v - x[0]), -U), U)`` then trace. The module's globals are restored after."""
-    ca = _casadi()
-    import builtins
-
-    g = getattr(fun, "__globals__", None)
-    if g is None:
-        yield
-        return
-
-    def make(builtin, pair):
-        def sym(*args, **kwargs):
-            items = list(args[0]) if len(args) == 1 and not isinstance(args[0], ca.SX) else list(args)
-            if kwargs or not any(isinstance(a, (ca.SX, ca.MX)) for a in items):
-                return builtin(*args, **kwargs)
-            acc = items[0]
-            for a in items[1:]:
-                acc = pair(acc, a)
-            return acc
-        return sym
-
-    saved = {name: g[name] for name in ("min", "max") if name in g}
-    g["min"] = make(builtins.min, ca.fmin)
-    g["max"] = make(builtins.max, ca.fmax)
-    # np.asarray(x, dtype=float) of a symbol would give NaN, np.clip of one a wrong value: while
-    # tracing, numpy's module attributes pass symbols through (calls from numpy's own code are
-    # not affected: it binds these functions at import)
-    asarray, clip = np.asarray, np.clip
-
-    def sym_asarray(a, *args, **kwargs):
-        if isinstance(a, ca.SX):
-            return a
-        return asarray(a, *args, **kwargs)
-
-    def sym_clip(a, lo, hi, *args, **kwargs):
-        if isinstance(a, ca.SX) and not args and not kwargs:
-            return ca.fmin(ca.fmax(a, ca.SX(np.broadcast_to(lo, (a.numel(),)).reshape(-1, 1)) if np.ndim(lo)
-                                    else lo), ca.SX(np.broadcast_to(hi, (a.numel(),)).reshape(-1, 1)) if np.ndim(hi)
-                           else hi)
-        return clip(a, lo, hi, *args, **kwargs)
-
-    np.asarray, np.clip = sym_asarray, sym_clip
-    try:
-        yield
-    finally:
-        np.asarray, np.clip = asarray, clip
-        for name in ("min", "max"):
-            if name in saved:
-                g[name] = saved[name]
-            else:
-                g.pop(name, None)
-
-
 def _trace(ca, fun, what, t, x, p, shape):
-    """Call ``fun(t, x, p)`` on symbols; on failure retry with x as an object array of SX."""
-    errors = []
-    for form in ("column", "object array"):
-        xx = x if form == "column" else np.array([x[i] for i in range(x.shape[0])], dtype=object)
-        try:
-            with symbolic_mlp(), symbolic_builtins(fun):
-                value = fun(t, xx, p)
-            return _to_sx(ca, value, shape, what)
-        except TraceError:
-            raise
-        except Exception as err:  # noqa: BLE001 - any failure is reported with its construct
-            errors.append(f"{type(err).__name__}: {err}".strip().splitlines()[0][:300])
-    construct = ""
-    if any("truth value" in e for e in errors):
-        construct = (" a Python branch on a traced value (if/while, min()/max(), sorted, 'and'/'or' on the state or "
-                     "on a float parameter) needs a concrete number, which a symbol is not;")
-    raise TraceError(f"cannot trace {what} with CasADi SX symbols:{construct} (x as an SX column: {errors[0]}; x as "
-                     f"an object array of SX: {errors[1]}); {_HINT}")
+    """``fun(t, x, p)`` on symbols (x as an SX column, else as an object array of SX)."""
+    def evaluate(objects):
+        with symbolic_mlp(), symbolic_builtins(fun):
+            return fun(t, as_objects(x) if objects else x, p)
+
+    return trace_forms(ca, evaluate, what, shape)
 
 
 @dataclass
@@ -253,7 +140,7 @@ class TracedSystem:
 
 def trace_system(system) -> TracedSystem:
     """Trace every callback of a loaded :class:`~rise_cbf_filter.system.SystemDescription`."""
-    ca = _casadi()
+    ca = import_casadi()
     n, m = system.n, system.m
     params = dict(system.params)
     real = [k for k, v in params.items() if isinstance(v, float)]
@@ -371,7 +258,7 @@ def verify_trace(system, traced: TracedSystem, n_points: int = 6, seed: int = 0)
                             f"traced {what}{label} at t = {tt:g}, x = {xx.tolist()}: got {got.tolist()} from the "
                             f"CasADi trace, expected {want.tolist()} (the Python callback): the callback does "
                             "something the trace does not follow, typically np.asarray(x, dtype=float) or float(x[i]) "
-                            "(a symbol becomes NaN or a constant), or a branch taken once for all x; " + _HINT)
+                            "(a symbol becomes NaN or a constant), or a branch taken once for all x; " + TRACE_HINT)
 
 
 def _central_jacobian(fun, x, rel_step=1e-6):
@@ -389,9 +276,9 @@ def _trace_pair(ca, fun, what, t, x, p, shape_a, shape_b):
         with symbolic_mlp(), symbolic_builtins(fun):
             a_u, b_u = fun(t, x, p)
     except Exception as err:  # noqa: BLE001
-        raise TraceError(f"cannot trace {what} with CasADi SX symbols ({type(err).__name__}: {err}); {_HINT}") \
+        raise TraceError(f"cannot trace {what} with CasADi SX symbols ({type(err).__name__}: {err}); {TRACE_HINT}") \
             from None
-    return _to_sx(ca, a_u, shape_a, what + " A_u"), _to_sx(ca, b_u, shape_b, what + " b_u")
+    return to_sx(ca, a_u, shape_a, what + " A_u"), to_sx(ca, b_u, shape_b, what + " b_u")
 
 
 # --- the model description of the Python FMU as C tables ------------------------------------
@@ -568,7 +455,7 @@ def write_sources(system, variables: list, out_dir: Path) -> TracedSystem:
     -------
     TracedSystem
     """
-    ca = _casadi()
+    ca = import_casadi()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     traced = trace_system(system)

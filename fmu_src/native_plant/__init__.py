@@ -1,5 +1,7 @@
-"""The hand-written C of the native plant and tracker FMUs (:mod:`harness.build.native_plants`)
-and of the compiled stepping loop (:mod:`harness.engines.c_loop`), compiled at build time."""
+"""The hand-written C of the native plant and tracker FMUs (:mod:`harness.build.native_plants`),
+compiled at build time with the FMI glue (:mod:`fmi_glue`): ``c/plant_core.c`` (the plant model,
+plants/fmu/core.py in C), ``c/plant_hooks.c`` (its hooks for the glue), ``c/tracker.c`` (the
+spiral tracker and its hooks)."""
 from pathlib import Path
 
 #: Folder of the C sources (shipped as package data).

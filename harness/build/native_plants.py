@@ -12,19 +12,18 @@ co-simulation only). The model's ``dynamics`` and ``disturbance`` are traced wit
 build time (as :mod:`native_controller.generate` traces a description; parameters are
 symbols, so they can be set at run time) and written as C by CasADi's code generator; each
 trace is checked numerically against the Python callback at sample points (a trace that
-silently differs is an error). The hand-written model ``fmu_src/native_plant/c/plant_core.h``
-repeats :mod:`plants.fmu.core`: ``'euler'`` one Euler step per communication step, ``'rk4'``
-``substeps`` RK4 steps, in the Python code's operation order. Its FMI facades are
-``fmu_src/native_plant/c/plant_fmi2.c`` (with the FMI 2 code it shares with the tracker and the
-native controller, ``fmu_src/native_controller/c/nc_fmi2_common.h``) and
-``fmu_src/native_plant/c/plant_fmi3.c`` (with the FMI 3 code it shares with the native FMI 3
-controller, ``nc_fmi3_common.h``); both common headers and the model include the
-version-independent ``nc_fmi_common.h``. Both versions share this module's tracing, header
-generation and packing.
+silently differs is an error; the tracing is :mod:`casadi_trace`, shared with the controller's
+generator). The hand-written model ``fmu_src/native_plant/c/plant_core.c`` repeats
+:mod:`plants.fmu.core`: ``'euler'`` one Euler step per communication step, ``'rk4'``
+``substeps`` RK4 steps, in the Python code's operation order. Its hooks for the FMI glue
+(:mod:`fmi_glue`, the same for every native FMU) are ``fmu_src/native_plant/c/plant_hooks.c``,
+for FMI 2 and FMI 3 alike; the generated ``model.h`` holds what differs (the variable table).
+Both versions share this module's tracing, header generation and the toolchain's build
+(:mod:`harness.build.native_toolchain`).
 
 :func:`build_native_tracker` builds the spiral tracker (:mod:`plants.fmu.spiral_tracker`) in C
-(``fmu_src/native_plant/c/tracker_fmi2.c``, the math of :mod:`plants.models.paper_example`), with
-the Python tracker FMU's variables and its sampled-output declaration
+(``fmu_src/native_plant/c/tracker.c``, the math of :mod:`plants.models.paper_example` and its
+hooks), with the Python tracker FMU's variables and its sampled-output declaration
 (:mod:`harness.fmi.output_timing`).
 
 The model identifiers are the Python FMUs'; the files are ``<identifier>_native.fmu``
@@ -34,7 +33,7 @@ The model identifiers are the Python FMUs'; the files are ``<identifier>_native.
 from __future__ import annotations
 
 import contextlib
-import subprocess
+import shutil
 import tempfile
 import uuid
 import zipfile
@@ -43,29 +42,19 @@ from pathlib import Path
 
 import numpy as np
 
-from native_controller.generate import C_DIR as NATIVE_CONTROLLER_C, native_model_description
-from native_plant import C_DIR as NATIVE_PLANT_C
+from casadi_trace import TraceError, as_objects, import_casadi, symbolic_builtins, trace_forms
+from native_controller.generate import native_model_description, read_variables
+from native_plant import C_DIR
 
 from harness.build.cache import cached_build
-from harness.build.native_archive import pack_fmu
-from harness.build.native_controller import CFLAGS, NativeBuildError, c_compiler, fmi_headers, platform_folder
+from harness.build.native_toolchain import NativeBuildError, c_compiler, compile_and_pack, copy_glue
 
 
-#: The hand-written C of the native plant and tracker.
-C_DIR = NATIVE_PLANT_C
+#: The hand-written C of a plant: the model and its hooks for the FMI glue.
+PLANT_SOURCES = ("plant_core.h", "plant_core.c", "plant_hooks.c")
 
-#: The FMI 2 wrapper code the native plant and tracker share with the native controller
-#: (header-only, included by plant_fmi2.c and tracker_fmi2.c; copied into every FMU's sources/).
-FMI2_COMMON = NATIVE_CONTROLLER_C / "nc_fmi2_common.h"
-
-#: Its FMI 3 twin, shared with the native FMI 3 controller (included by plant_fmi3.c).
-FMI3_COMMON = NATIVE_CONTROLLER_C / "nc_fmi3_common.h"
-
-#: The version-independent helpers both common headers and the plant model include.
-FMI_COMMON = NATIVE_CONTROLLER_C / "nc_fmi_common.h"
-
-#: The plant model both plant wrappers include (plants/fmu/core.py in C).
-PLANT_CORE = NATIVE_PLANT_C / "plant_core.h"
+#: The spiral tracker's (the math and its hooks).
+TRACKER_SOURCES = ("tracker.c",)
 
 
 # --- tracing -----------------------------------------------------------------------------
@@ -95,25 +84,13 @@ def _object_asarray(ca):
 
 def _trace_callback(ca, fun, what, t, x, u, p_dict, n):
     """``fun(t, x, u, params)`` on SX symbols as a dense (n, 1) SX; x, u as columns, else as object arrays."""
-    from native_controller.generate import TraceError, _HINT, _to_sx, symbolic_builtins
+    def evaluate(objects):
+        with symbolic_builtins(fun), _object_asarray(ca):
+            if objects:
+                return fun(t, as_objects(x), as_objects(u), dict(p_dict))
+            return fun(t, x, u, dict(p_dict))
 
-    errors = []
-    for form in ("column", "object array"):
-        if form == "column":
-            xx, uu = x, u
-        else:
-            xx = np.array([x[i] for i in range(x.shape[0])], dtype=object)
-            uu = np.array([u[i] for i in range(u.shape[0])], dtype=object)
-        try:
-            with symbolic_builtins(fun), _object_asarray(ca):
-                value = fun(t, xx, uu, dict(p_dict))
-            return _to_sx(ca, value, (n, 1), what)
-        except TraceError:
-            raise
-        except Exception as err:  # noqa: BLE001 - reported with the construct
-            errors.append(f"{type(err).__name__}: {err}".strip().splitlines()[0][:300])
-    raise TraceError(f"cannot trace {what} with CasADi SX symbols (x, u as SX columns: {errors[0]}; as object arrays "
-                     f"of SX: {errors[1]}); {_HINT}")
+    return trace_forms(ca, evaluate, what, (n, 1), arguments="x, u")
 
 
 def _paper_f_k(x):
@@ -142,9 +119,7 @@ def trace_plant(model, model_ref: str = ""):
     """CasADi functions ``plant_F(t, x, u, p)`` (the dynamics) and ``plant_D(t, x, u, p)`` (the
     ground truth) of a :class:`PlantModel`; ``p`` holds ``model.params`` in their order.
     A model listed in :data:`TRACEABLE_FORMS` is traced from its listed forms."""
-    from native_controller.generate import _casadi
-
-    ca = _casadi()
+    ca = import_casadi()
     names = list(model.params)
     t = ca.SX.sym("t")
     x = ca.SX.sym("x", model.n)
@@ -160,8 +135,6 @@ def trace_plant(model, model_ref: str = ""):
 
 def verify_plant_trace(model, functions, n_points: int = 8, seed: int = 0, rtol: float = 1e-9) -> None:
     """Evaluate the traced functions against the Python callbacks at random points around x0."""
-    from native_controller.generate import TraceError
-
     rng = np.random.default_rng(seed)
     names = list(model.params)
     p = {k: float(v) for k, v in model.params.items()}
@@ -221,15 +194,9 @@ def _c_double(v: float) -> str:
     return repr(v)
 
 
-def _variables(xml_text: str) -> list:
-    from native_controller.generate import read_variables
-
-    return read_variables(xml_text)
-
-
 def plant_header(model, xml_text: str) -> str:
     """``model.h`` of a native plant: sizes, the variable table by value reference, starts, ranges."""
-    variables = _variables(xml_text)
+    variables = read_variables(xml_text)
     by_vr = {v.vr: v for v in variables}
     nvar = max(by_vr) + 1
     if sorted(by_vr) != list(range(nvar)):
@@ -268,6 +235,8 @@ def plant_header(model, xml_text: str) -> str:
         "/* Generated by harness.build.native_plants: do not edit. */",
         "#ifndef NP_MODEL_H", "#define NP_MODEL_H", "#include <math.h>",
         f"#define NP_N {model.n}", f"#define NP_M {model.m}", f"#define NP_NP {npar}", f"#define NP_NVAR {nvar}",
+        # FMI 3 lists der(<state>) for every state: fmi3GetNumberOfContinuousStates reports them
+        f"#define NP_CONTINUOUS_STATES {model.n if 'time' in role_of else 0}",
         "typedef struct { const char* name; int vr; char kind; char role; int index; } np_var_t;",
         "static const np_var_t NP_VARS[NP_NVAR] = {", *rows, "};",
         "static const double NP_X0_START[NP_N] = {"
@@ -314,31 +283,11 @@ def _plant_glue(functions) -> str:
     ])
 
 
-def _compile_and_pack(root: Path, sources: list, identifier: str, guid_macro: str, guid: str, xml: str,
-                      out_path: Path, fmi_version: int = 2) -> Path:
-    cc = c_compiler()
-    headers = fmi_headers()
-    binary = root / "binaries" / platform_folder(fmi_version) / f"{identifier}.so"
-    binary.parent.mkdir(parents=True, exist_ok=True)
-    src = root / "sources"
-    cmd = [cc, *CFLAGS, f"-I{src}", f"-I{headers}", "-DCASADI_SYMBOL_EXPORT=", f'-D{guid_macro}="{guid}"',
-           "-o", str(binary), *[str(s) for s in sources], "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise NativeBuildError(f"gcc failed ({proc.returncode}) building {identifier}:\n{proc.stderr[-6000:]}")
-    (root / "modelDescription.xml").write_text(xml, encoding="utf-8")
-    return pack_fmu(root, out_path)
-
-
-#: The hand-written wrapper of each FMI version and the shared headers it includes (copied
-#: into the FMU's sources/ beside it).
-_PLANT_WRAPPERS = {2: ("plant_fmi2.c", (PLANT_CORE, FMI2_COMMON, FMI_COMMON)),
-                   3: ("plant_fmi3.c", (PLANT_CORE, FMI3_COMMON, FMI_COMMON))}
-
-
-def _copy_headers(src: Path, headers) -> None:
-    for header in headers:
-        (src / header.name).write_text(header.read_text())
+def _copy_sources(src: Path, names, fmi_version: int) -> None:
+    """The model's hand-written C and the FMI glue of its version into ``src``."""
+    for name in names:
+        shutil.copy2(C_DIR / name, src / name)
+    copy_glue(src, fmi_version)
 
 
 @cached_build(toolchain=c_compiler)
@@ -357,14 +306,13 @@ def build_native_plant(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
     native_controller.generate.TraceError
         A callback CasADi cannot trace, or a trace that differs from the Python callback.
     """
-    if fmi_version not in _PLANT_WRAPPERS:
+    if fmi_version not in (2, 3):
         raise NativeBuildError(f"fmi_version: got {fmi_version!r}, expected 2 or 3 (the native plant is "
                                "co-simulation only)")
     c_compiler()  # before any tracing or building: NativeBuildError saying what to install
-    from native_controller.generate import _casadi
     from plants.plant_model import resolve_model
 
-    ca = _casadi()
+    ca = import_casadi()
     model = resolve_model(model_ref)
     functions = trace_plant(model, model_ref)
     verify_plant_trace(model, functions)
@@ -381,20 +329,16 @@ def build_native_plant(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
         cg.generate(str(src) + "/")
         (src / "model.h").write_text(plant_header(model, xml_python))
         (src / "plantglue.c").write_text(_plant_glue(functions))
-        wrapper, headers = _PLANT_WRAPPERS[fmi_version]
-        (src / wrapper).write_text((C_DIR / wrapper).read_text())
-        _copy_headers(src, headers)
-        sources = sorted(src.glob("*.c"))
-        return _compile_and_pack(root, sources, identifier, "NP_GUID", guid,
-                                 native_description(xml_python, guid, "plant"),
-                                 Path(out_dir) / f"{identifier}_native.fmu", fmi_version)
+        _copy_sources(src, PLANT_SOURCES, fmi_version)
+        return compile_and_pack(root, identifier, guid, native_description(xml_python, guid, "plant"),
+                                Path(out_dir) / f"{identifier}_native.fmu", fmi_version)
 
 
 def tracker_header(xml_text: str) -> str:
     """``tracker.h``: the tracker's variable table and start values, the spiral's constants."""
     from plants.models.paper_example import SPIRAL_MAX_RADIUS, SPIRAL_RATE
 
-    variables = _variables(xml_text)
+    variables = read_variables(xml_text)
     start = {v.name: v.start for v in variables}
     rows = []
     for v in variables:
@@ -446,10 +390,8 @@ def build_native_tracker(out_dir) -> Path:
         src = root / "sources"
         src.mkdir(parents=True)
         (src / "tracker.h").write_text(tracker_header(xml_python))
-        (src / "tracker_fmi2.c").write_text((C_DIR / "tracker_fmi2.c").read_text())
-        _copy_headers(src, (FMI2_COMMON, FMI_COMMON))
-        return _compile_and_pack(root, [src / "tracker_fmi2.c"], identifier, "TR_GUID", guid, xml,
-                                 Path(out_dir) / f"{identifier}_native.fmu")
+        _copy_sources(src, TRACKER_SOURCES, 2)
+        return compile_and_pack(root, identifier, guid, xml, Path(out_dir) / f"{identifier}_native.fmu", 2)
 
 
 __all__ = ["build_native_plant", "build_native_tracker", "trace_plant", "verify_plant_trace",

@@ -11,9 +11,9 @@ native or pythonfmu); :func:`supports` says whether a master qualifies, and
 ``CoSimulation.run``. :func:`harness.engines.fmpy_engine.run_fmpy` uses it when every
 component is a native FMI 2 co-simulation FMU (``stepping_loop="auto"``, see there).
 
-The loop is compiled with :func:`harness.build.native_controller.c_compiler` (``$CC``, gcc or
+The loop is compiled with :func:`harness.build.native_toolchain.c_compiler` (``$CC``, gcc or
 cc); without one, :func:`library_problem` says so (and what to install) and
-:func:`run_master_c` raises :class:`harness.build.native_controller.NativeBuildError`.
+:func:`run_master_c` raises :class:`harness.build.native_toolchain.NativeBuildError`.
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ import numpy as np
 
 from native_plant import C_DIR
 
-from harness.build.native_controller import NativeBuildError, c_compiler
+from harness.build.native_toolchain import NativeBuildError, c_compiler
 from harness.fmi.errors import STATUS_NAMES, FmuCallError
 from harness.engines.master import Record, time_grid
 

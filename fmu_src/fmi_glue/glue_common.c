@@ -1,0 +1,172 @@
+/* The FMI-version-independent part of the glue (glue_common.h) and the helpers it offers the
+ * models (fmi_glue.h). */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "glue_common.h"
+
+/* --- helpers of the models ------------------------------------------------------------- */
+void fg_logf(const fg_call_t* call, int level, const char* fmt, ...) {
+    char text[4608];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(text, sizeof text, fmt, ap);
+    va_end(ap);
+    call->log(call->ctx, level, text);
+}
+
+int fg_string_fits(const fg_call_t* call, const char* name, const char* text, size_t room) {
+    if (strlen(text) < room) return 1;
+    fg_logf(call, 2, "%s: parameter '%s': got a string of %zu characters, expected at most %d", call->fn, name,
+            strlen(text), (int)room - 1);
+    return 0;
+}
+
+void pyrepr(double v, char* out, size_t size) {
+    if (isnan(v)) { snprintf(out, size, "nan"); return; }
+    if (isinf(v)) { snprintf(out, size, v > 0 ? "inf" : "-inf"); return; }
+    for (int prec = 1; prec <= 17; prec++) {
+        snprintf(out, size, "%.*g", prec, v);
+        if (strtod(out, NULL) == v) break;
+    }
+    if (!strchr(out, '.') && !strchr(out, 'e') && !strchr(out, 'n')) {
+        size_t n = strlen(out);
+        if (n + 2 < size) { out[n] = '.'; out[n + 1] = '0'; out[n + 2] = 0; }
+    }
+}
+
+int fg_no_such_variables(size_t n, const fg_call_t* call) {
+    if (n == 0) return 0;
+    fg_logf(call, 2, "%s: this FMU has no variables of that type", call->fn);
+    return 1;
+}
+
+/* --- instances and initialization ------------------------------------------------------ */
+int fgi_create(void** state, char** name, const char* instance_name) {
+    const char* nm = instance_name ? instance_name : "";
+    *state = calloc(1, fg_model.state_size);
+    *name = (char*)malloc(strlen(nm) + 1);
+    if (!*state || !*name) {
+        free(*state);
+        free(*name);
+        return 0;
+    }
+    strcpy(*name, nm);
+    fg_reset(*state);
+    return 1;
+}
+
+int fgi_refuse_arrays(size_t n, const fg_call_t* call) {
+    fg_logf(call, 2, "%s: got no array (NULL) for %zu value references, expected the value references and the values",
+            call->fn, n);
+    return 0;
+}
+
+void fgi_exit_initialization(void* state, const fg_call_t* call) {
+    const char* refusal = fg_init_refusal(state);
+    if (refusal) {
+        fg_logf(call, 2, "initialization refused: %s", refusal);
+        return;
+    }
+    fg_initialize(state, call);
+}
+
+/* "fmi2" or "fmi3": the prefix of the call's function, for the names of its siblings */
+#define FGI_PREFIX(call) 4, (call)->fn
+
+int fgi_do_step(void* state, int terminated, double t, double h, const fg_call_t* call) {
+    const char* refusal = fg_init_refusal(state);
+    if (refusal) {
+        fg_logf(call, 2, "doStep at t = %.6g refused: the initialization was refused (%s); reset the instance and "
+                "initialize it again", t, refusal);
+        return FG_STEP_REFUSED;
+    }
+    if (terminated) {
+        fg_logf(call, 2, "%s: called after %.*sTerminate; reset the instance (%.*sReset) first", call->fn,
+                FGI_PREFIX(call), FGI_PREFIX(call));
+        return FGI_STEP_ERROR;
+    }
+    if (!fg_built(state)) {
+        fg_logf(call, 2, "%s: called before a successful %.*sExitInitializationMode", call->fn, FGI_PREFIX(call));
+        return FGI_STEP_ERROR;
+    }
+    return fg_step(state, t, h, call);
+}
+
+/* --- FMU state ------------------------------------------------------------------------- */
+#define FGI_HEADER 16 /* the tag (8 bytes), the state's size (8 bytes) */
+
+int fgi_state_get(void** slot, const void* state, const fg_call_t* call) {
+    void* copy = *slot ? *slot : malloc(fg_model.state_size);
+    if (!copy) {
+        fg_logf(call, 2, "%s: out of memory (%zu bytes)", call->fn, fg_model.state_size);
+        return 1;
+    }
+    memcpy(copy, state, fg_model.state_size);
+    *slot = copy;
+    return 0;
+}
+
+int fgi_state_set(void* state, const void* saved, const fg_call_t* call) {
+    if (!saved) {
+        fg_logf(call, 2, "%s: got no state (NULL)", call->fn);
+        return 1;
+    }
+    if (!fg_state_valid(state, saved)) {
+        fg_logf(call, 2, "%s: got a state of another FMU or build", call->fn);
+        return 1;
+    }
+    memcpy(state, saved, fg_model.state_size);
+    return 0;
+}
+
+size_t fgi_serialized_size(void) { return FGI_HEADER + fg_model.state_size; }
+
+int fgi_state_serialize(const void* saved, unsigned char* bytes, size_t size, const fg_call_t* call) {
+    unsigned long long n = fg_model.state_size;
+    if (!saved || !bytes) {
+        fg_logf(call, 2, "%s: got no %s (NULL)", call->fn, saved ? "buffer" : "state");
+        return 1;
+    }
+    if (size < fgi_serialized_size()) {
+        fg_logf(call, 2, "%s: the buffer is too small, expected %zu bytes", call->fn, fgi_serialized_size());
+        return 1;
+    }
+    memcpy(bytes, fg_model.state_tag, 8);
+    memcpy(bytes + 8, &n, 8);
+    memcpy(bytes + FGI_HEADER, saved, fg_model.state_size);
+    return 0;
+}
+
+/* the state is checked in a heap copy (the controller's is large), then handed over */
+int fgi_state_deserialize(const void* state, const unsigned char* bytes, size_t size, void** slot,
+                          const fg_call_t* call) {
+    unsigned long long stored = 0;
+    if (bytes && size == fgi_serialized_size()) memcpy(&stored, bytes + 8, 8);
+    if (!bytes || size != fgi_serialized_size() || memcmp(bytes, fg_model.state_tag, 8) != 0 ||
+        stored != fg_model.state_size) {
+        fg_logf(call, 2, "%s: got bytes that are not a state of this FMU (%zu bytes)", call->fn, size);
+        return 1;
+    }
+    void* probe = malloc(fg_model.state_size);
+    if (!probe) {
+        fg_logf(call, 2, "%s: out of memory (%zu bytes)", call->fn, fg_model.state_size);
+        return 1;
+    }
+    memcpy(probe, bytes + FGI_HEADER, fg_model.state_size);
+    if (!fg_state_valid(state, probe)) {
+        free(probe);
+        fg_logf(call, 2, "%s: got a state of another build (%zu bytes)", call->fn, size);
+        return 1;
+    }
+    if (*slot) {
+        memcpy(*slot, probe, fg_model.state_size);
+        free(probe);
+    } else {
+        *slot = probe;
+    }
+    return 0;
+}

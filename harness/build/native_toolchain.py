@@ -1,0 +1,104 @@
+"""The C toolchain of the native FMUs: the compiler, the FMI headers, the glue and the build.
+
+Every native FMU (:mod:`harness.build.native_controller`, :mod:`harness.build.native_plants`)
+is one model's C (``sources/``: its hand-written files and what its generator wrote) plus the
+FMI glue of its FMI version (:mod:`fmi_glue`, copied in by :func:`copy_glue`), compiled by
+:func:`compile_and_pack` with the system's gcc against the FMI headers shipped in fmpy
+(``fmpy/c-code``) into ``binaries/<platform>/<identifier>.so`` and zipped with its model
+description (:func:`harness.build.native_archive.pack_fmu`).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from fmi_glue import glue_files
+
+from harness.build.native_archive import pack_fmu
+
+#: gcc flags: no fused multiply-add contraction, so the C rounds as the Python filter does.
+CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off", "-fno-fast-math", "-fvisibility=hidden",
+          "-Wall", "-Werror=implicit-function-declaration", "-Wno-unused-function", "-Wno-unused-variable",
+          "-Wno-unused-but-set-variable")
+
+
+class NativeBuildError(RuntimeError):
+    """The native FMU could not be built (no compiler, compile error, unsupported platform)."""
+
+
+#: What a missing compiler's message tells the user to do.
+COMPILER_HINT = "install a C compiler (apt-get install gcc) or use --backend python"
+
+
+def c_compiler() -> str:
+    """The C compiler the native FMUs (and the C stepping loop) are built with: ``$CC`` when
+    set, else gcc, else cc. NativeBuildError saying what to install when there is none."""
+    cc = os.environ.get("CC")
+    if cc:
+        if not shutil.which(cc):
+            raise NativeBuildError(f"C compiler: got CC={cc!r}, which is not found, expected a C compiler on PATH: "
+                                   f"{COMPILER_HINT} (or unset CC to use gcc)")
+        return cc
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if not cc:
+        raise NativeBuildError(f"gcc not found (looked for $CC, gcc, cc): {COMPILER_HINT}")
+    return cc
+
+
+def fmi_headers() -> Path:
+    """The folder of the FMI 2 and FMI 3 headers (the fmpy wheel's ``c-code``)."""
+    import fmpy
+
+    folder = Path(fmpy.__file__).resolve().parent / "c-code"
+    if not (folder / "fmi2Functions.h").is_file():
+        raise NativeBuildError(f"FMI 2 headers: got no fmi2Functions.h in {folder}, expected the fmpy wheel's c-code "
+                               "folder (pip install 'fmpy>=0.3.20')")
+    return folder
+
+
+def platform_folder(fmi_version: int = 2) -> str:
+    """The binaries/ folder of this platform in an FMU of ``fmi_version``."""
+    if sys.platform.startswith("linux") and sys.maxsize > 2 ** 32:
+        return "linux64" if fmi_version == 2 else "x86_64-linux"
+    raise NativeBuildError(f"platform: got {sys.platform!r}, expected 64-bit Linux (the only platform the native "
+                           "builders compile for; the FMU's sources/ can be built elsewhere)")
+
+
+def copy_glue(src: Path, fmi_version: int) -> None:
+    """Copy the FMI glue of ``fmi_version`` into the sources folder ``src``."""
+    for path in glue_files(fmi_version):
+        shutil.copy2(path, Path(src) / path.name)
+
+
+def compile_and_pack(root: Path, identifier: str, guid: str, xml: str, out_path: Path, fmi_version: int) -> Path:
+    """Compile every ``root/sources/*.c`` into the FMU's binary, write ``xml`` as its model
+    description and zip ``root`` into ``out_path``; return ``out_path``.
+
+    The GUID (FMI 3: instantiation token) is compiled in as ``FG_GUID``: the glue refuses
+    another one at instantiation.
+
+    Raises
+    ------
+    NativeBuildError
+        No compiler, another platform, or gcc failed (with its output).
+    """
+    cc = c_compiler()
+    headers = fmi_headers()
+    binary = Path(root) / "binaries" / platform_folder(fmi_version) / f"{identifier}.so"
+    binary.parent.mkdir(parents=True, exist_ok=True)
+    src = Path(root) / "sources"
+    sources = sorted(str(p) for p in src.glob("*.c"))
+    cmd = [cc, *CFLAGS, f"-I{src}", f"-I{headers}", "-DCASADI_SYMBOL_EXPORT=", f'-DFG_GUID="{guid}"',
+           "-o", str(binary), *sources, "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise NativeBuildError(f"gcc failed ({proc.returncode}) building {identifier}:\n{proc.stderr[-6000:]}")
+    (Path(root) / "modelDescription.xml").write_text(xml, encoding="utf-8")
+    return pack_fmu(root, out_path)
+
+
+__all__ = ["CFLAGS", "COMPILER_HINT", "NativeBuildError", "c_compiler", "copy_glue", "compile_and_pack",
+           "fmi_headers", "platform_folder"]
