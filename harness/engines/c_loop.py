@@ -1,7 +1,7 @@
 """The master's Gauss-Seidel stepping loop in C, for FMI 2 co-simulation components (issue 14).
 
 :func:`run_master_c` runs a prepared :class:`harness.engines.master.CoSimulation` like ``CoSimulation.run`` but
-steps it in compiled code (``fmu_src/native_plant/c/gs_loop.c``, built with gcc on first use
+steps it in compiled code (``gs_loop.c`` beside this module, built with gcc on first use
 and cached): the same FMI calls in the same order on the same ports, so the record is the
 Python loop's, bit for bit, without the per-call Python and ctypes overhead (about 2/3 of
 the all-native paper loop's 16 us a step). It handles the common case only: Gauss-Seidel
@@ -28,13 +28,12 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from native_plant import C_DIR
-
 from harness.build.native_toolchain import NativeBuildError, c_compiler
 from harness.fmi.errors import STATUS_NAMES, FmuCallError
 from harness.engines.master import Record, time_grid
 
-_SOURCE = C_DIR / "gs_loop.c"
+#: The loop's C, shipped beside this module (package data).
+_SOURCE = Path(__file__).resolve().parent / "gs_loop.c"
 _LIB = None
 _FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal", "fmi2GetInteger")
 

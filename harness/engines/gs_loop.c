@@ -1,6 +1,6 @@
 /* The Gauss-Seidel stepping loop of harness/engines/master.py (Master.run, no sensor noise) in C.
  *
- * harness/engines/c_loop.py fills one gs_comp_t per component, in calling order, from the
+ * c_loop.py (beside it) fills one gs_comp_t per component, in calling order, from the
  * master's prepared ports (value references, the FMU's fmi2Get/SetReal/Integer and
  * fmi2DoStep, the instance pointer, the numpy buffers the ports read into) and calls
  * gs_run for a block of steps. Per step k, for each component in order: set its inputs
