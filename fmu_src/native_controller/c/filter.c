@@ -1,11 +1,13 @@
 /* The native safety filter: RISE observer (5)-(6), bound chi, online monitor, CBF-QP (14).
  *
- * Mirrors rise_cbf_filter.safety_filter.SafetyFilter.step_lists operation by operation
+ * Mirrors rise_cbf_filter.safety_filter.SafetyFilter.step_values operation by operation
  * (the same IEEE operations in the same order where the Python form fixes one; build
  * with -ffp-contract=off), so that outputs agree with the Python FMU to rounding before
- * the QP becomes active. The QP is solved exactly by a dense dual active-set method
- * (Goldfarb-Idnani for the identity Hessian, qp.c) instead of OSQP at eps 1e-10: after
- * the QP becomes active the two agree to OSQP's accuracy.
+ * the QP becomes active. nc_step runs step_values' stages in its order, one static
+ * function each (sample, observer, monitor, bound, QP, observer update, outputs). The QP
+ * is solved exactly by a dense dual active-set method (Goldfarb-Idnani for the identity
+ * Hessian, qp.c) instead of OSQP at eps 1e-10: after the QP becomes active the two agree
+ * to OSQP's accuracy.
  */
 #include <complex.h>
 #include <math.h>
@@ -601,173 +603,218 @@ static void gain_times(nc_state_t* s, const double* g, const double* u, double* 
     for (int i = 0; i < NC_N; i++) out[i] = dot(g + i * NC_M, u, NC_M);
 }
 
-int nc_step(nc_state_t* s, double t, double h, nc_log_fn log, void* ctx) {
+/* --- the step, stage by stage, in the order of SafetyFilter.step_values ------------------ */
+/* What one step computes. The filter's dynamic state is worked on in d and committed by the
+   last stage, when the step is taken: a refused step changes nothing. */
+typedef struct {
+    double t, h;
+    nc_dyn_t d;
     refusal_t r;
-    if (!s->built) { emit(log, ctx, 2, "doStep before a successful initialization"); return 2; }
-    if (s->nrefused) {
-        emit(log, ctx, 2, "doStep at t = %.6g refused (not taken; retry it): %d parameter set(s) refused since the "
-             "previous step: %s", t, s->nrefused, s->refused);
-        s->nrefused = 0;
-        s->refused[0] = 0;
-        return 2;
-    }
-    nc_dyn_t d = s->d;  /* worked on, committed when the step is taken */
-    double x[NC_N], u_nom[NC_M], f[NC_N], g[NC_N * NC_M > 0 ? NC_N * NC_M : 1];
-    for (int i = 0; i < NC_N; i++) x[i] = s->rv[VR_X[i]];
-    for (int j = 0; j < NC_M; j++) u_nom[j] = s->rv[VR_UNOM[j]];
-    if (check_input(t, "x", x, NC_N, &r)) goto refused;
+    /* the sample */
+    double x[NC_N], u_nom[NC_M], f[NC_N], g[NC_N * NC_M > 0 ? NC_N * NC_M : 1], t0;
+    int measured;
+    /* the observer's estimate */
+    double d_hat[NC_N], x_tilde_norm;
+    /* the monitor */
+    measure_t ms;
+    double d_residual, v_new;
+    int guarantee, trips, fallback;
+    /* the bound: where the constraint is imposed (tq, xq; f and g there), B, dB/dx, chi */
+    int sampled;
+    double tq, xq[NC_N], fq_buf[NC_N], gq_buf[NC_N * NC_M > 0 ? NC_N * NC_M : 1];
+    const double* fq;
+    const double* gq;
+    double b[NC_R], J[NC_R * NC_N], norms[NC_R], chi[NC_R], d_ub;
+    int have_chi;
+    /* the QP */
+    qp_data_t q;
+    qp_result_t res;
+    /* the input applied and the observer's update */
+    double applied[NC_M], known_rate[NC_N], x_hat_out[NC_N];
+} step_t;
+
+/* The sample (t, x, u_nom, h) checked, then f and g at (t, x). SafetyFilter.check_input of x,
+   the description's nominal law (ControllerCore.step), check_input of u_nom, _check_timing,
+   known_drift and input_gain. 1: refused (w->r says why). */
+static int step_sample(nc_state_t* s, step_t* w) {
+    double t = w->t, h = w->h;
+    refusal_t* r = &w->r;
+    const nc_dyn_t* d = &w->d;
+    for (int i = 0; i < NC_N; i++) w->x[i] = s->rv[VR_X[i]];
+    for (int j = 0; j < NC_M; j++) w->u_nom[j] = s->rv[VR_UNOM[j]];
+    if (check_input(t, "x", w->x, NC_N, r)) return 1;
     if (NC_HAS_NOMINAL_LAW) {
-        if (sys_eval(s, NC_FUN_NOM, t, x, u_nom, &r)) goto refused;
-        int bad = first_bad(u_nom, NC_M, INFINITY);
+        if (sys_eval(s, NC_FUN_NOM, t, w->x, w->u_nom, r)) return 1;
+        int bad = first_bad(w->u_nom, NC_M, INFINITY);
         if (bad >= 0) {
             char what[96];
             snprintf(what, sizeof what, "u_nom[%d] (the description's nominal law)", bad + 1);
-            computed_error(&r, t, x, what, u_nom[bad]);
-            goto refused;
+            return computed_error(r, t, w->x, what, w->u_nom[bad]);
         }
-        for (int j = 0; j < NC_M; j++) s->rv[VR_UNOM[j]] = u_nom[j];
+        for (int j = 0; j < NC_M; j++) s->rv[VR_UNOM[j]] = w->u_nom[j];
     }
-    if (check_input(t, "u_nom", u_nom, NC_M, &r)) goto refused;
-    /* timing */
+    if (check_input(t, "u_nom", w->u_nom, NC_M, r)) return 1;
     if (!(h > 0.0 && isfinite(h))) {
         char hs[40], ts[40];
         nc_repr(h, hs, sizeof hs); nc_repr(t, ts, sizeof ts);
-        refuse_step(&r, NC_FAULT_TIMING, "step size: got %s at t = %s, expected a finite h > 0", hs, ts);
-        goto refused;
+        return refuse_step(r, NC_FAULT_TIMING, "step size: got %s at t = %s, expected a finite h > 0", hs, ts);
     }
     if (!isfinite(t)) {
         char ts[40];
         nc_repr(t, ts, sizeof ts);
-        refuse_step(&r, NC_FAULT_TIMING, "sample time: got t = %s, expected a finite number", ts);
-        goto refused;
+        return refuse_step(r, NC_FAULT_TIMING, "sample time: got t = %s, expected a finite number", ts);
     }
     if (h >= s->euler_limit) {
         char hs[40], ts[40];
         nc_repr(h, hs, sizeof hs); nc_repr(t, ts, sizeof ts);
-        refuse_step(&r, NC_FAULT_TIMING, "step size: got h = %s at t = %s with alpha = %g, k_d = %g (alpha h = %.4g): "
-                    "the Euler observer (5)-(6) is unstable for h >= %.4g (its error grows by %.3g per step); expected "
-                    "h < %.4g, or observer_integrator = 'matched' (stable at every h)", hs, ts, RV(ALPHA), RV(K_D),
-                    RV(ALPHA) * h, s->euler_limit, euler_radius(RV(ALPHA), RV(K_D), h), s->euler_limit);
-        goto refused;
+        return refuse_step(r, NC_FAULT_TIMING, "step size: got h = %s at t = %s with alpha = %g, k_d = %g (alpha h = "
+                           "%.4g): the Euler observer (5)-(6) is unstable for h >= %.4g (its error grows by %.3g per "
+                           "step); expected h < %.4g, or observer_integrator = 'matched' (stable at every h)", hs, ts,
+                           RV(ALPHA), RV(K_D), RV(ALPHA) * h, s->euler_limit, euler_radius(RV(ALPHA), RV(K_D), h),
+                           s->euler_limit);
     }
     if (s->bound_form == NC_BOUND_SAMPLED && RV(K_B) * h > 1.0) {
         char hs[40], ts[40];
         nc_repr(h, hs, sizeof hs); nc_repr(t, ts, sizeof ts);
-        refuse_step(&r, NC_FAULT_TIMING, "step size: got h = %s at t = %s with k_b = %g (k_b h = %.4g): the sampled "
-                    "bound needs k_b h <= 1 (B_k+1 <= (1 - k_b h) B_k keeps B <= 0 only then); expected a smaller step "
-                    "or k_b", hs, ts, RV(K_B), RV(K_B) * h);
-        goto refused;
+        return refuse_step(r, NC_FAULT_TIMING, "step size: got h = %s at t = %s with k_b = %g (k_b h = %.4g): the "
+                           "sampled bound needs k_b h <= 1 (B_k+1 <= (1 - k_b h) B_k keeps B <= 0 only then); expected "
+                           "a smaller step or k_b", hs, ts, RV(K_B), RV(K_B) * h);
     }
-    if (d.has_next && !(fabs(t - d.t_next) <= TIME_TOLERANCE * d.h_prev)) {
+    if (d->has_next && !(fabs(t - d->t_next) <= TIME_TOLERANCE * d->h_prev)) {
         char ts[40], es[40];
-        nc_repr(t, ts, sizeof ts); nc_repr(d.t_next, es, sizeof es);
-        refuse_step(&r, NC_FAULT_TIMING, "sample time: got t = %s, expected t = %s (the previous step ended there; a "
-                    "step must start where the last one ended, to 0.001 h: reset the filter, or restore a saved state, "
-                    "to jump in time)", ts, es);
-        goto refused;
+        nc_repr(t, ts, sizeof ts); nc_repr(d->t_next, es, sizeof es);
+        return refuse_step(r, NC_FAULT_TIMING, "sample time: got t = %s, expected t = %s (the previous step ended "
+                           "there; a step must start where the last one ended, to 0.001 h: reset the filter, or "
+                           "restore a saved state, to jump in time)", ts, es);
     }
-    int mode = s->mode;
-    double t0 = d.has_t0 ? d.t0 : t;
-    if (sys_eval(s, NC_FUN_F, t, x, f, &r)) goto refused;
-    if (NC_HAS_G && sys_eval(s, NC_FUN_G, t, x, g, &r)) goto refused;
-    int measured = s->meter.count > 0;
-    const double* u_now = d.u_prev;
-    double d_hat[NC_N], x_tilde_norm;
-    double d_bar = RV(D_BAR);
-    if (mode == NC_MODE_RISE) {
-        if (!d.started) {
-            for (int i = 0; i < NC_N; i++) { d.xh[i] = x[i]; d.integ[i] = 0.0; d.d0[i] = 0.0; d.xt[i] = 0.0; }
-            d.xt_sq = 0.0;
-            for (int i = 0; i < NC_N; i++) d.dh[i] = d.d0[i];
-            d.started = 1;
+    w->t0 = d->has_t0 ? d->t0 : t;
+    if (sys_eval(s, NC_FUN_F, t, w->x, w->f, r)) return 1;
+    if (NC_HAS_G && sys_eval(s, NC_FUN_G, t, w->x, w->g, r)) return 1;
+    w->measured = s->meter.count > 0;
+    return 0;
+}
+
+/* The observer's estimate at x: observer.start on the first step, then estimate_list
+   (x_tilde = x - x_hat, d_hat = k_d x_tilde + d0 + integral) and ||x_tilde||; mode 'rise'
+   only, else d_hat = 0. */
+static void step_observer(const nc_state_t* s, step_t* w) {
+    nc_dyn_t* d = &w->d;
+    const double* x = w->x;
+    if (s->mode == NC_MODE_RISE) {
+        if (!d->started) {
+            for (int i = 0; i < NC_N; i++) { d->xh[i] = x[i]; d->integ[i] = 0.0; d->d0[i] = 0.0; d->xt[i] = 0.0; }
+            d->xt_sq = 0.0;
+            for (int i = 0; i < NC_N; i++) d->dh[i] = d->d0[i];
+            d->started = 1;
         }
         double kd = RV(K_D);
-        for (int i = 0; i < NC_N; i++) d.xt[i] = x[i] - d.xh[i];
-        d.xt_sq = dot(d.xt, d.xt, NC_N);
-        for (int i = 0; i < NC_N; i++) d.dh[i] = (d.xt[i] * kd + d.d0[i]) + d.integ[i];
-        memcpy(d_hat, d.dh, sizeof d_hat);
-        x_tilde_norm = d.xt_sq < INFINITY ? sqrt(d.xt_sq) : hypot_n(d.xt, NC_N);
+        for (int i = 0; i < NC_N; i++) d->xt[i] = x[i] - d->xh[i];
+        d->xt_sq = dot(d->xt, d->xt, NC_N);
+        for (int i = 0; i < NC_N; i++) d->dh[i] = (d->xt[i] * kd + d->d0[i]) + d->integ[i];
+        memcpy(w->d_hat, d->dh, sizeof w->d_hat);
+        w->x_tilde_norm = d->xt_sq < INFINITY ? sqrt(d->xt_sq) : hypot_n(d->xt, NC_N);
     } else {
-        for (int i = 0; i < NC_N; i++) d_hat[i] = 0.0;
-        x_tilde_norm = 0.0;
+        for (int i = 0; i < NC_N; i++) w->d_hat[i] = 0.0;
+        w->x_tilde_norm = 0.0;
     }
-    double d_residual = 0.0, v_new = 0.0;
-    measure_t ms = {0};
-    if (measured) {
+}
+
+/* The residual ||d_m - d_hat|| of the disturbance measured from the state increments
+   (meter.measure, increment.py) and the online monitor of Remark 6 (monitor.check: the
+   guarantee, its trips and the fallback to d_bar while it holds off). */
+static void step_monitor(nc_state_t* s, step_t* w) {
+    double t = w->t;
+    const nc_dyn_t* d = &w->d;
+    w->d_residual = 0.0;
+    w->v_new = 0.0;
+    w->ms = (measure_t){0};
+    if (w->measured) {
         double gu_last[NC_N];
-        gain_times(s, g, s->meter.ua[s->meter.head], gu_last);
-        meter_measure(s, x, f, gu_last, d_hat, &ms);
-        d_residual = ms.residual;
-        v_new = ms.v_new;
+        gain_times(s, w->g, s->meter.ua[s->meter.head], gu_last);
+        meter_measure(s, w->x, w->f, gu_last, w->d_hat, &w->ms);
+        w->d_residual = w->ms.residual;
+        w->v_new = w->ms.v_new;
     }
-    /* the online monitor (Remark 6) */
-    int guarantee, trips, fallback;
-    double floor_ = RV(MONITOR_FLOOR), hold = RV(MONITOR_HOLD);
-    if (x_tilde_norm <= floor_ && d.guarantee && t >= d.hold_until) {
-        guarantee = 1; trips = d.trips; fallback = 0;
-    } else if (mode != NC_MODE_RISE) {
-        guarantee = d.guarantee; trips = d.trips; fallback = 0;
+    double floor_ = RV(MONITOR_FLOOR), hold = RV(MONITOR_HOLD), x_tilde_norm = w->x_tilde_norm;
+    if (x_tilde_norm <= floor_ && d->guarantee && t >= d->hold_until) {
+        w->guarantee = 1; w->trips = d->trips; w->fallback = 0;
+    } else if (s->mode != NC_MODE_RISE) {
+        w->guarantee = d->guarantee; w->trips = d->trips; w->fallback = 0;
     } else {
-        double env = d_bar * exp(-s->rate * (t - t0));
+        double env = RV(D_BAR) * exp(-s->rate * (t - w->t0));
         if (env < floor_) env = floor_;
         int inside = x_tilde_norm <= floor_ || x_tilde_norm <= env;
-        if (inside && d.guarantee) {
-            guarantee = 1; trips = d.trips; fallback = t < d.hold_until;
+        if (inside && d->guarantee) {
+            w->guarantee = 1; w->trips = d->trips; w->fallback = t < d->hold_until;
         } else {
-            trips = d.trips + ((d.guarantee && !inside) ? 1 : 0);
-            double hold_until = d.hold_until;
+            w->trips = d->trips + ((d->guarantee && !inside) ? 1 : 0);
+            double hold_until = d->hold_until;
             if (!inside && hold > 0.0) hold_until = t + hold;
-            guarantee = inside ? 1 : 0;
-            fallback = t < hold_until;
+            w->guarantee = inside ? 1 : 0;
+            w->fallback = t < hold_until;
         }
     }
-    /* barrier, Jacobian, bound */
-    double b[NC_R], J[NC_R * NC_N], norms[NC_R], chi[NC_R], d_ub;
-    int sampled = s->bound_form == NC_BOUND_SAMPLED && mode == NC_MODE_RISE;
+}
+
+/* The bound: e_k of the sampled form (sampled_bound), the point where the constraint is
+   imposed (x_k, or the one-step prediction of x_k+1 under a one-sample delay), B and dB/dx
+   there with the row norms (_jacobian_terms), d_UB (disturbance_bound) and chi (with
+   _sampled_margins). 1: refused (w->r). */
+static int step_bound(nc_state_t* s, step_t* w) {
+    double t = w->t, h = w->h, d_bar = RV(D_BAR);
+    int mode = s->mode, measured = w->measured;
+    const measure_t* ms = &w->ms;
+    const double* x = w->x;
+    refusal_t* r = &w->r;
+    int sampled = w->sampled = s->bound_form == NC_BOUND_SAMPLED && mode == NC_MODE_RISE;
     double L_d = RV(LIPSCHITZ_D), eps = RV(NOISE_BOUND), e_k = 0.0;
     if (sampled) {
         if (!measured) e_k = d_bar;
-        else e_k = (ms.residual + L_d * (ms.reach + 2.0 * eps) + L_d * (ms.last_step + 2.0 * eps) + ms.variation
-                    + 2.0 * eps / ms.span);
+        else e_k = (ms->residual + L_d * (ms->reach + 2.0 * eps) + L_d * (ms->last_step + 2.0 * eps) + ms->variation
+                    + 2.0 * eps / ms->span);
     }
-    /* where the constraint is imposed: x_k, or the one-step prediction under a one-sample delay */
-    double tq = t, xq[NC_N], fq_buf[NC_N], gq_buf[NC_N * NC_M > 0 ? NC_N * NC_M : 1];
-    const double* fq = f;
-    const double* gq = g;
-    memcpy(xq, x, sizeof xq);
+    w->tq = t;
+    w->fq = w->f;
+    w->gq = w->g;
+    memcpy(w->xq, x, sizeof w->xq);
     if (sampled && s->delay) {
         double gun[NC_N], dxq[NC_N];
-        gain_times(s, g, u_now, gun);
-        for (int i = 0; i < NC_N; i++) xq[i] = x[i] + h * ((f[i] + gun[i]) + d_hat[i]);
-        tq = t + h;
-        if (sys_eval(s, NC_FUN_F, tq, xq, fq_buf, &r)) goto refused;
-        fq = fq_buf;
-        if (NC_HAS_G) { if (sys_eval(s, NC_FUN_G, tq, xq, gq_buf, &r)) goto refused; gq = gq_buf; }
+        gain_times(s, w->g, w->d.u_prev, gun);
+        for (int i = 0; i < NC_N; i++) w->xq[i] = x[i] + h * ((w->f[i] + gun[i]) + w->d_hat[i]);
+        w->tq = t + h;
+        if (sys_eval(s, NC_FUN_F, w->tq, w->xq, w->fq_buf, r)) return 1;
+        w->fq = w->fq_buf;
+        if (NC_HAS_G) { if (sys_eval(s, NC_FUN_G, w->tq, w->xq, w->gq_buf, r)) return 1; w->gq = w->gq_buf; }
         double spread = h * e_k;
-        for (int i = 0; i < NC_N; i++) dxq[i] = xq[i] - x[i];
+        for (int i = 0; i < NC_N; i++) dxq[i] = w->xq[i] - x[i];
         e_k = e_k + L_d * (hypot_n(dxq, NC_N) + spread) + RV(K_B) * spread;
     }
-    if (sys_eval(s, NC_FUN_B, tq, xq, b, &r)) goto refused;
-    if (sys_eval(s, NC_FUN_J, tq, xq, J, &r)) goto refused;
+    double* b = w->b;
+    double* J = w->J;
+    double* norms = w->norms;
+    double* chi = w->chi;
+    double d_ub;
+    if (sys_eval(s, NC_FUN_B, w->tq, w->xq, b, r)) return 1;
+    if (sys_eval(s, NC_FUN_J, w->tq, w->xq, J, r)) return 1;
     for (int i = 0; i < NC_R; i++) {
         double sq = 0.0;
         for (int j = 0; j < NC_N; j++) sq += J[i * NC_N + j] * J[i * NC_N + j];
         norms[i] = sqrt(sq);
     }
-    int have_chi = 1;
+    w->have_chi = 1;
     if (mode == NC_MODE_RISE) {
-        double decay = exp(-s->rate * (t - t0));
+        double decay = exp(-s->rate * (t - w->t0));
         if (sampled) {
-            double dn = d_bar + hypot_n(d_hat, NC_N);
+            double dn = d_bar + hypot_n(w->d_hat, NC_N);
             d_ub = dn < e_k ? dn : e_k;  /* never above what d_bar alone gives */
         } else if (s->bound_form == NC_BOUND_THEOREM) d_ub = 2.0 * d_bar * decay;
         else { d_ub = d_bar * decay; if (RV(D_UB_FLOOR) > d_ub) d_ub = RV(D_UB_FLOOR); }
-        if (fallback) {
+        if (w->fallback) {
             d_ub = d_bar;
             for (int i = 0; i < NC_R; i++) chi[i] = d_bar * norms[i];
         } else {
             for (int i = 0; i < NC_R; i++) {
-                double gd = dot(J + i * NC_N, d_hat, NC_N);
+                double gd = dot(J + i * NC_N, w->d_hat, NC_N);
                 double lo_ = d_bar * norms[i], hi_ = gd + d_ub * norms[i];
                 chi[i] = (lo_ < hi_ || lo_ != lo_) ? lo_ : hi_;
             }
@@ -775,7 +822,7 @@ int nc_step(nc_state_t* s, double t, double h, nc_log_fn log, void* ctx) {
         if (sampled) {
             double extra_grad = RV(K_B) * eps, curvature = 0.0, L_dB = RV(BARRIER_CURVATURE);
             if (L_dB > 0.0 && measured) {
-                double step = (ms.last_step + 2.0 * eps) * (h / d.h_prev);
+                double step = (ms->last_step + 2.0 * eps) * (h / w->d.h_prev);
                 curvature = 0.5 * L_dB * step * step / h;
             }
             if (!(extra_grad == 0.0 && curvature == 0.0))
@@ -786,176 +833,239 @@ int nc_step(nc_state_t* s, double t, double h, nc_log_fn log, void* ctx) {
         for (int i = 0; i < NC_R; i++) chi[i] = d_bar * norms[i];
     } else {
         d_ub = 0.0;
-        have_chi = 0;
+        w->have_chi = 0;
     }
-    qp_data_t q;
+    w->d_ub = d_ub;
+    return 0;
+}
+
+/* The QP (14): b_bar = -k_b B - dB/dx f - chi (and - dB/dt for a time-varying B), A_bar = dB/dx g,
+   the input rows and box (input_constraints), the data checked (what SafetyFilter._diagnose
+   names) and solved (SafetyQP.solve_values: u, its status, residual and slack). 1: refused
+   (w->r). */
+static int step_qp(nc_state_t* s, step_t* w) {
+    double t = w->t;
+    const double *x = w->x, *b = w->b, *J = w->J, *f = w->f, *g = w->g, *u_nom = w->u_nom;
+    refusal_t* r = &w->r;
+    qp_data_t* q = &w->q;
     double k_b = RV(K_B);
-    q.n_rows = NC_R + NC_K + (NC_HAS_BOX ? NC_M : 0);
+    q->n_rows = NC_R + NC_K + (NC_HAS_BOX ? NC_M : 0);
     for (int i = 0; i < NC_R; i++) {
-        double jf = dot(J + i * NC_N, fq, NC_N);
-        q.up[i] = (-(k_b * b[i]) - jf) - (have_chi ? chi[i] : 0.0);
-        q.lo[i] = -INFINITY;
+        double jf = dot(J + i * NC_N, w->fq, NC_N);
+        q->up[i] = (-(k_b * b[i]) - jf) - (w->have_chi ? w->chi[i] : 0.0);
+        q->lo[i] = -INFINITY;
         for (int j = 0; j < NC_M; j++) {
             if (NC_HAS_G) {
                 double a = 0.0;
-                for (int l = 0; l < NC_N; l++) a += J[i * NC_N + l] * gq[l * NC_M + j];
-                q.A[i][j] = a;
+                for (int l = 0; l < NC_N; l++) a += J[i * NC_N + l] * w->gq[l * NC_M + j];
+                q->A[i][j] = a;
             } else {
-                q.A[i][j] = J[i * NC_N + j];
+                q->A[i][j] = J[i * NC_N + j];
             }
         }
     }
 #if NC_TIME_VARYING
     {
         double dbdt[NC_R];
-        if (sys_eval(s, NC_FUN_DBDT, tq, xq, dbdt, &r)) goto refused;
-        for (int i = 0; i < NC_R; i++) q.up[i] = q.up[i] - dbdt[i];
+        if (sys_eval(s, NC_FUN_DBDT, w->tq, w->xq, dbdt, r)) return 1;
+        for (int i = 0; i < NC_R; i++) q->up[i] = q->up[i] - dbdt[i];
     }
 #endif
 #if NC_HAS_ROWS
     {
         double rows[NC_K * NC_M + NC_K];
-        if (sys_eval(s, NC_FUN_ROWS, tq, xq, rows, &r)) goto refused;
+        if (sys_eval(s, NC_FUN_ROWS, w->tq, w->xq, rows, r)) return 1;
         for (int i = 0; i < NC_K; i++) {
-            for (int j = 0; j < NC_M; j++) q.A[NC_R + i][j] = rows[i * NC_M + j];
-            q.up[NC_R + i] = rows[NC_K * NC_M + i];
-            q.lo[NC_R + i] = -INFINITY;
+            for (int j = 0; j < NC_M; j++) q->A[NC_R + i][j] = rows[i * NC_M + j];
+            q->up[NC_R + i] = rows[NC_K * NC_M + i];
+            q->lo[NC_R + i] = -INFINITY;
         }
     }
 #endif
     if (NC_HAS_BOX) {
         for (int j = 0; j < NC_M; j++) {
             int row = NC_R + NC_K + j;  /* A's box rows are the identity, never stored (products) */
-            q.lo[row] = NC_BOX_LO[j];
-            q.up[row] = NC_BOX_UP[j];
+            q->lo[row] = NC_BOX_LO[j];
+            q->up[row] = NC_BOX_UP[j];
         }
     }
     /* data the QP cannot be trusted with: name the quantity */
-    {
-        int bad;
-        char what[96];
-        if ((bad = first_bad(b, NC_R, INFINITY)) >= 0) { snprintf(what, sizeof what, "B(x)[%d]", bad + 1);
-            computed_error(&r, t, x, what, b[bad]); goto refused; }
-        if ((bad = first_bad(J, NC_R * NC_N, INFINITY)) >= 0) { snprintf(what, sizeof what, "dB/dx(x)[%d, %d]",
-            bad / NC_N + 1, bad % NC_N + 1); computed_error(&r, t, x, what, J[bad]); goto refused; }
-        if ((bad = first_bad(f, NC_N, INFINITY)) >= 0) { snprintf(what, sizeof what, "f(t, x), the known drift[%d]",
-            bad + 1); computed_error(&r, t, x, what, f[bad]); goto refused; }
-        if (NC_HAS_G && (bad = first_bad(g, NC_N * NC_M, INFINITY)) >= 0) { snprintf(what, sizeof what,
-            "g(t, x)[%d, %d]", bad / NC_M + 1, bad % NC_M + 1); computed_error(&r, t, x, what, g[bad]); goto refused; }
-        for (int i = 0; i < NC_R + NC_K; i++) {
-            for (int j = 0; j < NC_M; j++) if (!(fabs(q.A[i][j]) <= QP_DATA_LIMIT)) {
-                snprintf(what, sizeof what, i < NC_R ? "QP data 'A_bar[%d, %d]'" : "QP data 'A_u[%d, %d]'",
-                         i < NC_R ? i + 1 : i - NC_R + 1, j + 1);
-                computed_error(&r, t, x, what, q.A[i][j]); goto refused; }
-        }
-        for (int i = 0; i < NC_R; i++) if (!(fabs(q.up[i]) <= QP_DATA_LIMIT)) {
-            snprintf(what, sizeof what, "QP data 'b_bar[%d]'", i + 1);
-            computed_error(&r, t, x, what, q.up[i]); goto refused; }
-        for (int j = 0; j < NC_M; j++) if (!(fabs(u_nom[j]) <= 0.5 * QP_DATA_LIMIT)) {
-            snprintf(what, sizeof what, "QP data 'u_nom[%d]'", j + 1);
-            computed_error(&r, t, x, what, u_nom[j]); goto refused; }
-        for (int i = NC_R; i < q.n_rows; i++) if (q.up[i] != q.up[i] || q.lo[i] != q.lo[i]) {
-            snprintf(what, sizeof what, "QP data 'b_u[%d]'", i - NC_R + 1);
-            computed_error(&r, t, x, what, NAN); goto refused; }
+    int bad;
+    char what[96];
+    if ((bad = first_bad(b, NC_R, INFINITY)) >= 0) {
+        snprintf(what, sizeof what, "B(x)[%d]", bad + 1);
+        return computed_error(r, t, x, what, b[bad]);
     }
-    qp_result_t res;
-    solve_qp(IV(QP_MAX_ITER), &d, &q, u_nom, &res);
-    /* the input the plant applies over [t_k, t_k+1) */
-    double applied[NC_M], gu[NC_N], known_rate[NC_N];
-    memcpy(applied, s->delay ? u_now : res.u, sizeof applied);
-    gain_times(s, g, applied, gu);
-    for (int i = 0; i < NC_N; i++) known_rate[i] = f[i] + gu[i];
-    double x_hat_out[NC_N];
-    if (mode == NC_MODE_RISE) {
-        memcpy(x_hat_out, d.xh, sizeof x_hat_out);
-        double alpha = RV(ALPHA), beta = RV(BETA), dx[NC_N], di[NC_N];
-        double norm = sqrt(d.xt_sq);
-        if (!s->matched) {
-            double c = RV(K_D) * alpha + 1.0;
-            for (int i = 0; i < NC_N; i++) dx[i] = ((known_rate[i] + d.dh[i]) + d.xt[i] * alpha) * h + d.xh[i];
-            for (int i = 0; i < NC_N; i++)
-                di[i] = norm != 0.0 ? (d.xt[i] * c + (d.xt[i] / norm) * beta) * h + d.integ[i]
-                                    : (d.xt[i] * c + 0.0) * h + d.integ[i];
-        } else {
-            if (s->m_h != h) { s->m_h = h; matched_coefficients(alpha, RV(K_D), h, &s->m_ax, &s->m_ci); }
-            double a_x = s->m_ax, c_i = s->m_ci, bh = beta * h;
-            for (int i = 0; i < NC_N; i++) dx[i] = ((known_rate[i] + d.dh[i]) * h + d.xt[i] * a_x) + d.xh[i];
-            for (int i = 0; i < NC_N; i++)
-                di[i] = norm != 0.0 ? (d.xt[i] * c_i + (d.xt[i] / norm) * bh) + d.integ[i] : d.xt[i] * c_i + d.integ[i];
+    if ((bad = first_bad(J, NC_R * NC_N, INFINITY)) >= 0) {
+        snprintf(what, sizeof what, "dB/dx(x)[%d, %d]", bad / NC_N + 1, bad % NC_N + 1);
+        return computed_error(r, t, x, what, J[bad]);
+    }
+    if ((bad = first_bad(f, NC_N, INFINITY)) >= 0) {
+        snprintf(what, sizeof what, "f(t, x), the known drift[%d]", bad + 1);
+        return computed_error(r, t, x, what, f[bad]);
+    }
+    if (NC_HAS_G && (bad = first_bad(g, NC_N * NC_M, INFINITY)) >= 0) {
+        snprintf(what, sizeof what, "g(t, x)[%d, %d]", bad / NC_M + 1, bad % NC_M + 1);
+        return computed_error(r, t, x, what, g[bad]);
+    }
+    for (int i = 0; i < NC_R + NC_K; i++) {
+        for (int j = 0; j < NC_M; j++) if (!(fabs(q->A[i][j]) <= QP_DATA_LIMIT)) {
+            snprintf(what, sizeof what, i < NC_R ? "QP data 'A_bar[%d, %d]'" : "QP data 'A_u[%d, %d]'",
+                     i < NC_R ? i + 1 : i - NC_R + 1, j + 1);
+            return computed_error(r, t, x, what, q->A[i][j]);
         }
-        double both[2 * NC_N];
-        memcpy(both, dx, sizeof dx);
-        memcpy(both + NC_N, di, sizeof di);
-        if (!(dot(both, both, 2 * NC_N) < INFINITY)) {
-            char hs[40];
-            nc_repr(h, hs, sizeof hs);
-            computed_error(&r, t, x, "the observer update x_hat + h (f + g u + d_hat + alpha x_tilde)", INFINITY);
-            size_t l = strlen(r.text);
-            snprintf(r.text + l, sizeof r.text - l, " (h = %s: it overflows)", hs);
-            goto refused;
-        }
-        memcpy(d.xh, dx, sizeof dx);
-        memcpy(d.integ, di, sizeof di);
+    }
+    for (int i = 0; i < NC_R; i++) if (!(fabs(q->up[i]) <= QP_DATA_LIMIT)) {
+        snprintf(what, sizeof what, "QP data 'b_bar[%d]'", i + 1);
+        return computed_error(r, t, x, what, q->up[i]);
+    }
+    for (int j = 0; j < NC_M; j++) if (!(fabs(u_nom[j]) <= 0.5 * QP_DATA_LIMIT)) {
+        snprintf(what, sizeof what, "QP data 'u_nom[%d]'", j + 1);
+        return computed_error(r, t, x, what, u_nom[j]);
+    }
+    for (int i = NC_R; i < q->n_rows; i++) if (q->up[i] != q->up[i] || q->lo[i] != q->lo[i]) {
+        snprintf(what, sizeof what, "QP data 'b_u[%d]'", i - NC_R + 1);
+        return computed_error(r, t, x, what, NAN);
+    }
+    solve_qp(IV(QP_MAX_ITER), &w->d, q, u_nom, &w->res);
+    return 0;
+}
+
+/* The input the plant applies over [t_k, t_k+1) (u_k, or u_k-1 under a one-sample delay),
+   f + g u there, and the observer's update to t + h (observer.advance_list: (5)-(6), Euler or
+   matched; mode 'rise' only). 1: refused (an update that overflows). */
+static int step_advance(nc_state_t* s, step_t* w) {
+    double t = w->t, h = w->h;
+    nc_dyn_t* d = &w->d;
+    double gu[NC_N];
+    memcpy(w->applied, s->delay ? d->u_prev : w->res.u, sizeof w->applied);
+    gain_times(s, w->g, w->applied, gu);
+    for (int i = 0; i < NC_N; i++) w->known_rate[i] = w->f[i] + gu[i];
+    if (s->mode != NC_MODE_RISE) {
+        memcpy(w->x_hat_out, w->x, sizeof w->x_hat_out);
+        w->x_tilde_norm = 0.0;
+        return 0;
+    }
+    memcpy(w->x_hat_out, d->xh, sizeof w->x_hat_out);
+    double alpha = RV(ALPHA), beta = RV(BETA), dx[NC_N], di[NC_N];
+    double norm = sqrt(d->xt_sq);
+    const double* known_rate = w->known_rate;
+    if (!s->matched) {
+        double c = RV(K_D) * alpha + 1.0;
+        for (int i = 0; i < NC_N; i++) dx[i] = ((known_rate[i] + d->dh[i]) + d->xt[i] * alpha) * h + d->xh[i];
+        for (int i = 0; i < NC_N; i++)
+            di[i] = norm != 0.0 ? (d->xt[i] * c + (d->xt[i] / norm) * beta) * h + d->integ[i]
+                                : (d->xt[i] * c + 0.0) * h + d->integ[i];
     } else {
-        memcpy(x_hat_out, x, sizeof x_hat_out);
-        x_tilde_norm = 0.0;
+        if (s->m_h != h) { s->m_h = h; matched_coefficients(alpha, RV(K_D), h, &s->m_ax, &s->m_ci); }
+        double a_x = s->m_ax, c_i = s->m_ci, bh = beta * h;
+        for (int i = 0; i < NC_N; i++) dx[i] = ((known_rate[i] + d->dh[i]) * h + d->xt[i] * a_x) + d->xh[i];
+        for (int i = 0; i < NC_N; i++)
+            di[i] = norm != 0.0 ? (d->xt[i] * c_i + (d->xt[i] / norm) * bh) + d->integ[i] : d->xt[i] * c_i + d->integ[i];
     }
-    /* commit */
-    d.has_t0 = 1; d.t0 = t0;
-    d.has_next = 1; d.t_next = t + h; d.h_prev = h;
-    meter_push(s, x, h, known_rate, applied, measured, v_new);
-    memcpy(d.u_prev, res.u, sizeof d.u_prev);
-    if (guarantee != d.guarantee || !guarantee) {
-        if (mode == NC_MODE_RISE && !guarantee && hold > 0.0) d.hold_until = t + hold;
-        d.guarantee = guarantee;
-        d.trips = trips;
+    double both[2 * NC_N];
+    memcpy(both, dx, sizeof dx);
+    memcpy(both + NC_N, di, sizeof di);
+    if (!(dot(both, both, 2 * NC_N) < INFINITY)) {
+        char hs[40];
+        nc_repr(h, hs, sizeof hs);
+        computed_error(&w->r, t, w->x, "the observer update x_hat + h (f + g u + d_hat + alpha x_tilde)", INFINITY);
+        size_t l = strlen(w->r.text);
+        snprintf(w->r.text + l, sizeof w->r.text - l, " (h = %s: it overflows)", hs);
+        return 1;
     }
-    d.d_residual = d_residual;
+    memcpy(d->xh, dx, sizeof dx);
+    memcpy(d->integ, di, sizeof di);
+    return 0;
+}
+
+/* The step taken: the history committed (the sample times, meter.push, the input kept for a
+   one-sample delay, monitor.commit), the outputs written (StepValues: u, x_hat, d_hat, f_hat,
+   B, d_UB, ||u - u_nom||, ...) and a QP that was not optimal counted and logged. 0, or 1: the
+   QP failed (the previous u held and applied). */
+static int step_outputs(nc_state_t* s, step_t* w, nc_log_fn log, void* ctx) {
+    double t = w->t, h = w->h;
+    nc_dyn_t* d = &w->d;
+    const qp_result_t* res = &w->res;
+    const double *x = w->x, *u_nom = w->u_nom;
+    d->has_t0 = 1; d->t0 = w->t0;
+    d->has_next = 1; d->t_next = t + h; d->h_prev = h;
+    meter_push(s, x, h, w->known_rate, w->applied, w->measured, w->v_new);
+    memcpy(d->u_prev, res->u, sizeof d->u_prev);
+    if (w->guarantee != d->guarantee || !w->guarantee) {
+        double hold = RV(MONITOR_HOLD);
+        if (s->mode == NC_MODE_RISE && !w->guarantee && hold > 0.0) d->hold_until = t + hold;
+        d->guarantee = w->guarantee;
+        d->trips = w->trips;
+    }
+    d->d_residual = w->d_residual;
     double du[NC_M];
     int any = 0;
-    for (int j = 0; j < NC_M; j++) { du[j] = res.u[j] - u_nom[j]; any |= du[j] != 0.0; }
+    for (int j = 0; j < NC_M; j++) { du[j] = res->u[j] - u_nom[j]; any |= du[j] != 0.0; }
     double du_norm = 0.0;
     if (any) { double s2 = dot(du, du, NC_M); du_norm = s2 < INFINITY ? sqrt(s2) : hypot_n(du, NC_M); }
-    s->d = d;
+    s->d = *d;
     s->time = t + h;
-    for (int j = 0; j < NC_M; j++) s->rv[VR_U[j]] = res.u[j];
+    for (int j = 0; j < NC_M; j++) s->rv[VR_U[j]] = res->u[j];
     for (int i = 0; i < NC_N; i++) {
-        s->rv[VR_XHAT[i]] = x_hat_out[i];
-        s->rv[VR_DHAT[i]] = d_hat[i];
-        s->rv[VR_FHAT[i]] = f[i];
+        s->rv[VR_XHAT[i]] = w->x_hat_out[i];
+        s->rv[VR_DHAT[i]] = w->d_hat[i];
+        s->rv[VR_FHAT[i]] = w->f[i];
     }
-    for (int i = 0; i < NC_R; i++) s->rv[VR_B[i]] = b[i];
-    RV(D_UB) = d_ub; RV(DU_NORM) = du_norm; RV(X_TILDE_NORM) = x_tilde_norm;
-    RV(QP_RESIDUAL) = res.residual; RV(SLACK) = res.slack; RV(D_RESIDUAL) = d_residual;
-    IV(QP_STATUS) = res.status; IV(N_ACTIVE) = res.n_active;
-    IV(GUARANTEE) = d.guarantee; IV(MONITOR_TRIPS) = d.trips;
-    if (res.status == NC_QP_OPTIMAL) { IV(FAULT) = NC_FAULT_NONE; return 0; }
+    for (int i = 0; i < NC_R; i++) s->rv[VR_B[i]] = w->b[i];
+    RV(D_UB) = w->d_ub; RV(DU_NORM) = du_norm; RV(X_TILDE_NORM) = w->x_tilde_norm;
+    RV(QP_RESIDUAL) = res->residual; RV(SLACK) = res->slack; RV(D_RESIDUAL) = w->d_residual;
+    IV(QP_STATUS) = res->status; IV(N_ACTIVE) = res->n_active;
+    IV(GUARANTEE) = d->guarantee; IV(MONITOR_TRIPS) = d->trips;
+    if (res->status == NC_QP_OPTIMAL) { IV(FAULT) = NC_FAULT_NONE; return 0; }
     int events = ++IV(QP_EVENTS);
     s->events = events;
-    if (res.status == NC_QP_INFEASIBLE) s->ev_infeasible++;
-    else if (res.status == NC_QP_INACCURATE) s->ev_inaccurate++;
+    if (res->status == NC_QP_INFEASIBLE) s->ev_infeasible++;
+    else if (res->status == NC_QP_INACCURATE) s->ev_inaccurate++;
     else s->ev_failed++;
     s->ev_last = t;
     if (!s->has_ev) { s->has_ev = 1; s->ev_first = t; }
-    int failed = res.status == NC_QP_FAILED;
+    int failed = res->status == NC_QP_FAILED;
     IV(FAULT) = failed ? NC_FAULT_QP_FAILED : NC_FAULT_NONE;
     if (failed || events <= EVENT_LOG_FIRST || events % EVENT_LOG_EVERY == 0) {
         static const char* names[] = {"", "optimal", "infeasible", "inaccurate", "failed"};
         char xs[512], us[512], bs[512], uo[512], note[256] = "";
         repr_list(x, NC_N, xs, sizeof xs); repr_list(u_nom, NC_M, us, sizeof us);
-        repr_list(b, NC_R, bs, sizeof bs); repr_list(res.u, NC_M, uo, sizeof uo);
+        repr_list(w->b, NC_R, bs, sizeof bs); repr_list(res->u, NC_M, uo, sizeof uo);
         if (events == EVENT_LOG_FIRST)
             snprintf(note, sizeof note, "; further events are logged every %dth (qp_status reports each step, "
                      "qp_events counts them)", EVENT_LOG_EVERY);
         emit(log, ctx, failed ? 2 : 1, "t = %.6g: QP %s (event %d); x = %s, u_nom = %s, B = %s, u = %s, slack = %.3g, "
-             "residual = %.3g%s%s", t, names[res.status], events, xs, us, bs, uo, res.slack, res.residual,
+             "residual = %.3g%s%s", t, names[res->status], events, xs, us, bs, uo, res->slack, res->residual,
              failed ? "; previous u held and applied (the step is taken: do not retry it)" : "; slack-relaxed u returned",
              note);
     }
     return failed ? 1 : 0;
+}
+
+/* One step of the filter at sample time t (SafetyFilter.step_values): 0 taken, 1 taken with
+   the QP failed, 2 refused (logged; nothing changed but the fault output). */
+int nc_step(nc_state_t* s, double t, double h, nc_log_fn log, void* ctx) {
+    if (!s->built) { emit(log, ctx, 2, "doStep before a successful initialization"); return 2; }
+    if (s->nrefused) {
+        emit(log, ctx, 2, "doStep at t = %.6g refused (not taken; retry it): %d parameter set(s) refused since the "
+             "previous step: %s", t, s->nrefused, s->refused);
+        s->nrefused = 0;
+        s->refused[0] = 0;
+        return 2;
+    }
+    step_t w;
+    w.t = t;
+    w.h = h;
+    w.d = s->d;
+    if (step_sample(s, &w)) goto refused;
+    step_observer(s, &w);
+    step_monitor(s, &w);
+    if (step_bound(s, &w) || step_qp(s, &w) || step_advance(s, &w)) goto refused;
+    return step_outputs(s, &w, log, ctx);
 refused:
-    IV(FAULT) = r.fault;
-    emit(log, ctx, 2, "%s; the step is not taken", r.text);
+    IV(FAULT) = w.r.fault;
+    emit(log, ctx, 2, "%s; the step is not taken", w.r.text);
     return 2;
 }
 
