@@ -13,10 +13,12 @@
  *   native_fuzz_host --overflow                   the negative control: one heap read past a
  *                                                 block, which the sanitizer or valgrind must report
  *
- * Prints "fuzz done: N operations, S steps taken" and exits 0 when nothing was found.
+ * Prints "fuzz done: N operations, S steps taken" and exits 0 when nothing was found. The FMI
+ * version's calls are the adapters below (one per kind of call); the fuzz itself is one loop.
  */
 #include <math.h>
 #include <stdarg.h>
+#include <stdbool.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -65,7 +67,11 @@ static const char* any_string(void) {
     return texts[below(sizeof texts / sizeof texts[0])];
 }
 
-static unsigned long seen = 0;     /* characters of the messages read */
+static unsigned long seen = 0;     /* characters of the messages and strings read */
+static void check_status(int st, const char* fn) {
+    if (st < 0 || st > 4) { fprintf(stderr, "%s returned the status %d\n", fn, st); exit(3); }
+}
+#define CHECK(call, fn) check_status((int)(call), fn)
 
 /* a heap copy of the first `size` bytes of `from` (the FMU must not go past it); freed by release */
 static void* blocks[8];
@@ -80,15 +86,64 @@ static void* exact(const void* from, size_t size) {
 static void release(void) {
     while (nblocks) free(blocks[--nblocks]);
 }
-static void check_status(int st, const char* fn) {
-    if (st < 0 || st > 4) { fprintf(stderr, "%s returned the status %d\n", fn, st); exit(3); }
-}
 
+/* --- the FMI version's calls: instantiation, variables, lifecycle, FMU state ------------- */
 #if FUZZ_FMI == 3
+typedef fmi3Instance instance_t;
+typedef bool boolean_t;
+#define OK fmi3OK
+#define WARNING fmi3Warning
 static void logger(fmi3InstanceEnvironment env, fmi3Status st, fmi3String cat, fmi3String msg) {
     (void)env; check_status(st, "a logged message"); seen += strlen(cat) + strlen(msg);
 }
+/* the instantiations that must be refused: 1 if one was not */
+static int refusals_fail(const char* token) {
+    return fmi3InstantiateCoSimulation("i", "{not this token}", "", 0, 0, 0, 0, NULL, 0, NULL, logger, NULL) ||
+           fmi3InstantiateCoSimulation("i", token, "", 0, 0, 1, 0, NULL, 0, NULL, logger, NULL) ||
+           fmi3InstantiateModelExchange("i", token, "", 0, 0, NULL, logger) ||
+           fmi3InstantiateScheduledExecution("i", token, "", 0, 0, NULL, logger, NULL, NULL, NULL);
+}
+static instance_t instantiate(const char* token, int logging) {
+    return fmi3InstantiateCoSimulation("i", token, "", 0, logging, 0, 0, NULL, 0, NULL, logger, NULL);
+}
+#define SET_REAL(c, v, n, x, nv) fmi3SetFloat64(c, v, n, x, nv)
+#define GET_REAL(c, v, n, x, nv) fmi3GetFloat64(c, v, n, x, nv)
+#define SET_INT(c, v, n, x, nv) fmi3SetInt32(c, v, n, x, nv)
+#define GET_INT(c, v, n, x, nv) fmi3GetInt32(c, v, n, x, nv)
+#define SET_BOOL(c, v, n, x, nv) fmi3SetBoolean(c, v, n, x, nv)
+#define GET_BOOL(c, v, n, x, nv) fmi3GetBoolean(c, v, n, x, nv)
+#define SET_STRING(c, v, n, x, nv) fmi3SetString(c, v, n, x, nv)
+#define GET_STRING(c, v, n, x, nv) fmi3GetString(c, v, n, x, nv)
+static int enter_initialization(instance_t c, double start) {
+    return fmi3EnterInitializationMode(c, 0, 0.0, start, 0, 0.0);
+}
+#define EXIT_INITIALIZATION fmi3ExitInitializationMode
+static int do_step(instance_t c, double t, double h) {
+    fmi3Boolean a, b, e;
+    fmi3Float64 last;
+    return fmi3DoStep(c, t, h, 1, &a, &b, &e, &last);
+}
+#define TERMINATE fmi3Terminate
+#define RESET fmi3Reset
+#define GET_STATE fmi3GetFMUState
+#define SET_STATE fmi3SetFMUState
+#define FREE_STATE fmi3FreeFMUState
+#define STATE_SIZE fmi3SerializedFMUStateSize
+#define SERIALIZE(c, s, bytes, size) fmi3SerializeFMUState(c, s, bytes, size)
+#define DESERIALIZE(c, bytes, size, s) fmi3DeserializeFMUState(c, bytes, size, s)
+#define FREE_INSTANCE fmi3FreeInstance
+static void the_rest(instance_t c, const unsigned* vr, size_t n) {
+    size_t count = 0;
+    CHECK(fmi3GetNumberOfContinuousStates(c, &count), "fmi3GetNumberOfContinuousStates");
+    CHECK(fmi3GetFloat32(c, vr, n, NULL, n), "fmi3GetFloat32");
+    CHECK(fmi3EnterEventMode(c), "fmi3EnterEventMode");
+    CHECK(fmi3SetDebugLogging(c, below(2), 0, NULL), "fmi3SetDebugLogging");
+}
 #else
+typedef fmi2Component instance_t;
+typedef fmi2Boolean boolean_t;
+#define OK fmi2OK
+#define WARNING fmi2Warning
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status st, fmi2String cat, fmi2String fmt, ...) {
     char text[16384];
     va_list ap;
@@ -97,10 +152,53 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status st,
     va_end(ap);
     (void)env; check_status(st, "a logged message"); seen += strlen(name) + strlen(cat) + strlen(text);
 }
+static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+static int refusals_fail(const char* token) {
+    return fmi2Instantiate("i", fmi2CoSimulation, "{not this GUID}", "", &callbacks, 0, 0) ||
+           fmi2Instantiate("i", fmi2ModelExchange, token, "", &callbacks, 0, 0);
+}
+static instance_t instantiate(const char* token, int logging) {
+    return fmi2Instantiate("i", fmi2CoSimulation, token, "", &callbacks, 0, logging);
+}
+/* FMI 2 has no count of values beside the count of value references */
+#define SET_REAL(c, v, n, x, nv) fmi2SetReal(c, v, n, x)
+#define GET_REAL(c, v, n, x, nv) fmi2GetReal(c, v, n, x)
+#define SET_INT(c, v, n, x, nv) fmi2SetInteger(c, v, n, x)
+#define GET_INT(c, v, n, x, nv) fmi2GetInteger(c, v, n, x)
+#define SET_BOOL(c, v, n, x, nv) fmi2SetBoolean(c, v, n, x)
+#define GET_BOOL(c, v, n, x, nv) fmi2GetBoolean(c, v, n, x)
+#define SET_STRING(c, v, n, x, nv) fmi2SetString(c, v, n, x)
+#define GET_STRING(c, v, n, x, nv) fmi2GetString(c, v, n, x)
+static int enter_initialization(instance_t c, double start) {
+    CHECK(fmi2SetupExperiment(c, 0, 0.0, start, 0, 0.0), "fmi2SetupExperiment");
+    return fmi2EnterInitializationMode(c);
+}
+#define EXIT_INITIALIZATION fmi2ExitInitializationMode
+static int do_step(instance_t c, double t, double h) { return fmi2DoStep(c, t, h, 1); }
+#define TERMINATE fmi2Terminate
+#define RESET fmi2Reset
+#define GET_STATE fmi2GetFMUstate
+#define SET_STATE fmi2SetFMUstate
+#define FREE_STATE fmi2FreeFMUstate
+#define STATE_SIZE fmi2SerializedFMUstateSize
+#define SERIALIZE(c, s, bytes, size) fmi2SerializeFMUstate(c, s, (fmi2Byte*)(bytes), size)
+#define DESERIALIZE(c, bytes, size, s) fmi2DeSerializeFMUstate(c, (const fmi2Byte*)(bytes), size, s)
+#define FREE_INSTANCE fmi2FreeInstance
+static void the_rest(instance_t c, const unsigned* vr, size_t n) {
+    fmi2Real time;
+    fmi2Boolean terminated;
+    fmi2Status status;
+    double values[8] = {0};
+    CHECK(fmi2GetRealStatus(c, fmi2LastSuccessfulTime, &time), "fmi2GetRealStatus");
+    CHECK(fmi2GetBooleanStatus(c, fmi2Terminated, &terminated), "fmi2GetBooleanStatus");
+    CHECK(fmi2GetStatus(c, fmi2DoStepStatus, &status), "fmi2GetStatus");
+    CHECK(fmi2SetDebugLogging(c, below(2), 0, NULL), "fmi2SetDebugLogging");
+    CHECK(fmi2GetDirectionalDerivative(c, vr, n, vr, n, values, values), "fmi2GetDirectionalDerivative");
+}
 #endif
 
+/* --- the fuzz ------------------------------------------------------------------------------ */
 #define MAXN 8
-#define CHECK(call, fn) check_status((int)(call), fn)
 
 int main(int argc, char** argv) {
     if (argc == 2 && !strcmp(argv[1], "--overflow")) {
@@ -119,34 +217,14 @@ int main(int argc, char** argv) {
     unsigned vr[MAXN];
     double reals[MAXN];
     int ints[MAXN];
+    boolean_t bools[MAXN];
     const char* strs[MAXN];
     void* states[4] = {NULL, NULL, NULL, NULL};
-    unsigned char bytes[1 << 17];
+    static unsigned char bytes[1 << 17];
     size_t nbytes = 0;
     double t = 0.0;
-#if FUZZ_FMI == 3
-    bool bools[MAXN];
-    fmi3Boolean a, b, e;
-    fmi3Float64 last;
-    /* instantiation refusals */
-    if (fmi3InstantiateCoSimulation("i", "{not this token}", "", 0, 0, 0, 0, NULL, 0, NULL, logger, NULL) ||
-        fmi3InstantiateCoSimulation("i", token, "", 0, 0, 1, 0, NULL, 0, NULL, logger, NULL) ||
-        fmi3InstantiateModelExchange("i", token, "", 0, 0, NULL, logger) ||
-        fmi3InstantiateScheduledExecution("i", token, "", 0, 0, NULL, logger, NULL, NULL, NULL)) {
-        fprintf(stderr, "an instantiation that must be refused was not\n");
-        return 4;
-    }
-    fmi3Instance c = fmi3InstantiateCoSimulation("i", token, "", 0, below(2), 0, 0, NULL, 0, NULL, logger, NULL);
-#else
-    int bools[MAXN];
-    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    if (fmi2Instantiate("i", fmi2CoSimulation, "{not this GUID}", "", &cb, 0, 0) ||
-        fmi2Instantiate("i", fmi2ModelExchange, token, "", &cb, 0, 0)) {
-        fprintf(stderr, "an instantiation that must be refused was not\n");
-        return 4;
-    }
-    fmi2Component c = fmi2Instantiate("i", fmi2CoSimulation, token, "", &cb, 0, below(2));
-#endif
+    if (refusals_fail(token)) { fprintf(stderr, "an instantiation that must be refused was not\n"); return 4; }
+    instance_t c = instantiate(token, below(2));
     if (!c) { fprintf(stderr, "instantiation failed\n"); return 4; }
     for (long k = 0; k < operations; k++, done++) {
         size_t n = below(MAXN + 1), nv = below(5) ? n : below(MAXN + 1);
@@ -154,167 +232,66 @@ int main(int argc, char** argv) {
             vr[i] = any_vr(nvar); reals[i] = any_double(); ints[i] = (int)(next() % 11) - 3;
             bools[i] = below(2); strs[i] = any_string();
         }
-        int null_arrays = below(25) == 0;
         /* the arrays as long as the call says: n value references, nv (FMI 3) or n values */
         size_t nvals = FUZZ_FMI == 3 ? nv : n;
+        int null_arrays = below(25) == 0;
         unsigned* v = null_arrays && below(2) ? NULL : (unsigned*)exact(vr, n * sizeof vr[0]);
-        double* vreal = (double*)exact(reals, nvals * sizeof reals[0]);
+        double* vreal = null_arrays ? NULL : (double*)exact(reals, nvals * sizeof reals[0]);
         int* vint = (int*)exact(ints, nvals * sizeof ints[0]);
-        void* vbool = exact(bools, nvals * sizeof bools[0]);
+        boolean_t* vbool = (boolean_t*)exact(bools, nvals * sizeof bools[0]);
         const char** vstr = (const char**)exact(strs, nvals * sizeof strs[0]);
-        unsigned op = below(20);
-#if FUZZ_FMI == 3
-        switch (op) {
-            case 0: case 1: CHECK(fmi3SetFloat64(c, v, n, null_arrays ? NULL : vreal, nv), "fmi3SetFloat64"); break;
-            case 2: CHECK(fmi3GetFloat64(c, v, n, null_arrays ? NULL : vreal, nv), "fmi3GetFloat64"); break;
-            case 3: CHECK(fmi3SetInt32(c, v, n, vint, nv), "fmi3SetInt32"); break;
-            case 4: CHECK(fmi3GetInt32(c, v, n, vint, nv), "fmi3GetInt32"); break;
-            case 5: CHECK(fmi3SetBoolean(c, v, n, (const bool*)vbool, nv), "fmi3SetBoolean"); break;
-            case 6: CHECK(fmi3GetBoolean(c, v, n, (bool*)vbool, nv), "fmi3GetBoolean"); break;
-            case 7: CHECK(fmi3SetString(c, v, n, vstr, nv), "fmi3SetString"); break;
+        int slot = below(4);
+        switch (below(20)) {
+            case 0: case 1: CHECK(SET_REAL(c, v, n, vreal, nv), "set Float64"); break;
+            case 2: CHECK(GET_REAL(c, v, n, vreal, nv), "get Float64"); break;
+            case 3: CHECK(SET_INT(c, v, n, vint, nv), "set Int32"); break;
+            case 4: CHECK(GET_INT(c, v, n, vint, nv), "get Int32"); break;
+            case 5: CHECK(SET_BOOL(c, v, n, vbool, nv), "set Boolean"); break;
+            case 6: CHECK(GET_BOOL(c, v, n, vbool, nv), "get Boolean"); break;
+            case 7: CHECK(SET_STRING(c, v, n, vstr, nv), "set String"); break;
             case 8:
                 for (size_t i = 0; i < nvals; i++) vstr[i] = NULL;
-                if (fmi3GetString(c, v, n, vstr, nv) == fmi3OK)
+                if (GET_STRING(c, v, n, vstr, nv) == OK)
                     for (size_t i = 0; i < nvals; i++) seen += vstr[i] ? strlen(vstr[i]) : 0;
                 break;
-            case 9: CHECK(fmi3EnterInitializationMode(c, 0, 0.0, below(3) ? 0.0 : any_double(), 0, 0.0), "enter"); break;
-            case 10: CHECK(fmi3ExitInitializationMode(c), "fmi3ExitInitializationMode"); break;
+            case 9: CHECK(enter_initialization(c, below(3) ? 0.0 : any_double()), "enter initialization"); break;
+            case 10: CHECK(EXIT_INITIALIZATION(c), "exit initialization"); break;
             case 11: case 12: case 13: {
-                double h = below(4) ? 1e-3 : any_double();
-                double at = below(4) ? t : any_double();
-                int st = fmi3DoStep(c, at, h, 1, &a, &b, &e, &last);
-                check_status(st, "fmi3DoStep");
-                if (st <= fmi3Warning) { steps++; t = at + h; }
+                double h = below(4) ? 1e-3 : any_double(), at = below(4) ? t : any_double();
+                int st = do_step(c, at, h);
+                check_status(st, "doStep");
+                if (st <= WARNING) { steps++; t = at + h; }
                 break;
             }
-            case 14: CHECK(below(2) ? fmi3Terminate(c) : fmi3Reset(c), "terminate/reset"); t = 0.0; break;
-            case 15: {
-                int slot = below(4);
-                CHECK(fmi3GetFMUState(c, &states[slot]), "fmi3GetFMUState");
+            case 14: CHECK(below(2) ? TERMINATE(c) : RESET(c), "terminate / reset"); t = 0.0; break;
+            case 15: CHECK(GET_STATE(c, &states[slot]), "get FMU state"); break;
+            case 16:
+                CHECK(SET_STATE(c, states[slot]), "set FMU state");
+                if (below(3) == 0) CHECK(FREE_STATE(c, &states[slot]), "free FMU state");
                 break;
-            }
-            case 16: {
-                int slot = below(4);
-                CHECK(fmi3SetFMUState(c, states[slot]), "fmi3SetFMUState");
-                if (below(3) == 0) CHECK(fmi3FreeFMUState(c, &states[slot]), "fmi3FreeFMUState");
-                break;
-            }
             case 17: {
-                int slot = below(4);
                 size_t size = 0;
-                CHECK(fmi3SerializedFMUStateSize(c, states[slot], &size), "fmi3SerializedFMUStateSize");
+                CHECK(STATE_SIZE(c, states[slot], &size), "serialized FMU state size");
                 if (size > sizeof bytes) { fprintf(stderr, "a serialized state of %zu bytes\n", size); return 5; }
                 size_t room = below(4) ? size : below((unsigned)size + 1);
                 unsigned char* out = (unsigned char*)exact(bytes, room);
-                if (fmi3SerializeFMUState(c, states[slot], out, room) == fmi3OK) { memcpy(bytes, out, size); nbytes = size; }
+                if (SERIALIZE(c, states[slot], out, room) == OK) { memcpy(bytes, out, size); nbytes = size; }
                 break;
             }
             case 18: {
-                int slot = below(4);
                 size_t size = nbytes;
-                if (below(2) && nbytes) {
+                if (below(2) && nbytes)
                     for (int j = 0, m = below(4); j < m; j++) bytes[below((unsigned)nbytes)] ^= (unsigned char)(1 + below(255));
-                }
                 if (below(5) == 0) size = below((unsigned)sizeof bytes);
-                CHECK(fmi3DeserializeFMUState(c, (const fmi3Byte*)exact(bytes, size), size, &states[slot]),
-                      "fmi3DeserializeFMUState");
+                CHECK(DESERIALIZE(c, exact(bytes, size), size, &states[slot]), "deserialize FMU state");
                 break;
             }
-            default: {
-                size_t count = 0;
-                CHECK(fmi3GetNumberOfContinuousStates(c, &count), "fmi3GetNumberOfContinuousStates");
-                CHECK(fmi3GetFloat32(c, vr, n, NULL, nv), "fmi3GetFloat32");
-                CHECK(fmi3EnterEventMode(c), "fmi3EnterEventMode");
-                CHECK(fmi3SetDebugLogging(c, below(2), 0, NULL), "fmi3SetDebugLogging");
-            }
+            default: the_rest(c, vr, n);
         }
-#else
-        (void)nv;
-        switch (op) {
-            case 0: case 1: CHECK(fmi2SetReal(c, v, n, null_arrays ? NULL : vreal), "fmi2SetReal"); break;
-            case 2: CHECK(fmi2GetReal(c, v, n, null_arrays ? NULL : vreal), "fmi2GetReal"); break;
-            case 3: CHECK(fmi2SetInteger(c, v, n, vint), "fmi2SetInteger"); break;
-            case 4: CHECK(fmi2GetInteger(c, v, n, vint), "fmi2GetInteger"); break;
-            case 5: CHECK(fmi2SetBoolean(c, v, n, (const fmi2Boolean*)vbool), "fmi2SetBoolean"); break;
-            case 6: CHECK(fmi2GetBoolean(c, v, n, (fmi2Boolean*)vbool), "fmi2GetBoolean"); break;
-            case 7: CHECK(fmi2SetString(c, v, n, vstr), "fmi2SetString"); break;
-            case 8:
-                for (size_t i = 0; i < nvals; i++) vstr[i] = NULL;
-                if (fmi2GetString(c, v, n, vstr) == fmi2OK)
-                    for (size_t i = 0; i < nvals; i++) seen += vstr[i] ? strlen(vstr[i]) : 0;
-                break;
-            case 9:
-                CHECK(fmi2SetupExperiment(c, 0, 0.0, below(3) ? 0.0 : any_double(), 0, 0.0), "setup");
-                CHECK(fmi2EnterInitializationMode(c), "fmi2EnterInitializationMode");
-                break;
-            case 10: CHECK(fmi2ExitInitializationMode(c), "fmi2ExitInitializationMode"); break;
-            case 11: case 12: case 13: {
-                double h = below(4) ? 1e-3 : any_double();
-                double at = below(4) ? t : any_double();
-                int st = fmi2DoStep(c, at, h, 1);
-                check_status(st, "fmi2DoStep");
-                if (st <= fmi2Warning) { steps++; t = at + h; }
-                break;
-            }
-            case 14: CHECK(below(2) ? fmi2Terminate(c) : fmi2Reset(c), "terminate/reset"); t = 0.0; break;
-            case 15: {
-                int slot = below(4);
-                CHECK(fmi2GetFMUstate(c, &states[slot]), "fmi2GetFMUstate");
-                break;
-            }
-            case 16: {
-                int slot = below(4);
-                CHECK(fmi2SetFMUstate(c, states[slot]), "fmi2SetFMUstate");
-                if (below(3) == 0) CHECK(fmi2FreeFMUstate(c, &states[slot]), "fmi2FreeFMUstate");
-                break;
-            }
-            case 17: {
-                int slot = below(4);
-                size_t size = 0;
-                CHECK(fmi2SerializedFMUstateSize(c, states[slot], &size), "fmi2SerializedFMUstateSize");
-                if (size > sizeof bytes) { fprintf(stderr, "a serialized state of %zu bytes\n", size); return 5; }
-                size_t room = below(4) ? size : below((unsigned)size + 1);
-                fmi2Byte* out = (fmi2Byte*)exact(bytes, room);
-                if (fmi2SerializeFMUstate(c, states[slot], out, room) == fmi2OK) { memcpy(bytes, out, size); nbytes = size; }
-                break;
-            }
-            case 18: {
-                int slot = below(4);
-                size_t size = nbytes;
-                if (below(2) && nbytes) {
-                    for (int j = 0, m = below(4); j < m; j++) bytes[below((unsigned)nbytes)] ^= (unsigned char)(1 + below(255));
-                }
-                if (below(5) == 0) size = below((unsigned)sizeof bytes);
-                CHECK(fmi2DeSerializeFMUstate(c, (const fmi2Byte*)exact(bytes, size), size, &states[slot]),
-                      "fmi2DeSerializeFMUstate");
-                break;
-            }
-            default: {
-                fmi2Real time;
-                fmi2Boolean terminated;
-                fmi2Status status;
-                CHECK(fmi2GetRealStatus(c, fmi2LastSuccessfulTime, &time), "fmi2GetRealStatus");
-                CHECK(fmi2GetBooleanStatus(c, fmi2Terminated, &terminated), "fmi2GetBooleanStatus");
-                CHECK(fmi2GetStatus(c, fmi2DoStepStatus, &status), "fmi2GetStatus");
-                CHECK(fmi2SetDebugLogging(c, below(2), 0, NULL), "fmi2SetDebugLogging");
-                CHECK(fmi2GetDirectionalDerivative(c, vr, n, vr, n, reals, reals), "fmi2GetDirectionalDerivative");
-            }
-        }
-#endif
         release();
     }
-    for (int slot = 0; slot < 4; slot++) {
-#if FUZZ_FMI == 3
-        fmi3FreeFMUState(c, &states[slot]);
-#else
-        fmi2FreeFMUstate(c, &states[slot]);
-#endif
-    }
-#if FUZZ_FMI == 3
-    fmi3FreeInstance(c);
-#else
-    fmi2FreeInstance(c);
-#endif
+    for (int slot = 0; slot < 4; slot++) FREE_STATE(c, &states[slot]);
+    FREE_INSTANCE(c);
     printf("fuzz done: %ld operations, %ld steps taken (%lu characters of messages read)\n", done, steps, seen);
     return 0;
 }
