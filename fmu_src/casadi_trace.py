@@ -14,6 +14,7 @@ needed at build time only (``pip install '.[native]'``); the FMUs need nothing a
 """
 from __future__ import annotations
 
+import builtins
 import contextlib
 from typing import Callable
 
@@ -34,7 +35,7 @@ TRACE_HINT = ("the native generator traces the callbacks with CasADi SX symbols:
 
 def import_casadi():
     """The ``casadi`` module (numpy ufuncs on SX give SX), or TraceError saying what to install."""
-    try:
+    try:  # an optional dependency: the [native] extra, build time only
         import casadi
     except ImportError:
         raise TraceError("the native FMU generators need CasADi at build time: pip install 'casadi>=3.6'") from None
@@ -133,8 +134,6 @@ def symbolic_builtins(fun):
     (``casadi.fmin`` / ``fmax``, the same values as the builtins on numbers): saturations
     like ``min(max(k (v - x[0]), -U), U)`` then trace. The module's globals are restored after."""
     ca = import_casadi()
-    import builtins
-
     g = getattr(fun, "__globals__", None)
     if g is None:
         yield

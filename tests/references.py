@@ -132,8 +132,6 @@ KNOWN = {
     ("docs/developers.md",
      "test_paper_pipeline.py::test_negative_control_another_coupling_changes_the_record"):
         "the 'before' column of the 30 slowest tests names the tests of that run",
-    ("fmu_src/native_controller/c/filter.c", "rise_cbf_filter.safety_filter.SafetyFilter.step_lists"):
-        "the native C helper's file (issue 19, branch i19-cnative, fixes it): drop this entry at the merge",
     ("harness/build/model_annotations.py", "plants.fmu.fmi2_plant.variable_annotations"):
         "the parameter helper's file (issue 19, branch i19-params): plants.fmu.core.variable_annotations; "
         "drop this entry at the merge",

@@ -256,13 +256,7 @@ LOCAL_IMPORTS = {
 }
 #: Files held by other branches when the rule came in: their function-local imports, counted
 #: (the comment check skips them). Fold them when merging and lower these counts; the goal is none.
-OTHER_BRANCHES = {
-    "harness/build/native_plants.py": 11,
-    "harness/build/plants.py": 6,
-    "harness/build/native_controller.py": 5,
-    "harness/build/model_annotations.py": 3,
-    "fmu_src/native_controller/generate.py": 3,
-}
+OTHER_BRANCHES = {}
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The native (C) FMI 3 co-simulation plant (harness/build/native_plants.py, fmu_src/native_plant/c/plant_fmi3.c)
+"""The native (C) FMI 3 co-simulation plant (harness/build/native_plants.py, fmu_src/native_plant/c/plant_hooks.c with the FMI 3 glue)
 against the Python FMI 3 plant FMU (plants/fmu/fmi3_plant.py, pythonfmu3).
 
 The native FMU must be a drop-in replacement of the Python one for co-simulation: the same

@@ -49,6 +49,7 @@ import numpy as np
 
 from rise_cbf_filter.variables import TUNABLE, VARIABLES, entries, names, nominal_name
 from casadi_trace import TRACE_HINT, TraceError, as_objects, import_casadi, symbolic_builtins, to_sx, trace_forms
+from rise_cbf_filter.secondary_model import MlpModel
 
 #: The hand-written C beside this module.
 C_DIR = Path(__file__).resolve().parent / "c"
@@ -72,7 +73,6 @@ MAX_CHOICES = 8
 def symbolic_mlp():
     """While active, :class:`MlpModel` evaluates on CasADi SX (weights as constants)."""
     ca = import_casadi()
-    from rise_cbf_filter.secondary_model import MlpModel
 
     original = MlpModel.__call__
 

@@ -31,6 +31,9 @@ from fmi_units import BASE_UNITS, Interval, UnitError, parse_unit
 from rise_cbf_filter.variables import entries, resolve_unit
 
 from harness.fmi.output_timing import declare_sampled_outputs
+import zipfile
+from harness.fmi.archive import replace_members
+from fmpy import read_model_description
 
 #: Allowed ranges of the controller's parameters, as :class:`rise_cbf_filter.config.FilterConfig`
 #: validates them: the table :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`'s.
@@ -210,9 +213,6 @@ def annotate_fmu(fmu_path, units: Mapping[str, str], ranges: Optional[Mapping[st
     Path
         ``fmu_path``.
     """
-    import zipfile
-
-    from harness.fmi.archive import replace_members
 
     fmu_path = Path(fmu_path)
     with zipfile.ZipFile(fmu_path) as zf:
@@ -245,7 +245,6 @@ def unit_problems(fmu_path, expected_units: Optional[Mapping[str, str]] = None) 
     list of str
         One "got ..., expected ..." line per problem; empty when there is none.
     """
-    from fmpy import read_model_description
 
     md = read_model_description(str(fmu_path), validate=False)
     definitions = {u.name: u for u in md.unitDefinitions}

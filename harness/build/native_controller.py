@@ -24,11 +24,14 @@ from harness.build.cache import cached_build
 # the toolchain's names that the harness reaches through this module too
 from harness.build.native_toolchain import (COMPILER_HINT, NativeBuildError, c_compiler, compile_and_pack, copy_glue,
                                             fmi_headers, platform_folder)
+from harness.build.controller import build_controller_fmu
+from native_controller.generate import native_model_description, read_variables, write_sources
+from rise_cbf_filter.system import load_description
+import xml.etree.ElementTree as ET
 
 
 def python_model_description(description: Path, fmi_version: int = 2) -> str:
     """The model description of the Python controller FMU of ``description`` (built in a temp folder)."""
-    from harness.build.controller import build_controller_fmu
 
     with tempfile.TemporaryDirectory(prefix="rise_cbf_native_md_") as tmp:
         path = build_controller_fmu(Path(description), Path(tmp), validate=False, fmi_version=fmi_version)
@@ -59,8 +62,6 @@ def build_native_controller(description: Path, out_dir: Path, fmi_version: int =
     """
     if fmi_version not in (2, 3):
         raise NativeBuildError(f"fmi_version: got {fmi_version!r}, expected 2 or 3")
-    from native_controller.generate import native_model_description, read_variables, write_sources
-    from rise_cbf_filter.system import load_description
 
     description = Path(description).resolve()
     platform_folder(fmi_version)  # another platform, no compiler, no headers: NativeBuildError before tracing
@@ -69,7 +70,6 @@ def build_native_controller(description: Path, out_dir: Path, fmi_version: int =
     system = load_description(description)
     xml_python = python_model_description(description, fmi_version)
     variables = read_variables(xml_python)
-    import xml.etree.ElementTree as ET
 
     identifier = ET.fromstring(xml_python).find("CoSimulation").get("modelIdentifier")
     guid = "{" + str(uuid.uuid4()) + "}"

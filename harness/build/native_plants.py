@@ -48,6 +48,12 @@ from native_plant import C_DIR
 
 from harness.build.cache import cached_build
 from harness.build.native_toolchain import NativeBuildError, c_compiler, compile_and_pack, copy_glue
+from harness.build.plants import build_plant_fmu
+from harness.build.paper_fmus import FMU_SOURCES
+from plants.plant_model import resolve_model
+from plants.models.paper_example import SPIRAL_MAX_RADIUS, SPIRAL_RATE
+from harness.fmi.output_timing import outputs_are_sampled
+from harness.fmi.output_timing import declare_sampled_outputs
 
 
 #: The hand-written C of a plant: the model and its hooks for the FMI glue.
@@ -156,7 +162,6 @@ def verify_plant_trace(model, functions, n_points: int = 8, seed: int = 0, rtol:
 # --- model descriptions ------------------------------------------------------------------
 
 def _python_plant_description(model_ref: str, fmi_version: int = 2) -> str:
-    from harness.build.plants import build_plant_fmu
 
     with tempfile.TemporaryDirectory(prefix="rise_cbf_native_plant_md_") as tmp:
         path = build_plant_fmu(model_ref, Path(tmp), fmi_version=fmi_version)
@@ -165,7 +170,6 @@ def _python_plant_description(model_ref: str, fmi_version: int = 2) -> str:
 
 
 def _python_tracker_description() -> str:
-    from harness.build.paper_fmus import FMU_SOURCES
 
     with tempfile.TemporaryDirectory(prefix="rise_cbf_native_tracker_md_") as tmp:
         path = FMU_SOURCES["tracker"].build(Path(tmp))
@@ -310,7 +314,6 @@ def build_native_plant(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
         raise NativeBuildError(f"fmi_version: got {fmi_version!r}, expected 2 or 3 (the native plant is "
                                "co-simulation only)")
     c_compiler()  # before any tracing or building: NativeBuildError saying what to install
-    from plants.plant_model import resolve_model
 
     ca = import_casadi()
     model = resolve_model(model_ref)
@@ -336,7 +339,6 @@ def build_native_plant(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
 
 def tracker_header(xml_text: str) -> str:
     """``tracker.h``: the tracker's variable table and start values, the spiral's constants."""
-    from plants.models.paper_example import SPIRAL_MAX_RADIUS, SPIRAL_RATE
 
     variables = read_variables(xml_text)
     start = {v.name: v.start for v in variables}
@@ -371,7 +373,6 @@ def tracker_header(xml_text: str) -> str:
 def build_native_tracker(out_dir) -> Path:
     """Build ``<out_dir>/SpiralTracker_native.fmu``, the C spiral tracker (FMI 2 co-simulation)
     with the Python tracker FMU's variables and its sampled-output declaration; return its path."""
-    from harness.fmi.output_timing import outputs_are_sampled
 
     c_compiler()  # before building anything: NativeBuildError saying what to install
     xml_python = _python_tracker_description()
@@ -379,7 +380,6 @@ def build_native_tracker(out_dir) -> Path:
     guid = "{" + str(uuid.uuid4()) + "}"
     xml = native_description(xml_python, guid, "tracker")
     if not outputs_are_sampled(xml.encode("utf-8")):  # the Python FMU's declaration must survive
-        from harness.fmi.output_timing import declare_sampled_outputs
 
         root = ET.fromstring(xml)
         declare_sampled_outputs(root)

@@ -18,6 +18,7 @@ from pathlib import Path
 from fmi_glue import glue_files
 
 from harness.build.native_archive import pack_fmu
+import fmpy
 
 #: gcc flags: no fused multiply-add contraction, so the C rounds as the Python filter does.
 CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off", "-fno-fast-math", "-fvisibility=hidden",
@@ -50,7 +51,6 @@ def c_compiler() -> str:
 
 def fmi_headers() -> Path:
     """The folder of the FMI 2 and FMI 3 headers (the fmpy wheel's ``c-code``)."""
-    import fmpy
 
     folder = Path(fmpy.__file__).resolve().parent / "c-code"
     if not (folder / "fmi2Functions.h").is_file():

@@ -54,6 +54,12 @@ import plants
 from plants.plant_model import resolve_model
 
 from harness.build.cache import cached_build
+from harness.build.bundle import finish, isolated_build, stage
+from plants.fmu.core import variable_annotations
+from harness.build.documentation import add_documentation
+from harness.build.model_annotations import annotate_fmu
+from pythonfmu.builder import FmuBuilder as Builder2
+from pythonfmu3 import FmuBuilder as Builder3
 
 #: FMI versions this module builds.
 FMI_VERSIONS = (2, 3)
@@ -214,7 +220,6 @@ def build_plant_fmu(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = project_files(model_ref)
-    from harness.build.bundle import finish, isolated_build, stage
 
     model_module = str(model_ref).partition(":")[0]
     with tempfile.TemporaryDirectory(prefix="plant_fmu_") as tmp:
@@ -227,17 +232,11 @@ def build_plant_fmu(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
         # the builders import and instantiate the slave and may print: keep the output clean
         with isolated_build(bundle, module), contextlib.redirect_stdout(io.StringIO()):
             if fmi_version == 2:
-                from pythonfmu.builder import FmuBuilder as Builder2
                 path = Builder2.build_FMU(script, dest=out_dir, project_files=bundle.items)
             else:
-                from pythonfmu3 import FmuBuilder as Builder3
                 # pythonfmu3 0.3.4 writes canHandleVariableCommunicationStepSize="false" unless told
                 path = Builder3.build_FMU(script, dest=out_dir, project_files=bundle.items,
                                           canHandleVariableCommunicationStepSize=True)
-    from plants.fmu.core import variable_annotations
-
-    from harness.build.documentation import add_documentation
-    from harness.build.model_annotations import annotate_fmu
 
     units, ranges = variable_annotations(model, fmi_version)
     return add_documentation(finish(annotate_fmu(Path(path), units, ranges)))

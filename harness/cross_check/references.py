@@ -634,7 +634,7 @@ def _build_native(build_dir: Path) -> tuple:
     for role, fmi, path, loop, identity in (
             ("controller", 2, c2, "paper-native", ("controller",) + description),
             ("plant", 2, plant, "paper-native", ("plant", "native", PAPER_PLANT_REF)),
-            ("tracker", 2, tracker, "paper-native", ("tracker", "native", "fmu_src/native_plant/c/tracker_fmi2.c")),
+            ("tracker", 2, tracker, "paper-native", ("tracker", "native", "fmu_src/native_plant/c/tracker.c")),
             ("controller", 3, c3, "paper-native-fmi3", ("controller",) + description)):
         identifier = _identifier(Path(path))
         models.append(ModelSpec(identifier + NATIVE_SUFFIX, Path(path), fmi, role, NATIVE_SOURCE, loop, identity,
