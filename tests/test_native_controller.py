@@ -603,3 +603,63 @@ def test_cli_build_backend_native(tmp_path, capsys):
         assert md.coSimulation.needsExecutionTool is False or md.coSimulation.needsExecutionTool in (None, "false")
     assert main(["build", "--backend", "native", "--out", str(tmp_path / "x")]) == 2
     assert "got neither --system FILE nor --paper-only" in capsys.readouterr().err
+
+
+def crc32c(data: bytes) -> int:
+    """CRC-32C (Castagnoli), as the native FMUs' state header holds it."""
+    crc = 0xFFFFFFFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ (0x82F63B78 & -(crc & 1))
+    return crc ^ 0xFFFFFFFF
+
+
+#: Serialized state header of the native FMUs (fmu_src/fmi_glue/glue_common.c): tag, size, format, CRC-32C.
+STATE_HEADER = 24
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_changed_byte_of_a_serialized_state_is_refused_and_the_instance_stays_usable(fmus, fmus3, outputs, version):
+    """Bytes of the native controller's serialized state after 300 steps set to 0x80 and to
+    0xff, one at a time (every header byte, then every 61st byte): each is refused with the
+    reason, and the instance then restores the good state and steps on. The full sweep of every
+    byte is bench/sweep_state_bytes.py. Negative control: a changed payload byte with its
+    checksum recomputed gets past the checksum (the field checks then judge it)."""
+    cls, path = (FmuInstance, fmus["native"]) if version == 2 else (Fmu3Instance, fmus3["native"])
+    with cls(path, "s") as c:
+        _, x_mid = run_loop(c, outputs, push, 300)
+        get, serialize = (c.fmu.getFMUstate, c.fmu.serializeFMUstate) if version == 2 else \
+            (c.fmu.getFMUState, c.fmu.serializeFMUState)
+        deserialize = c.fmu.deSerializeFMUstate if version == 2 else c.fmu.deserializeFMUState
+        good = bytes(serialize(get()))
+        assert len(good) > 10000
+        reference, _ = run_loop(c, outputs, push, 20, x0=x_mid, k0=300)
+        positions = list(range(STATE_HEADER)) + list(range(STATE_HEADER, len(good), 61))
+        accepted = []
+        for i in positions:
+            for value in (0x80, 0xFF):
+                if good[i] == value:
+                    continue
+                bad = good[:i] + bytes([value]) + good[i + 1:]
+                try:
+                    deserialize(bad)
+                    accepted.append((i, value))
+                except Exception:  # noqa: BLE001 -- fmpy raises FMICallException on fmi2Error / fmi3Error
+                    pass
+        assert accepted == []
+        assert any("checksum (CRC-32C) does not match" in line for line in c.log.lines), list(c.log.lines)[-3:]
+        restored = deserialize(good)
+        (c.fmu.setFMUstate if version == 2 else c.fmu.setFMUState)(restored)
+        again, _ = run_loop(c, outputs, push, 20, x0=x_mid, k0=300)
+        assert np.array_equal(again, reference)
+        # negative control: re-sealed with a matching checksum, a changed byte of a double passes it
+        i = STATE_HEADER + 8 * 40 + 7
+        resealed = bytearray(good[:i] + bytes([good[i] ^ 0x01]) + good[i + 1:])
+        resealed[20:24] = crc32c(bytes(resealed[STATE_HEADER:])).to_bytes(4, "little")
+        c.log.lines.clear()
+        try:
+            deserialize(bytes(resealed))
+        except Exception:  # noqa: BLE001
+            pass
+        assert not any("checksum" in line for line in c.log.lines), list(c.log.lines)

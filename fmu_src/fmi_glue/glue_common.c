@@ -97,7 +97,23 @@ int fgi_do_step(void* state, int terminated, double t, double h, const fg_call_t
 }
 
 /* --- FMU state ------------------------------------------------------------------------- */
-#define FGI_HEADER 16 /* the tag (8 bytes), the state's size (8 bytes) */
+/* A serialized state: the model's tag (8 bytes), the state's size (8), the format version (4)
+ * and the CRC-32C of the payload (4), then the payload (the state's bytes). The checksum
+ * refuses every state whose bytes changed on a disk, a network or by hand (every error of up
+ * to 32 bits in a row, and all but 1 in 2^32 of the others) before the model's own checks
+ * (fg_state_valid) read a field of it. */
+#define FGI_HEADER 24
+#define FGI_FORMAT 2u
+
+/* CRC-32C (Castagnoli, reflected polynomial 0x82F63B78), bit by bit: no table, no global state */
+static unsigned fgi_crc32c(const unsigned char* bytes, size_t n) {
+    unsigned crc = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; i++) {
+        crc ^= bytes[i];
+        for (int k = 0; k < 8; k++) crc = (crc >> 1) ^ (0x82F63B78u & (0u - (crc & 1u)));
+    }
+    return crc ^ 0xFFFFFFFFu;
+}
 
 int fgi_state_get(void** slot, const void* state, const fg_call_t* call) {
     void* copy = *slot ? *slot : malloc(fg_model.state_size);
@@ -135,8 +151,11 @@ int fgi_state_serialize(const void* saved, unsigned char* bytes, size_t size, co
         fg_logf(call, 2, "%s: the buffer is too small, expected %zu bytes", call->fn, fgi_serialized_size());
         return 1;
     }
+    unsigned format = FGI_FORMAT, crc = fgi_crc32c((const unsigned char*)saved, fg_model.state_size);
     memcpy(bytes, fg_model.state_tag, 8);
     memcpy(bytes + 8, &n, 8);
+    memcpy(bytes + 16, &format, 4);
+    memcpy(bytes + 20, &crc, 4);
     memcpy(bytes + FGI_HEADER, saved, fg_model.state_size);
     return 0;
 }
@@ -145,10 +164,26 @@ int fgi_state_serialize(const void* saved, unsigned char* bytes, size_t size, co
 int fgi_state_deserialize(const void* state, const unsigned char* bytes, size_t size, void** slot,
                           const fg_call_t* call) {
     unsigned long long stored = 0;
-    if (bytes && size == fgi_serialized_size()) memcpy(&stored, bytes + 8, 8);
+    unsigned format = 0, crc = 0;
+    if (bytes && size == fgi_serialized_size()) {
+        memcpy(&stored, bytes + 8, 8);
+        memcpy(&format, bytes + 16, 4);
+        memcpy(&crc, bytes + 20, 4);
+    }
     if (!bytes || size != fgi_serialized_size() || memcmp(bytes, fg_model.state_tag, 8) != 0 ||
         stored != fg_model.state_size) {
-        fg_logf(call, 2, "%s: got bytes that are not a state of this FMU (%zu bytes)", call->fn, size);
+        fg_logf(call, 2, "%s: got bytes that are not a state of this FMU (%zu bytes, expected %zu)", call->fn, size,
+                fgi_serialized_size());
+        return 1;
+    }
+    if (format != FGI_FORMAT) {
+        fg_logf(call, 2, "%s: got a state of format version %u, expected %u (saved by another release)", call->fn,
+                format, FGI_FORMAT);
+        return 1;
+    }
+    if (crc != fgi_crc32c(bytes + FGI_HEADER, fg_model.state_size)) {
+        fg_logf(call, 2, "%s: the state's checksum (CRC-32C) does not match its bytes: they were changed after it "
+                "was saved", call->fn);
         return 1;
     }
     void* probe = malloc(fg_model.state_size);
