@@ -166,6 +166,18 @@ def set_inputs(f: Fmpy, k: dict, **override) -> None:
         f.set(name, value)
 
 
+def initialized(spec: str):
+    """(kind, instance) of a child case: the kind's JSON spec (``sys.argv[1]``), its FMU
+    instantiated and initialized with plain fmpy, and the kind's good inputs set."""
+    import json
+
+    k = json.loads(spec)
+    f = Fmpy(k["fmu"])
+    f.init()
+    set_inputs(f, k)
+    return k, f
+
+
 def check_finite(f: Fmpy, label: str) -> None:
     """Say ``<label>: outputs finite`` when every Real output is finite, else name the others
     (``NON-FINITE OUTPUTS``, which :func:`runner.assert_clean` looks for): a silent NaN is

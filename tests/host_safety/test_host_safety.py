@@ -415,11 +415,7 @@ GARBAGE_STATE = {
 @pytest.mark.parametrize("name", kind_names())
 def test_garbage_state_refused(kind):
     result = run_case('''
-        import json
-        k = json.loads(sys.argv[1])
-        f = Fmpy(k["fmu"])
-        f.init()
-        set_inputs(f, k)
+        k, f = initialized(sys.argv[1])
         f.step(1e-3)
         good = f.fmu.getFMUState() if f.fmi == 3 else f.fmu.getFMUstate()
         good_bytes = bytes(f.fmu.serializeFMUState(good) if f.fmi == 3 else f.fmu.serializeFMUstate(good))
@@ -632,11 +628,7 @@ TERMINATED = {
 @pytest.mark.parametrize("name", kind_names(PYTHON) + kind_names(NATIVE, fmi=2))
 def test_refused_step_keeps_the_fmu_usable(kind):
     result = run_case('''
-        import json
-        k = json.loads(sys.argv[1])
-        f = Fmpy(k["fmu"])
-        f.init()
-        set_inputs(f, k)
+        k, f = initialized(sys.argv[1])
         f.step(1e-3)
         def flag(when):
             if f.fmi == 2:
@@ -663,11 +655,7 @@ def test_refused_step_keeps_the_fmu_usable(kind):
 @pytest.mark.parametrize("name", kind_names(NATIVE))
 def test_bad_inputs_are_refused_and_the_step_can_be_retried(kind):
     result = run_case('''
-        import json
-        k = json.loads(sys.argv[1])
-        f = Fmpy(k["fmu"])
-        f.init()
-        set_inputs(f, k)
+        k, f = initialized(sys.argv[1])
         f.step(1e-3)
         for value in (float("nan"), float("inf"), -float("inf")):
             f.set(k["nan_input"], value)
@@ -854,11 +842,7 @@ def test_wrong_call_order(kind):
 @pytest.mark.parametrize("name", kind_names(NATIVE))
 def test_do_step_after_terminate_is_refused(kind):
     result = run_case('''
-        import json
-        k = json.loads(sys.argv[1])
-        f = Fmpy(k["fmu"])
-        f.init()
-        set_inputs(f, k)
+        k, f = initialized(sys.argv[1])
         f.step(1e-3)
         attempt("terminate", f.fmu.terminate)
         attempt("doStep after terminate", lambda: f.step(1e-3))
@@ -1109,11 +1093,7 @@ def test_known_limit_libcosim_dies_on_a_null_instance(kind, tmp_path):
 @pytest.mark.parametrize("name", kind_names())
 def test_ctrl_c_reaches_a_plain_fmpy_loop_as_keyboard_interrupt(kind):
     result = run_case('''
-        import json
-        k = json.loads(sys.argv[1])
-        f = Fmpy(k["fmu"])
-        f.init()
-        set_inputs(f, k)
+        k, f = initialized(sys.argv[1])
         f.step(1e-4)
         say("READY")
         from fmpy.fmi1 import FMICallException
