@@ -2,8 +2,8 @@
 
 1. The four paper cases over ``--stop-time`` (default 20 s) with ``--workers 1``, once per
    backend, interleaved in this process (native, python, native by default: ``--order``),
-   through the CLI (``harness.cli.main``: the same jobs, SSP, engine, verdicts, CSV and plots
-   as a user's run). The FMU build is timed separately (``harness.runs.jobs.build_job_fmus``
+   through the CLI (``rise_cbf.harness.cli.main``: the same jobs, SSP, engine, verdicts, CSV and plots
+   as a user's run). The FMU build is timed separately (``rise_cbf.harness.runs.jobs.build_job_fmus``
    wrapped with a timer) and the wall ratio python / native is printed with and without it
    (target >= 5x without), with every verdict compared and max B within 1e-5.
 2. The 50 s all-native 'dnn-rise' case through our master with the C loop
@@ -31,8 +31,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT))  # the checkout, for bench.checkout
+from bench.checkout import use_checkout  # noqa: E402
+
+use_checkout(ROOT)  # this checkout, installed or not
 
 #: Verdicts that must be equal between the backends (summary.json keys).
 VERDICTS = ("completed", "safe", "identified", "gain_condition_met", "qp_failures", "envelope_holds",
@@ -46,8 +48,8 @@ def _load() -> float:
 
 def paper_cli(backend: str, out: Path, stop_time: float, cases=CASES) -> dict:
     """``rise-cbf paper --backend B --stop-time T --workers 1``; wall, build, summaries."""
-    import harness.runs.jobs as jobs
-    from harness.cli import main
+    import rise_cbf.harness.runs.jobs as jobs
+    from rise_cbf.harness.cli import main
 
     built = {}
     inner = jobs.build_job_fmus
@@ -94,8 +96,8 @@ def compare(a: dict, b: dict, tolerance: float = 1e-5) -> dict:
 
 def native_50(out: Path, stop_time: float = 50.0, preset: str = "dnn-rise") -> dict:
     """The all-native case through run_scenario (our master, the C loop), and through the CLI."""
-    from harness.runs.scenario_run import RunOptions, build_scenario_fmus, run_scenario
-    from scenarios.library import SCENARIOS
+    from rise_cbf.harness.runs.scenario_run import RunOptions, build_scenario_fmus, run_scenario
+    from rise_cbf.scenarios.library import SCENARIOS
 
     t = time.perf_counter()
     fmus = build_scenario_fmus(SCENARIOS["paper"], out / "fmus", 2, backend="native")

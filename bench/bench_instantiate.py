@@ -31,9 +31,10 @@ import time
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parent.parent
-for _p in (_ROOT, _ROOT / "fmu_src"):  # run from a checkout without PYTHONPATH
-    if str(_p) not in sys.path:
-        sys.path.insert(0, str(_p))
+sys.path.insert(0, str(_ROOT))  # the checkout, for bench.checkout
+from bench.checkout import use_checkout  # noqa: E402
+
+use_checkout(_ROOT)  # this checkout, installed or not
 
 
 def rss_mib() -> float:
@@ -46,8 +47,8 @@ def rss_mib() -> float:
 
 
 def build(fmi: int, out: Path) -> Path:
-    from harness.build.paper_fmus import PAPER_DESCRIPTION
-    from harness.build.controller import build_controller_fmu
+    from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
+    from rise_cbf.harness.build.controller import build_controller_fmu
 
     return build_controller_fmu(PAPER_DESCRIPTION, out, validate=False, fmi_version=fmi)
 

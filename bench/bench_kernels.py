@@ -26,11 +26,12 @@ from pathlib import Path
 import numpy as np
 
 _ROOT = Path(__file__).resolve().parents[1]
-for _p in (_ROOT / "fmu_src", _ROOT):
-    if str(_p) not in sys.path:
-        sys.path.insert(0, str(_p))
+sys.path.insert(0, str(_ROOT))  # the checkout, for bench.checkout
+from bench.checkout import use_checkout  # noqa: E402
 
-from rise_cbf_filter.bounds import chi  # noqa: E402
+use_checkout(_ROOT)  # this checkout, installed or not
+
+from rise_cbf.rise_cbf_filter.bounds import chi  # noqa: E402
 
 LIMIT2 = 1e100 * 1e100
 

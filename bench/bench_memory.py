@@ -3,9 +3,9 @@
 The paper's closed loop (Sec. V, dnn-rise: beta = 1.5, the DNN on) at h = 1e-4: the
 controller FMU (built here from ``scenarios/descriptions/paper.py``, FMI 2 or 3) in a
 plain master loop with the harness's raw ports, the spiral tracker's nominal input
-(``plants.models.paper_example.nominal_tracker``) and the paper's plant integrated by explicit
+(``rise_cbf.plants.models.paper_example.nominal_tracker``) and the paper's plant integrated by explicit
 Euler in Python (or, with ``--plant-fmu``, the paper's plant FMU: the library's generic
-FMI 2 plant of ``plants.models.paper``, explicit Euler at its start values). 10^6 steps are 100 s
+FMI 2 plant of ``rise_cbf.plants.models.paper``, explicit Euler at its start values). 10^6 steps are 100 s
 of simulated time; the state reaches the square's edge at ~10 s and the QP is solved
 in most steps from then on, so every code path of a normal run (OSQP calls, warm
 starts, logging of QP events) is exercised for hundreds of thousands of steps.
@@ -42,11 +42,12 @@ import numpy as np
 
 # the script must run from a checkout without installing the project
 _ROOT = Path(__file__).resolve().parents[1]
-for _p in (_ROOT / "fmu_src", _ROOT):
-    if str(_p) not in sys.path:
-        sys.path.insert(0, str(_p))
+sys.path.insert(0, str(_ROOT))  # the checkout, for bench.checkout
+from bench.checkout import use_checkout  # noqa: E402
 
-from plants.models.paper_example import euler_step, nominal_tracker  # noqa: E402
+use_checkout(_ROOT)  # this checkout, installed or not
+
+from rise_cbf.plants.models.paper_example import euler_step, nominal_tracker  # noqa: E402
 
 #: The paper's sample step, s.
 STEP = 1e-4
@@ -88,11 +89,11 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parse_args(argv)
-    from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
-    from harness.build.plants import build_plant_fmu
-    from harness.build.controller import build_controller_fmu
-    from harness.fmi.fmi3_instance import Fmu3Instance
-    from harness.fmi.fmi2_instance import FmuInstance
+    from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
+    from rise_cbf.harness.build.plants import build_plant_fmu
+    from rise_cbf.harness.build.controller import build_controller_fmu
+    from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
+    from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
 
     wall0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix="bench_memory_"))

@@ -2,7 +2,7 @@
 
 Both controllers of the paper (``scenarios/descriptions/paper.py``) are built into a
 temporary folder and run in this process, each in a closed loop with the paper's Euler
-plant (the harness's raw ctypes ports of :class:`harness.fmi.fmi2_instance.FmuInstance`, one
+plant (the harness's raw ctypes ports of :class:`rise_cbf.harness.fmi.fmi2_instance.FmuInstance`, one
 set of inputs, one doStep, one get of the outputs per step). Two nominal laws: the
 paper's tracker (the QP stays inactive: u = u_nom, the solver is skipped) and a push out
 of the square (the QP is active in most steps). The loop without any FMU is timed too,
@@ -23,13 +23,16 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT))  # the checkout, for bench.checkout
+from bench.checkout import use_checkout  # noqa: E402
 
-from harness.build.paper_fmus import PAPER_DESCRIPTION  # noqa: E402
-from harness.build.native_controller import build_native_controller  # noqa: E402
-from harness.build.controller import build_controller_fmu  # noqa: E402
-from harness.fmi.fmi2_instance import FmuInstance  # noqa: E402
-from plants.models.paper_example import euler_step, nominal_tracker  # noqa: E402
+use_checkout(ROOT)  # this checkout, installed or not
+
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION  # noqa: E402
+from rise_cbf.harness.build.native_controller import build_native_controller  # noqa: E402
+from rise_cbf.harness.build.controller import build_controller_fmu  # noqa: E402
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance  # noqa: E402
+from rise_cbf.plants.models.paper_example import euler_step, nominal_tracker  # noqa: E402
 
 H = 1e-4
 INPUTS = ["x[1]", "x[2]", "u_nom[1]", "u_nom[2]"]
@@ -127,7 +130,7 @@ def build_c_host(native_fmu: Path, folder: Path) -> list:
 
     from fmpy import read_model_description
 
-    from harness.build.native_controller import c_compiler, fmi_headers
+    from rise_cbf.harness.build.native_controller import c_compiler, fmi_headers
 
     md = read_model_description(str(native_fmu), validate=False)
     vr = {v.name: v.valueReference for v in md.modelVariables}

@@ -1,12 +1,12 @@
 """The paper loop all-native vs all-Python through the harness (issue 14).
 
-Builds the paper's Python FMUs (harness.build.paper_fmus.build_all) and the native ones (native
+Builds the paper's Python FMUs (rise_cbf.harness.build.paper_fmus.build_all) and the native ones (native
 controller of scenarios/descriptions/paper.py, native plant, native tracker), runs the 50 s
 paper cases ('rise', 'dnn-rise' by default) at h = 1e-4 with
-``harness.runs.scenario_run.run_scenario`` for each set and prints, per case: total wall time
+``rise_cbf.harness.runs.scenario_run.run_scenario`` for each set and prints, per case: total wall time
 of run_scenario (s), the master loop's wall time and us/step (the summary's ``wall_s``,
 ``us_per_step``), the verdicts, max B, and the Python / native ratio. ``native+c-loop`` is the
-native set with the master's stepping loop in C (:mod:`harness.engines.c_loop`, the same calls, the
+native set with the master's stepping loop in C (:mod:`rise_cbf.harness.engines.c_loop`, the same calls, the
 same record).
 
     /work/venv/bin/python bench/bench_native_loop.py [--stop-time 50] [--presets rise dnn-rise]
@@ -25,18 +25,20 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT))  # the checkout, for bench.checkout
+from bench.checkout import use_checkout  # noqa: E402
+
+use_checkout(ROOT)  # this checkout, installed or not
 
 VERDICTS = ("completed", "safe", "envelope_holds", "xtilde_bound_met", "identified", "gain_condition_met",
             "qp_failures", "monitor_trips")
 
 
 def build(out: Path) -> dict:
-    from harness.build.paper_fmus import PAPER_DESCRIPTION, build_all
-    from harness.build.native_controller import build_native_controller
-    from harness.build.native_plants import build_native_plant, build_native_tracker
-    from scenarios.library import SCENARIOS
+    from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION, build_all
+    from rise_cbf.harness.build.native_controller import build_native_controller
+    from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker
+    from rise_cbf.scenarios.library import SCENARIOS
 
     t0 = time.perf_counter()
     python = build_all(out / "python")
@@ -50,13 +52,13 @@ def build(out: Path) -> dict:
 
 
 def run(fmus: dict, preset: str, stop_time: float, step: float, c_loop: bool = False) -> dict:
-    import harness.engines.master as master
-    from harness.engines.c_loop import run_master_c
-    from harness.runs.scenario_run import RunOptions, run_scenario
-    from scenarios.library import SCENARIOS
+    import rise_cbf.harness.engines.master as master
+    from rise_cbf.harness.engines.c_loop import run_master_c
+    from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario
+    from rise_cbf.scenarios.library import SCENARIOS
 
     python_run = master.CoSimulation.run
-    if c_loop:  # the stepping loop in C (harness.engines.c_loop), not yet wired into the harness
+    if c_loop:  # the stepping loop in C (rise_cbf.harness.engines.c_loop), not yet wired into the harness
         master.CoSimulation.run = lambda self, *a, **kw: run_master_c(self, *a, **kw)
     try:
         t0 = time.perf_counter()

@@ -18,7 +18,7 @@ machine; absolute numbers are not portable):
   is inside the timer); the best of ``--repeat`` runs. Ratios are against the n = 2,
   r = 4 OSQP step of the same run.
 * with ``--native``: the native (C) controller FMU built from a generated description
-  per size (:func:`harness.build.native_controller.build_native_controller`), its
+  per size (:func:`rise_cbf.harness.build.native_controller.build_native_controller`), its
   ``fmi2DoStep`` (with the input set and output get around it, the harness's raw ports)
   in the same closed loop.
 
@@ -48,14 +48,16 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "fmu_src"))
+sys.path.insert(0, str(ROOT))  # the checkout, for bench.checkout
+from bench.checkout import use_checkout  # noqa: E402
 
-from rise_cbf_filter.barrier import Barrier  # noqa: E402
-from rise_cbf_filter.config import FilterConfig  # noqa: E402
-from rise_cbf_filter.input_constraints import BoxInputConstraints  # noqa: E402
-from rise_cbf_filter.qp import AUTO_DAQP_MIN_M  # noqa: E402
-from rise_cbf_filter.safety_filter import SafetyFilter  # noqa: E402
+use_checkout(ROOT)  # this checkout, installed or not
+
+from rise_cbf.rise_cbf_filter.barrier import Barrier  # noqa: E402
+from rise_cbf.rise_cbf_filter.config import FilterConfig  # noqa: E402
+from rise_cbf.rise_cbf_filter.input_constraints import BoxInputConstraints  # noqa: E402
+from rise_cbf.rise_cbf_filter.qp import AUTO_DAQP_MIN_M  # noqa: E402
+from rise_cbf.rise_cbf_filter.safety_filter import SafetyFilter  # noqa: E402
 
 H = 1e-3
 U_MAX = 20.0
@@ -136,8 +138,8 @@ def description_source(n: int, r: int, seed: int) -> str:
         """Random polytope, n = m = {n}, r = {r} (bench/bench_qp_scaling.py, seed {seed})."""
         import numpy as np
 
-        from rise_cbf_filter.config import FilterConfig
-        from rise_cbf_filter.system import SystemDescription
+        from rise_cbf.rise_cbf_filter.config import FilterConfig
+        from rise_cbf.rise_cbf_filter.system import SystemDescription
 
         ROWS = np.array([
         {{rows}}
@@ -165,7 +167,7 @@ def description_source(n: int, r: int, seed: int) -> str:
 def run_native(fmu: Path, n: int, warmup: int, steps: int, name: str) -> dict:
     """The same closed loop with the native controller FMU: set x and u_nom, doStep, get u
     (timed, through the harness's raw ports), outside the timer the plant step."""
-    from harness.fmi.fmi2_instance import FmuInstance
+    from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
 
     with FmuInstance(fmu, name) as c:
         inp = c.real_port([f"x[{i + 1}]" for i in range(n)] + [f"u_nom[{i + 1}]" for i in range(n)])
@@ -202,7 +204,7 @@ def run_native(fmu: Path, n: int, warmup: int, steps: int, name: str) -> dict:
 
 
 def build_native(n: int, r: int, workdir: Path, seed: int = 0) -> tuple:
-    from harness.build.native_controller import build_native_controller
+    from rise_cbf.harness.build.native_controller import build_native_controller
 
     desc = workdir / f"polytope_{n}_{r}.py"
     desc.write_text(description_source(n, r, seed))

@@ -9,7 +9,7 @@ kept (the machine is shared: the minimum is the least disturbed).
 
 Usage::
 
-    PYTHONPATH=.:fmu_src python bench/bench_sampled.py [--steps N] [--rounds R] [--out FILE.json]
+    python bench/bench_sampled.py [--steps N] [--rounds R] [--out FILE.json]
 """
 from __future__ import annotations
 
@@ -23,12 +23,13 @@ from pathlib import Path
 import numpy as np
 
 _ROOT = Path(__file__).resolve().parents[1]
-for _p in (_ROOT / "fmu_src", _ROOT):
-    if str(_p) not in sys.path:
-        sys.path.insert(0, str(_p))
+sys.path.insert(0, str(_ROOT))  # the checkout, for bench.checkout
+from bench.checkout import use_checkout  # noqa: E402
 
-from plants.models.paper_example import f_k, nominal_tracker  # noqa: E402
-from rise_cbf_filter.system import load_description  # noqa: E402
+use_checkout(_ROOT)  # this checkout, installed or not
+
+from rise_cbf.plants.models.paper_example import f_k, nominal_tracker  # noqa: E402
+from rise_cbf.rise_cbf_filter.system import load_description  # noqa: E402
 
 PAPER = _ROOT / "scenarios" / "descriptions" / "paper.py"
 STEP = 1e-4

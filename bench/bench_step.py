@@ -6,10 +6,10 @@ figures are meaningful on a shared machine (the absolute numbers are not portabl
 (a)  the controller step: ``SafetyFilter.step`` in process (the baseline), the same
      description's ``ControllerCore.step`` in process (what the FMU runs, without FMI),
      the step through the controller FMU in an fmpy loop with the harness's raw ports
-     (:class:`harness.fmi.fmi2_instance.RealPort` / ``IntegerPort``), and through fmpy's
+     (:class:`rise_cbf.harness.fmi.fmi2_instance.RealPort` / ``IntegerPort``), and through fmpy's
      ``FMU2Slave.setReal/getReal/getInteger/doStep``;
 (b)  one co-simulation step of the three-FMU paper loop (dnn-rise) from one SSP file,
-     with ``harness.engines.dispatch.run_ssp``: fmpy Gauss-Seidel, fmpy Jacobi and libcosim;
+     with ``rise_cbf.harness.engines.dispatch.run_ssp``: fmpy Gauss-Seidel, fmpy Jacobi and libcosim;
 (c)  with ``--full``: the whole dnn-rise paper case, 50 s at h = 1e-4: wall time and
      real-time factor.
 
@@ -22,7 +22,7 @@ the QP is actually solved in the timed window. See ``bench/README.md``.
 
 Usage::
 
-    PYTHONPATH=.:fmu_src python bench/bench_step.py [--steps N] [--full] [--out FILE.json]
+    python bench/bench_step.py [--steps N] [--full] [--out FILE.json]
 """
 from __future__ import annotations
 
@@ -46,14 +46,15 @@ import numpy as np
 
 # the script must run from a checkout without installing the project
 _ROOT = Path(__file__).resolve().parents[1]
-for _p in (_ROOT / "fmu_src", _ROOT):
-    if str(_p) not in sys.path:
-        sys.path.insert(0, str(_p))
+sys.path.insert(0, str(_ROOT))  # the checkout, for bench.checkout
+from bench.checkout import use_checkout  # noqa: E402
 
-import rise_cbf_filter  # noqa: E402
-from rise_cbf_filter import FilterConfig  # noqa: E402
-from scenarios.paper_filter import build_paper_filter  # noqa: E402
-from plants.models.paper_example import euler_step, nominal_tracker  # noqa: E402
+use_checkout(_ROOT)  # this checkout, installed or not
+
+from rise_cbf import rise_cbf_filter  # noqa: E402
+from rise_cbf.rise_cbf_filter import FilterConfig  # noqa: E402
+from rise_cbf.scenarios.paper_filter import build_paper_filter  # noqa: E402
+from rise_cbf.plants.models.paper_example import euler_step, nominal_tracker  # noqa: E402
 
 #: Communication / sample step of the paper (s).
 STEP = 1e-4
@@ -124,7 +125,7 @@ def record_closed_loop(sim_time: float, h: float = STEP, input_delay: bool = Fal
     """Run the pure-numpy filtered closed loop and record its inputs and outputs.
 
     x_{k+1} = x_k + h (f_k(x_k) + u_k), u_k = filter(t_k, x_k, u_nom_k), u_nom_k from
-    :func:`plants.models.paper_example.nominal_tracker`, x_0 = 0: the paper's Euler loop.
+    :func:`rise_cbf.plants.models.paper_example.nominal_tracker`, x_0 = 0: the paper's Euler loop.
 
     Parameters
     ----------
@@ -142,7 +143,7 @@ def record_closed_loop(sim_time: float, h: float = STEP, input_delay: bool = Fal
     """
     n = int(round(sim_time / h))
     filt = make_filter()
-    from harness.engines.master import time_grid
+    from rise_cbf.harness.engines.master import time_grid
 
     grid = time_grid(0.0, h, n)
     t, hs = grid[:n].tolist(), np.diff(grid).tolist()
@@ -218,7 +219,7 @@ def make_core(folder: Path):
     parameters: the FMU's own step without FMI (``folder`` receives the description)."""
     import shutil
 
-    from rise_cbf_fmu.controller_core import DESCRIPTION_FILE, ControllerCore
+    from rise_cbf.rise_cbf_fmu.controller_core import DESCRIPTION_FILE, ControllerCore
 
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copy(_ROOT / "scenarios" / "descriptions" / "paper.py", folder / DESCRIPTION_FILE)
@@ -251,7 +252,7 @@ def core_replay(core, traj: Trajectory, h: float) -> Replay:
 
 def fmu_port_replay(inst, traj: Trajectory, h: float) -> Replay:
     """(b): controller FMU, harness raw ports (one C call per set/get) + ``do_step``."""
-    from harness.runs.controller_outputs import CONTROLLER_INTEGERS, CONTROLLER_REALS
+    from rise_cbf.harness.runs.controller_outputs import CONTROLLER_INTEGERS, CONTROLLER_REALS
 
     if CONTROLLER_REALS[:2] != ("u[1]", "u[2]"):
         raise BenchmarkError(f"CONTROLLER_REALS starts with {CONTROLLER_REALS[:2]}, expected u[1], u[2]")
@@ -282,7 +283,7 @@ def fmu_port_replay(inst, traj: Trajectory, h: float) -> Replay:
 
 def fmu_wrapper_replay(inst, traj: Trajectory, h: float) -> Replay:
     """(b'): controller FMU through fmpy's ``FMU2Slave`` wrapper methods."""
-    from harness.runs.controller_outputs import CONTROLLER_INTEGERS, CONTROLLER_REALS
+    from rise_cbf.harness.runs.controller_outputs import CONTROLLER_INTEGERS, CONTROLLER_REALS
 
     fmu = inst.fmu
     vr_in = [inst.variable(n).valueReference for n in CONTROLLER_INPUTS]
@@ -365,16 +366,16 @@ def time_replays(replays: Sequence[Replay], traj: Trajectory, timed_steps: int, 
 
 def paper_spec(fmus: dict, stop_time: float):
     """The dnn-rise preset of the ``paper`` scenario as a system (tracker, controller, plant)."""
-    from scenarios.library import SCENARIOS
+    from rise_cbf.scenarios.library import SCENARIOS
 
-    from harness.runs.scenario_run import RunOptions, coupled_system
+    from rise_cbf.harness.runs.scenario_run import RunOptions, coupled_system
 
     return coupled_system(SCENARIOS["paper"], fmus, RunOptions(preset="dnn-rise", stop_time=stop_time, step=STEP))
 
 
 def run_paper(fmus: dict, stop_time: float, progress: Optional[Callable[[int, int], None]] = None):
     """Run :func:`paper_spec` with fmpy (Gauss-Seidel); the Record."""
-    from harness.engines.dispatch import run_spec
+    from rise_cbf.harness.engines.dispatch import run_spec
 
     return run_spec(paper_spec(fmus, stop_time), "fmpy", None, progress)[0]
 
@@ -473,8 +474,8 @@ def run_engines(fmus: dict, stop_time: float, rounds: int, log: Callable[[str], 
     with its recording; loading and instantiation excluded). libcosim's run and the fmpy
     Jacobi run must give the same record, bit for bit (the engines' cross-check).
     """
-    from harness.engines.dispatch import run_ssp
-    from harness.ssp.writer import write_ssp
+    from rise_cbf.harness.engines.dispatch import run_ssp
+    from rise_cbf.harness.ssp.writer import write_ssp
 
     out = {key: {"label": label, "tool": tool, "coupling": coupling, "us_per_step": [], "wall_s": []}
            for key, tool, coupling, label in ENGINES}
@@ -851,8 +852,8 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the benchmark; 0 on success, 1 when the FMU and the in-process filter disagree."""
     args = parse_args(argv)
-    from harness.build.paper_fmus import build_all
-    from harness.fmi.fmi2_instance import FmuInstance
+    from rise_cbf.harness.build.paper_fmus import build_all
+    from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
 
     log = (lambda msg: None) if args.quiet else (lambda msg: print(msg, flush=True))
     wall0 = time.perf_counter()

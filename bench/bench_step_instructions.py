@@ -32,23 +32,41 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 WEIGHTS = ROOT / "tests" / "data" / "secondary_model_v0_1.npz"
 
+#: What both children run first: import the checkout argv[1] (``load("scenarios.library")``),
+#: in the one-package layout (``rise_cbf``, issue 19) or in the older one (top-level names).
+LOADER = r'''
+import importlib, sys
+from pathlib import Path
+tree = sys.argv[1]
+if (Path(tree) / "fmu_src" / "__init__.py").is_file():
+    sys.path.insert(0, tree + "/bench")
+    from checkout import use_checkout
+    use_checkout(tree)
+    PREFIX = "rise_cbf."
+else:
+    sys.path[:0] = [tree + "/fmu_src", tree]
+    PREFIX = ""
+
+
+def load(name):
+    module = importlib.import_module(PREFIX + name)
+    assert module.__file__.startswith(tree), module.__file__
+    return module
+'''
+
 #: The child: imports the checkout given as argv[1], runs argv[2] steps. Works with checkouts
 #: from before the layout of issue 13 (``step_lists``, ``plants.paper_system``) too.
-CHILD = r'''
-import sys
-tree, steps, weights = sys.argv[1], int(sys.argv[2]), sys.argv[3]
-sys.path[:0] = [tree + "/fmu_src", tree]
+CHILD = LOADER + r'''
 import numpy as np
+steps, weights = int(sys.argv[2]), sys.argv[3]
 try:
-    from scenarios.paper_filter import build_paper_filter
-    from plants.models.paper_example import f_k, nominal_tracker
+    build_paper_filter = load("scenarios.paper_filter").build_paper_filter
+    example = load("plants.models.paper_example")
 except ImportError:
-    from rise_cbf_filter import build_paper_filter
-    from plants.paper_system import f_k, nominal_tracker
-from rise_cbf_filter import FilterConfig
-import rise_cbf_filter
-assert rise_cbf_filter.__file__.startswith(tree), rise_cbf_filter.__file__
-filt = build_paper_filter(FilterConfig(beta=1.5), weights_path=weights)
+    build_paper_filter = load("rise_cbf_filter").build_paper_filter
+    example = load("plants.paper_system")
+f_k, nominal_tracker = example.f_k, example.nominal_tracker
+filt = build_paper_filter(load("rise_cbf_filter").FilterConfig(beta=1.5), weights_path=weights)
 step = getattr(filt, "step_values", None) or filt.step_lists
 x, h = np.array([0.9, -0.95]), 1e-4
 for k in range(steps):
@@ -59,16 +77,10 @@ for k in range(steps):
 
 
 #: The child that builds the paper's native controller FMU of the checkout argv[1] into argv[2].
-NATIVE_BUILD = r'''
-import sys
-tree, out = sys.argv[1], sys.argv[2]
-sys.path[:0] = [tree + "/fmu_src", tree]
-from pathlib import Path
-from harness.build.native_controller import build_native_controller
-from harness.build.paper_fmus import PAPER_DESCRIPTION
-import harness
-assert harness.__file__.startswith(tree), harness.__file__
-print(build_native_controller(PAPER_DESCRIPTION, Path(out)))
+NATIVE_BUILD = LOADER + r'''
+out = Path(sys.argv[2])
+build = load("harness.build.native_controller").build_native_controller
+print(build(load("harness.build.paper_fmus").PAPER_DESCRIPTION, out))
 '''
 
 

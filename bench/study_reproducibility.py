@@ -48,7 +48,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / "fmu_src"), str(ROOT / "tests")]
+sys.path.insert(0, str(ROOT))  # the checkout, for bench.checkout
+from bench.checkout import use_checkout  # noqa: E402
+
+use_checkout(ROOT)  # this checkout, installed or not
+sys.path.insert(0, str(ROOT / "tests"))
 
 import contract  # noqa: E402  (tests/contract.py: the figure classes and the tolerance rule)
 
@@ -65,7 +69,7 @@ VARIANTS = {
     "blas-prescott+ulp+1": ({"OPENBLAS_CORETYPE": "Prescott", "RISE_CBF_PERTURB_ULPS": "1"}, []),
     "native": ({}, ["--backend", "native"]),
 }
-#: part -> (variants run, command after ``python -m harness.cli`` or None for the in-process records)
+#: part -> (variants run, command after ``python -m rise_cbf.harness.cli`` or None for the in-process records)
 PARTS = {
     "golden": (("base", "base-again", "ulp+1", "ulp-1", "ulp+2", "ulp-3", "ulp+8", "blas-prescott",
                 "blas-prescott+ulp+1"), None),
@@ -87,7 +91,6 @@ CSV_PARTS = ("paper2", "paper2fine", "robot1")
 def _env(changes: dict) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("RISE_CBF_PERTURB_ULPS",)}
     env.update(changes)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), str(ROOT / "fmu_src")])
     return env
 
 
@@ -104,7 +107,7 @@ def run(out: Path, parts: list) -> int:
             if command is None:
                 cmd = [sys.executable, str(Path(__file__).resolve()), "golden-child", str(folder / "records.npz")]
             else:
-                cmd = [sys.executable, "-m", "harness.cli", *command, *extra, "--no-progress", "--force",
+                cmd = [sys.executable, "-m", "rise_cbf.harness.cli", *command, *extra, "--no-progress", "--force",
                        "--out", str(folder)]
             folder.mkdir(parents=True, exist_ok=True)
             print(f"{part}/{variant}: $ {' '.join(cmd[1:])} {env_changes}", file=sys.stderr)

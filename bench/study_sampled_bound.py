@@ -39,7 +39,7 @@ NOISE_WINDOWS = "1,10"
 
 
 def _rise_cbf() -> list:
-    return [sys.executable, "-c", "import sys; from harness.cli import main; sys.exit(main())"]
+    return [sys.executable, "-c", "import sys; from rise_cbf.harness.cli import main; sys.exit(main())"]
 
 
 def run_sweep(out: Path, name: str, vary: list, stop_time: float, workers: int, run: bool = True) -> Path:

@@ -42,7 +42,7 @@ def run(out: Path, gains: list, stop_time: float, workers: int) -> int:
             if (folder / "summary.json").is_file():
                 print(f"K = {gain}, {bound}: kept {folder / 'summary.json'}", file=sys.stderr)
                 continue
-            cmd = [sys.executable, "-m", "harness.cli", "paper", "--tracker-gain", gain, "--bound", bound,
+            cmd = [sys.executable, "-m", "rise_cbf.harness.cli", "paper", "--tracker-gain", gain, "--bound", bound,
                    "--cases", ",".join(cases), "--stop-time", str(stop_time), "--workers", str(workers),
                    "--no-progress", "--force", "--out", str(folder)]
             print("$", " ".join(cmd[2:]), file=sys.stderr)

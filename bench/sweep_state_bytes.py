@@ -16,8 +16,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from harness.build.native_controller import build_native_controller
-from harness.build.paper_fmus import PAPER_DESCRIPTION
+from rise_cbf.harness.build.native_controller import build_native_controller
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
 
 CHILD = r'''
 import json, sys

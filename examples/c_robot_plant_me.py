@@ -1,6 +1,6 @@
 """The robot scenario's plant written in C as a **model-exchange** FMU, FMI 2 or FMI 3, as
 OpenModelica, Dymola and many other exporters deliver plants: the FMU computes the
-derivatives, the importer (here the harness, :mod:`harness.engines.model_exchange`)
+derivatives, the importer (here the harness, :mod:`rise_cbf.harness.engines.model_exchange`)
 integrates them.
 
 Model (``plants/models/robot.py``): continuous states p = (p1, p2), p_dot = v + w(p),

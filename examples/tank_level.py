@@ -11,8 +11,8 @@ Build its controller FMU:  rise-cbf build --system examples/tank_level.py --out 
 """
 import numpy as np
 
-from rise_cbf_filter.config import FilterConfig
-from rise_cbf_filter.system import SystemDescription
+from rise_cbf.rise_cbf_filter.config import FilterConfig
+from rise_cbf.rise_cbf_filter.system import SystemDescription
 
 
 def describe(resources):

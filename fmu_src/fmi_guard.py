@@ -461,7 +461,7 @@ def _house_keeping(resources: str) -> None:
     _FMU_FOLDERS.add(os.path.dirname(resources))
     release_interpreter_state_at_exit(resources)
     install_interrupt_handler()
-    namespace = sys.modules.get(__name__.rpartition(".")[0])
+    namespace = sys.modules.get(__name__.partition(".")[0])
     register = getattr(namespace, "register_resources", None)
     if register is not None:
         register(resources)
@@ -469,7 +469,7 @@ def _house_keeping(resources: str) -> None:
 
 def _requirements() -> str:
     """What this build needs in the host (its namespace module reads the manifest)."""
-    namespace = sys.modules.get(__name__.rpartition(".")[0])
+    namespace = sys.modules.get(__name__.partition(".")[0])
     text = getattr(namespace, "requirements_text", None)
     return text() if callable(text) else ""
 

@@ -1,19 +1,19 @@
 """The private module namespace of one FMU build (bundled into every FMU we build).
 
 pythonfmu and pythonfmu3 FMUs run inside the host's interpreter, which has one
-``sys.modules``: two FMUs that bundle different versions of ``rise_cbf_filter`` (or a
+``sys.modules``: two FMUs that bundle different versions of ``rise_cbf`` (or a
 host that imported the installed project first) would all run whichever copy was
 imported first. The builders therefore copy this file into the FMU's ``resources/`` as
 ``_rcfmu_<tag>.py``, where ``<tag>`` is a hash of everything the FMU bundles, and the
 generated slave module imports it first. It makes itself a package whose submodules are
-the FMU's bundled packages: ``_rcfmu_<tag>.rise_cbf_filter`` is loaded from
-``resources/rise_cbf_filter/``, and inside those sources every absolute import of a
-bundled package (``from rise_cbf_filter.config import ...``, ``import fmi_units``) is
-rewritten, when the source is compiled, to the private name. The bundled sources on
+the FMU's bundled packages: ``_rcfmu_<tag>.rise_cbf.rise_cbf_filter`` is loaded from
+``resources/rise_cbf/rise_cbf_filter/``, and inside those sources every absolute import of a
+bundled package (``from rise_cbf.rise_cbf_filter.config import ...``, ``from rise_cbf import fmi_units``)
+is rewritten, when the source is compiled, to the private name. The bundled sources on
 disk are unchanged; two builds, and the host's own copy, never share a module.
 
 Which top-level names are private, and the build's runtime requirements, come from
-``fmu_manifest.json`` beside this file (written by :func:`harness.build.bundle.stage`).
+``fmu_manifest.json`` beside this file (written by :func:`rise_cbf.harness.build.bundle.stage`).
 
 It also holds what the generated slave module needs before anything else is imported
 (standard library only): :func:`hold_module_refs` (pythonfmu 0.7's lost references) and
@@ -110,7 +110,7 @@ class PrivateSourceLoader(importlib.machinery.SourceFileLoader):
     ordinary import of the same folder would hold the unrewritten code.
     """
 
-    #: The private package this loader belongs to (``rise_cbf_filter.system`` loads the
+    #: The private package this loader belongs to (``rise_cbf.rise_cbf_filter.system`` loads the
     #: system description with the loader of its own module when this is set).
     private_namespace = _ROOT
 
@@ -205,7 +205,7 @@ def requirements_text(data: dict = None) -> str:
 
 def unavailable_slave(fmi_version: int, error: BaseException):
     """A slave class for an FMU whose code could not be imported (see
-    :func:`fmi_guard.unavailable_slave`): it instantiates, says why, and refuses to run.
+    :func:`rise_cbf.fmi_guard.unavailable_slave`): it instantiates, says why, and refuses to run.
 
     The generated slave module imports its facade inside ``try``; when that fails (a
     runtime requirement missing in the host, most often) it defines its class on this
@@ -213,5 +213,5 @@ def unavailable_slave(fmi_version: int, error: BaseException):
     host when the slave module raises at import, and libcosim crashes when
     ``fmi2Instantiate`` returns NULL.
     """
-    guard = importlib.import_module(_ROOT + ".fmi_guard")
+    guard = importlib.import_module(_ROOT + ".rise_cbf.fmi_guard")
     return guard.unavailable_slave(fmi_version, error, requirements_text())

@@ -1,10 +1,10 @@
 """Physical units and allowed ranges of FMU variables, as data (no FMI, no dependencies).
 
 A top-level module, not part of :mod:`rise_cbf_filter`, so that the plant models
-(:class:`plants.plant_model.PlantModel`) and the system descriptions
-(:class:`rise_cbf_filter.system.SystemDescription`) can both use it without the plant
+(:class:`rise_cbf.plants.plant_model.PlantModel`) and the system descriptions
+(:class:`rise_cbf.rise_cbf_filter.system.SystemDescription`) can both use it without the plant
 FMUs importing the filter's dependencies (scipy, osqp). Every FMU that imports it
-carries it (``harness.build.plants``, ``harness.build.controller``).
+carries it (``rise_cbf.harness.build.plants``, ``rise_cbf.harness.build.controller``).
 
 Units are strings in the syntax of Modelica and of FMI's ``unit`` attribute: factors
 joined by ``.``, an optional signed integer exponent on each factor, at most one ``/``

@@ -1,3 +1,3 @@
-"""Plants: the interface (:mod:`plants.plant_model`), the library's models (:mod:`plants.models`,
+"""Plants: the interface (:mod:`rise_cbf.plants.plant_model`), the library's models (:mod:`rise_cbf.plants.models`,
 pure numpy) and the FMU facades that wrap any of them (:mod:`plants.fmu`).
 """

@@ -5,8 +5,8 @@ CPU) and numpy's SIMD dispatch round differently, and the RISE sign term and the
 active-set switches amplify one ulp into visibly different chatter. A record that matches
 only where it was made must therefore fail here too. The tests' portability mode
 (``docs/developers.md``, "Reproducibility contract") sets ``RISE_CBF_PERTURB_ULPS=k``:
-each xdot that a library plant (:class:`~plants.plant_model.PlantModel`, the paper's
-:func:`~plants.models.paper_example.euler_step`) integrates moves by k ulps per
+each xdot that a library plant (:class:`~rise_cbf.plants.plant_model.PlantModel`, the paper's
+:func:`~rise_cbf.plants.models.paper_example.euler_step`) integrates moves by k ulps per
 component (k < 0 moves it the other way), as a different libm would.
 
 It is read once, when this module is imported (an FMU's plant reads it when the host

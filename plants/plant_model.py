@@ -16,8 +16,8 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from fmi_units import check_annotations
-from plants.numeric_perturbation import perturbed
+from rise_cbf.fmi_units import check_annotations
+from rise_cbf.plants.numeric_perturbation import perturbed
 
 
 @dataclass
@@ -48,7 +48,7 @@ class PlantModel:
         unknown). The FMUs carry them, and the derived units of ``x0[i]`` (the state's)
         and ``d_true[i]`` (the state's per second), in their model descriptions.
     ranges : dict, optional
-        ``{parameter name: range}``, a :class:`~fmi_units.Interval` or its
+        ``{parameter name: range}``, a :class:`~rise_cbf.fmi_units.Interval` or its
         text (``"> 0"``, ``">= 0 and <= 1"``): the FMUs refuse a value outside it when
         initialization ends and state it in their model descriptions.
     """
@@ -85,7 +85,7 @@ class PlantModel:
 
     def derivative(self, t: float, x: np.ndarray, u: np.ndarray, params: dict) -> np.ndarray:
         """The xdot that the plant integrates: ``dynamics(t, x, u, params)``, moved by the
-        test-only hook of :mod:`plants.numeric_perturbation` when it is set."""
+        test-only hook of :mod:`rise_cbf.plants.numeric_perturbation` when it is set."""
         return perturbed(self.dynamics(t, x, u, params))
 
     def rk4_step(self, t: float, x: np.ndarray, u: np.ndarray, h: float, params: dict) -> np.ndarray:

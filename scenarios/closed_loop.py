@@ -3,7 +3,7 @@
 The loop mirrors the FMU co-simulation (Gauss-Seidel, filter before plant): at each
 sample t_k = t_0 + k h the filter reads x_k, computes u_k from the description's
 built-in nominal law and holds it over [t_k, t_k + h), over which the plant is
-integrated by one :meth:`~plants.plant_model.PlantModel.rk4_step`.
+integrated by one :meth:`~rise_cbf.plants.plant_model.PlantModel.rk4_step`.
 """
 from __future__ import annotations
 
@@ -13,11 +13,11 @@ from typing import Optional
 
 import numpy as np
 
-from plants.plant_model import PlantModel
-from plants.plant_model import resolve_model as resolve_plant  # noqa: F401  (the name its callers use)
-from scenarios.scenario import Scenario
-from rise_cbf_filter.config import FilterConfig
-from rise_cbf_filter.system import SystemDescription, load_description
+from rise_cbf.plants.plant_model import PlantModel
+from rise_cbf.plants.plant_model import resolve_model as resolve_plant  # noqa: F401  (the name its callers use)
+from rise_cbf.scenarios.scenario import Scenario
+from rise_cbf.rise_cbf_filter.config import FilterConfig
+from rise_cbf.rise_cbf_filter.system import SystemDescription, load_description
 
 #: Names of the controller parameters that are gains of :class:`FilterConfig`
 #: (the controller FMU's parameters ``alpha`` .. ``bound_form``); every other override
@@ -43,7 +43,7 @@ class ClosedLoopRecord:
         the modes without observer).
     x_tilde_norm : ndarray (N,)
     status : ndarray (N,) of int
-        :class:`~rise_cbf_filter.qp.QPStatus` values.
+        :class:`~rise_cbf.rise_cbf_filter.qp.QPStatus` values.
     residual, slack : ndarray (N,)
     config : FilterConfig
         The configuration the filter ran with.
@@ -154,7 +154,7 @@ def simulate(plant: PlantModel, system: SystemDescription, x0, stop_time: float,
 
 def simulate_scenario(scenario: Scenario, overrides: Optional[dict] = None,
                       stop_time: Optional[float] = None) -> ClosedLoopRecord:
-    """:func:`simulate` of a :class:`~scenarios.scenario.Scenario` (its plant, description,
+    """:func:`simulate` of a :class:`~rise_cbf.scenarios.scenario.Scenario` (its plant, description,
     x0, step and parameter overrides; ``overrides`` on top of its controller parameters).
 
     Parameters

@@ -1,6 +1,6 @@
 """The controller's side of the linear scenarios: an LQR-filtered description of
 xdot = A x + B u + d(x) (:func:`make_linear_description`) and the relative-degree-one
-surrogate of a position limit (:func:`ecbf_position_rows`; why, in :mod:`plants.models.linear`).
+surrogate of a position limit (:func:`ecbf_position_rows`; why, in :mod:`rise_cbf.plants.models.linear`).
 """
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import dataclasses
 import control
 import numpy as np
 
-from plants.models.linear import state_space_matrices
-from rise_cbf_filter.config import FilterConfig
-from rise_cbf_filter.system import DescriptionError, SystemDescription
+from rise_cbf.plants.models.linear import state_space_matrices
+from rise_cbf.rise_cbf_filter.config import FilterConfig
+from rise_cbf.rise_cbf_filter.system import DescriptionError, SystemDescription
 
 
 def ecbf_position_rows(n: int, position: int, velocity: int, k: float, limit: float) -> tuple[np.ndarray, np.ndarray]:
@@ -72,7 +72,7 @@ def make_linear_description(sys, Q, R, barrier_rows, barrier_offsets, x_ref, d_b
     input_lower, input_upper : array_like (m,), optional
         Box bounds on u.
     name, state_names, input_names, barrier_names, description, units
-        As in :class:`~rise_cbf_filter.system.SystemDescription` (``units`` may name the
+        As in :class:`~rise_cbf.rise_cbf_filter.system.SystemDescription` (``units`` may name the
         states, the inputs and the barrier components ``B[i]``).
 
     Returns
@@ -81,7 +81,7 @@ def make_linear_description(sys, Q, R, barrier_rows, barrier_offsets, x_ref, d_b
 
     Raises
     ------
-    rise_cbf_filter.system.DescriptionError
+    rise_cbf.rise_cbf_filter.system.DescriptionError
         If a shape is wrong or a barrier row has relative degree > 1.
     """
     try:

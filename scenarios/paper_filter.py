@@ -9,10 +9,10 @@ import math
 from pathlib import Path
 from typing import Optional
 
-from rise_cbf_filter.barrier import BoxBarrier
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.safety_filter import SafetyFilter
-from rise_cbf_filter.secondary_model import DEFAULT_WEIGHTS_PATH, MlpModel
+from rise_cbf.rise_cbf_filter.barrier import BoxBarrier
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.safety_filter import SafetyFilter
+from rise_cbf.rise_cbf_filter.secondary_model import DEFAULT_WEIGHTS_PATH, MlpModel
 
 N_STATES = 2
 N_INPUTS = 2

@@ -8,7 +8,7 @@ measures exactly what the test compares.
   with version 0.1's DNN, every output of every step (recorded before the sampled-data
   extension; the paper's forms must still give it).
 * ``scenario_rows``: 1 s of a library scenario's in-process loop
-  (:func:`scenarios.closed_loop.simulate_scenario`).
+  (:func:`rise_cbf.scenarios.closed_loop.simulate_scenario`).
 """
 from __future__ import annotations
 
@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from plants.models.paper_example import euler_step, nominal_tracker
-from rise_cbf_filter.system import load_description
-from scenarios.closed_loop import simulate_scenario
-from scenarios.library import SCENARIOS
+from rise_cbf.plants.models.paper_example import euler_step, nominal_tracker
+from rise_cbf.rise_cbf_filter.system import load_description
+from rise_cbf.scenarios.closed_loop import simulate_scenario
+from rise_cbf.scenarios.library import SCENARIOS
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "descriptions" / "paper.py"
@@ -51,7 +51,7 @@ def paper_filter(resources=None, **changes):
 def v0_1_resources(folder: Path, output_scale: float = 1.0) -> Path:
     """A resources folder holding version 0.1's DNN where the paper's description looks
     (``output_scale`` scales its output layer: a changed DNN, for a negative control)."""
-    data = folder / "rise_cbf_filter" / "data"
+    data = folder / "rise_cbf" / "rise_cbf_filter" / "data"
     data.mkdir(parents=True, exist_ok=True)
     if output_scale == 1.0:
         (data / "secondary_model.npz").write_bytes(WEIGHTS_V0_1.read_bytes())

@@ -8,8 +8,8 @@ and their names read with ``ast``, so the check needs no optional dependency and
 What counts as a reference
 --------------------------
 * **In Markdown** (every ``*.md`` of the repository): in inline code and in Sphinx-style roles,
-  every dotted name (``harness.build.bundle``, ``SafetyFilter.step_values``), ``module:ATTR``
-  (``plants.models.paper:PAPER_PLANT``), file name with a source extension (``config.py``), path
+  every dotted name (``rise_cbf.harness.build.bundle``, ``SafetyFilter.step_values``), ``module:ATTR``
+  (``rise_cbf.plants.models.paper:PAPER_PLANT``), file name with a source extension (``config.py``), path
   (``plants/fmu/core.py``) and pytest node (``tests/test_references.py::test_the_tree_has_no_stale_reference``). A dotted name must be
   ours (its first part one of our packages, modules, classes or module names) or start with a
   name listed in :data:`EXTERNAL` (stdlib modules are external by rule). Outside inline code,
@@ -41,7 +41,10 @@ from pathlib import Path
 from typing import Iterable, Optional
 
 ROOT = Path(__file__).resolve().parents[1]
-#: The folders our importable names live in, under the root (pyproject's pytest ``pythonpath``).
+#: Our one top-level package and its parts, by source folder (pyproject's ``package-dir``).
+PACKAGE_FOLDERS = {"rise_cbf": "fmu_src", "rise_cbf.harness": "harness", "rise_cbf.plants": "plants",
+                   "rise_cbf.scenarios": "scenarios"}
+#: The folders a relative file path in the text may start from, besides the file's own.
 SOURCE_FOLDERS = (".", "fmu_src")
 #: Folders whose Python files are scanned besides our packages (not packages themselves).
 SCRIPT_FOLDERS = ("tests", "bench", "examples", "docs")
@@ -125,15 +128,15 @@ HYPOTHETICAL = {
 #: References in one file that do not resolve on purpose: (file, reference) -> why. Each entry
 #: must still be needed (tests/test_references.py fails on an entry that matches nothing).
 KNOWN = {
-    ("tests/test_paper_pipeline.py", "harness.evaluate"):
+    ("tests/test_paper_pipeline.py", "rise_cbf.harness.evaluate"):
         "the paper's former evaluator, named as what the stored reference was recorded with",
     ("bench/bench_step_instructions.py", "plants.paper_system"):
         "the module of before issue 13, which the script still accepts",
     ("docs/developers.md",
      "test_paper_pipeline.py::test_negative_control_another_coupling_changes_the_record"):
         "the 'before' column of the 30 slowest tests names the tests of that run",
-    ("harness/build/model_annotations.py", "plants.fmu.fmi2_plant.variable_annotations"):
-        "the parameter helper's file (issue 19, branch i19-params): plants.fmu.core.variable_annotations; "
+    ("harness/build/model_annotations.py", "rise_cbf.plants.fmu.fmi2_plant.variable_annotations"):
+        "the parameter helper's file (issue 19, branch i19-params): rise_cbf.plants.fmu.core.variable_annotations; "
         "drop this entry at the merge",
 }
 
@@ -314,20 +317,15 @@ class Tree:
     def modules(self) -> dict:
         """Dotted name -> file of every module of our packages (and of the top-level modules)."""
         found = {}
-        for base in self.source_roots:
-            for entry in sorted(base.iterdir()):
-                if entry.name.startswith((".", "_")) or entry.name in SKIPPED_PARTS:
+        for package, folder in PACKAGE_FOLDERS.items():
+            base = self.root / folder
+            for file in sorted(base.rglob("*.py")):
+                parts = list(file.relative_to(base).with_suffix("").parts)
+                if SKIPPED_PARTS.intersection(parts) or any(p.endswith(".egg-info") for p in parts):
                     continue
-                if entry.is_dir() and (entry / "__init__.py").is_file() and entry.name not in SCRIPT_FOLDERS:
-                    for file in sorted(entry.rglob("*.py")):
-                        if SKIPPED_PARTS.intersection(file.parts):
-                            continue
-                        parts = list(file.relative_to(base).with_suffix("").parts)
-                        if parts[-1] == "__init__":
-                            parts.pop()
-                        found.setdefault(".".join(parts), file)
-                elif entry.suffix == ".py" and base != self.root:
-                    found.setdefault(entry.stem, entry)
+                if parts[-1] == "__init__":
+                    parts.pop()
+                found.setdefault(".".join([package, *parts]), file)
         for folder in SCRIPT_FOLDERS:  # scripts and test helpers, named by their path
             for file in self.walk(f"{folder}/**/*.py"):
                 parts = list(file.relative_to(self.root).with_suffix("").parts)

@@ -12,7 +12,7 @@ import os
 import pickle
 from pathlib import Path
 
-from harness.build.file_lock import exclusive
+from rise_cbf.harness.build.file_lock import exclusive
 
 #: The session's folder, made by the controlling pytest process and inherited by its workers.
 SESSION_ENV_VAR = "RISE_CBF_TEST_SESSION_BUILDS"

@@ -1,9 +1,9 @@
 """``--backend native`` on paper / run / matrix / sweep, and the C stepping loop wired into
 the fmpy engine (issue 14).
 
-The native backend changes which FMUs are built (harness.runs.scenario_run.build_scenario_fmus),
+The native backend changes which FMUs are built (rise_cbf.harness.runs.scenario_run.build_scenario_fmus),
 nothing else; an all-native FMI 2 Gauss-Seidel run is stepped in C
-(harness.engines.fmpy_engine.run_master), bit for bit the Python loop's record.
+(rise_cbf.harness.engines.fmpy_engine.run_master), bit for bit the Python loop's record.
 """
 from __future__ import annotations
 
@@ -16,11 +16,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from harness.build.native_controller import NativeBuildError, c_compiler
-from harness.cli import main
-from harness.runs.scenario_run import (NATIVE, PYTHON, RunOptions, backend_plan, build_scenario_fmus,
+from rise_cbf.harness.build.native_controller import NativeBuildError, c_compiler
+from rise_cbf.harness.cli import main
+from rise_cbf.harness.runs.scenario_run import (NATIVE, PYTHON, RunOptions, backend_plan, build_scenario_fmus,
                                        check_backend, plan_text)
-from scenarios.library import SCENARIOS
+from rise_cbf.scenarios.library import SCENARIOS
 
 HAVE_TOOLS = (shutil.which("gcc") or shutil.which("cc")) is not None
 try:
@@ -45,7 +45,7 @@ def test_unknown_backend_is_refused():
         RunOptions(backend="rust")
     with pytest.raises(ValueError, match=r"backend: got 'rust', expected one of python, native"):
         check_backend("rust")
-    from harness.sweep.spec import SpecError, build_spec
+    from rise_cbf.harness.sweep.spec import SpecError, build_spec
 
     with pytest.raises(SpecError, match=r"backend: got 'rust', expected one of python, native"):
         build_spec(None, [], scenarios="robot", backend="rust")
@@ -91,10 +91,10 @@ def test_missing_casadi_named_with_what_to_install(monkeypatch):
 
 def test_missing_compiler_on_every_path(monkeypatch, tmp_path):
     """build_native_controller / build_native_plant / build_scenario_fmus / the C loop: the same message."""
-    import harness.engines.c_loop as c_loop
-    from harness.build.native_controller import build_native_controller
-    from harness.build.native_plants import build_native_plant, build_native_tracker
-    from harness.build.paper_fmus import PAPER_DESCRIPTION
+    import rise_cbf.harness.engines.c_loop as c_loop
+    from rise_cbf.harness.build.native_controller import build_native_controller
+    from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker
+    from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
 
     monkeypatch.setenv("CC", "no-such-cc-rise-cbf")
     hint = r"install a C compiler \(apt-get install gcc\) or use --backend python"
@@ -146,7 +146,7 @@ def test_backend_plan_says_what_is_native():
 
 
 def test_stepping_loop_choice_is_checked():
-    from harness.engines.fmpy_engine import _stepping_loop
+    from rise_cbf.harness.engines.fmpy_engine import _stepping_loop
 
     assert _stepping_loop(None) in ("auto", "python", "c")
     with pytest.raises(ValueError, match=r"stepping loop: got 'fortran'.*expected one of auto, python, c"):
@@ -163,9 +163,9 @@ def native_paper(tmp_path_factory):
 
 
 def _paper_system(fmus, tmp_path, stop=2.0, **controller):
-    from harness.runs.scenario_run import coupled_system
-    from harness.ssp.reader import read_ssp
-    from harness.ssp.writer import write_ssp
+    from rise_cbf.harness.runs.scenario_run import coupled_system
+    from rise_cbf.harness.ssp.reader import read_ssp
+    from rise_cbf.harness.ssp.writer import write_ssp
 
     options = RunOptions(preset="rise", stop_time=stop, step=1e-4, controller_parameters=controller or None)
     spec = coupled_system(SCENARIOS["paper"], fmus, options)
@@ -176,7 +176,7 @@ def _paper_system(fmus, tmp_path, stop=2.0, **controller):
 @needs_tools
 def test_c_loop_record_is_bit_identical_to_the_python_loop(native_paper, tmp_path):
     """2 s of the paper's 'rise' case on the native FMUs: the whole record, bit for bit."""
-    from harness.engines.fmpy_engine import run_fmpy
+    from rise_cbf.harness.engines.fmpy_engine import run_fmpy
 
     system = _paper_system(native_paper, tmp_path)
     rec_py = run_fmpy(system, stepping_loop="python")
@@ -195,8 +195,8 @@ def test_c_loop_record_is_bit_identical_to_the_python_loop(native_paper, tmp_pat
 
 @needs_tools
 def test_engine_keeps_the_python_loop_when_the_c_loop_cannot_run(native_paper, tmp_path, monkeypatch):
-    from harness.engines.fmpy_engine import STEPPING_LOOP_ENV, run_fmpy
-    from harness.engines.master import SensorNoise
+    from rise_cbf.harness.engines.fmpy_engine import STEPPING_LOOP_ENV, run_fmpy
+    from rise_cbf.harness.engines.master import SensorNoise
 
     system = _paper_system(native_paper, tmp_path, stop=0.05)
     rec = run_fmpy(system, coupling="jacobi")
@@ -211,7 +211,7 @@ def test_engine_keeps_the_python_loop_when_the_c_loop_cannot_run(native_paper, t
 
 
 def test_python_fmus_are_not_stepped_in_c():
-    from harness.engines.fmpy_engine import c_loop_problem, python_backed
+    from rise_cbf.harness.engines.fmpy_engine import c_loop_problem, python_backed
 
     py = SimpleNamespace(name="plant", _unzipdir=None, description=SimpleNamespace(generationTool="PythonFMU 0.7.0"))
     assert python_backed(py)
@@ -346,7 +346,7 @@ def test_matrix_native_fmi3_plant(tmp_path):
 @needs_tools
 def test_sweep_native_two_points(tmp_path, capsys):
     """sweep --backend native, robot, beta {0, 1}: both points stepped in C; beta = 0 is the negative control."""
-    from harness.sweep.run import start_local_cluster
+    from rise_cbf.harness.sweep.run import start_local_cluster
 
     cluster = start_local_cluster(1)
     try:
@@ -375,7 +375,7 @@ def test_sweep_native_fmi3_cs_and_me(tmp_path, capsys):
     """sweep --backend native --fmi 3 --interfaces cs,me: the co-simulation point runs the native
     FMI 3 plant, the model-exchange point the Python one (the native plant has no ME), both
     complete with the same verdicts; the FMUs are built per interface."""
-    from harness.sweep.run import start_local_cluster
+    from rise_cbf.harness.sweep.run import start_local_cluster
 
     cluster = start_local_cluster(1)
     try:

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from harness.build.cache import ENV_VAR, cached_build
-from harness.build.native_controller import NativeBuildError, c_compiler
+from rise_cbf.harness.build.cache import ENV_VAR, cached_build
+from rise_cbf.harness.build.native_controller import NativeBuildError, c_compiler
 
 CALLS = []
 
@@ -69,7 +69,7 @@ def test_a_failed_build_raises_every_time_and_caches_nothing(tmp_path, cache):
 def test_a_missing_compiler_fails_as_without_the_cache(tmp_path, cache, monkeypatch):
     """The toolchain is resolved before the cache is looked up: a cached native build does not
     hide that the compiler is gone."""
-    from harness.build.native_plants import build_native_tracker
+    from rise_cbf.harness.build.native_plants import build_native_tracker
 
     c_compiler()   # this machine has one
     first = build_native_tracker(tmp_path / "a")
@@ -80,10 +80,10 @@ def test_a_missing_compiler_fails_as_without_the_cache(tmp_path, cache, monkeypa
 
 
 def test_a_real_build_is_the_same_bytes_from_the_cache(tmp_path, cache):
-    from harness.build.plants import build_plant_fmu
+    from rise_cbf.harness.build.plants import build_plant_fmu
 
     # two builds made in this run: the cached copy must be the built bytes exactly
-    a = build_plant_fmu("plants.models.robot:ROBOT_PLANT", tmp_path / "a")
-    b = build_plant_fmu("plants.models.robot:ROBOT_PLANT", tmp_path / "b")
+    a = build_plant_fmu("rise_cbf.plants.models.robot:ROBOT_PLANT", tmp_path / "a")
+    b = build_plant_fmu("rise_cbf.plants.models.robot:ROBOT_PLANT", tmp_path / "b")
     assert hashlib.sha256(a.read_bytes()).digest() == hashlib.sha256(b.read_bytes()).digest()
     assert len(list(cache.glob("*/result.json"))) == 1

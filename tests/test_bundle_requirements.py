@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from harness.build.bundle import read_manifest, runtime_requirements
-from harness.build.controller import build_controller_fmu
-from harness.build.plants import FMI_VERSIONS, build_plant_fmu
+from rise_cbf.harness.build.bundle import read_manifest, runtime_requirements
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.harness.build.plants import FMI_VERSIONS, build_plant_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -41,7 +41,7 @@ def test_an_entry_module_that_is_not_bundled_is_refused(tmp_path):
 def test_a_plant_build_names_modules_it_bundles(tmp_path, fmi_version):
     """The plant builder's entry modules exist (a stale one is now a build error) and the
     plant's requirement is read from them."""
-    fmu = build_plant_fmu("plants.models.paper:PAPER_PLANT", tmp_path, fmi_version)
+    fmu = build_plant_fmu("rise_cbf.plants.models.paper:PAPER_PLANT", tmp_path, fmi_version)
     assert read_manifest(fmu)["requirements"] == ["numpy>=1.24"]
 
 

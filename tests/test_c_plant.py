@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.runs.scenario_run import RunOptions, run_scenario
-from plants.plant_model import resolve_model
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario
+from rise_cbf.plants.plant_model import resolve_model
+from rise_cbf.scenarios.library import SCENARIOS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 from c_robot_plant import build_c_robot_plant  # noqa: E402
@@ -49,7 +49,7 @@ def test_c_plant_runs_through_the_scenario_pipeline_like_the_pythonfmu_plant(run
 
 def test_c_plant_state_is_the_model_integrated_in_process(runs):
     """The plant's state over each step, from the recorded inputs, by the model's own RK4
-    (``plants.models.robot``), in this process."""
+    (``rise_cbf.plants.models.robot``), in this process."""
     (c_record, _), _ = runs
     model = resolve_model(ROBOT.plant_ref)
     params = dict(model.params)

@@ -37,8 +37,8 @@ def simulate(fmu, start_values=None, solver="CVode"):
 
 
 def reference(times, x0=X0, params=None, h=1e-3):
-    """plants.models.robot's dynamics integrated here (RK4, h), sampled at ``times`` (multiples of 10 h)."""
-    from plants.models.robot import ROBOT_PLANT
+    """rise_cbf.plants.models.robot's dynamics integrated here (RK4, h), sampled at ``times`` (multiples of 10 h)."""
+    from rise_cbf.plants.models.robot import ROBOT_PLANT
 
     params = dict(ROBOT_PLANT.params, **(params or {}))
     u = np.array(ROBOT_INPUT)
@@ -90,7 +90,7 @@ def test_casadi_fmu_passes_fmpy_validation(casadi_fmu, tmp_path):
 
 
 def test_trajectory_is_the_model_integrated_in_process(casadi_fmu):
-    from plants.models.robot import wind
+    from rise_cbf.plants.models.robot import wind
 
     result = simulate(casadi_fmu)
     assert len(result) == round(STOP / INTERVAL) + 1
@@ -152,11 +152,11 @@ def test_known_exporter_defect_event_indicators_fatal_breaks_fmpy_euler(casadi_f
 
 
 def test_casadi_plant_runs_through_the_harness_model_exchange_path(casadi_fmu, scenario_fmus):
-    """The scenario pipeline's ME path (harness.engines.model_exchange3, RK4 4 substeps) runs the CasADi
+    """The scenario pipeline's ME path (rise_cbf.harness.engines.model_exchange3, RK4 4 substeps) runs the CasADi
     plant like the library's pythonfmu3 plant; its state is the model's RK4 in process."""
-    from harness.runs.scenario_run import RunOptions, run_scenario
-    from plants.plant_model import resolve_model
-    from scenarios.library import SCENARIOS
+    from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario
+    from rise_cbf.plants.plant_model import resolve_model
+    from rise_cbf.scenarios.library import SCENARIOS
 
     robot = SCENARIOS["robot"]
     options = RunOptions(fmi=3, interface="me", stop_time=1.0)

@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from harness.cli import main
+from rise_cbf.harness.cli import main
 
 REQUIRED_KEYS = {"case", "mode", "secondary_model", "beta", "step", "stop_time", "max_barrier", "t_max_barrier",
                  "safe", "dtilde0", "final_dtilde", "dtilde_floor", "worst_envelope_ratio", "settle_time", "c1",
@@ -38,7 +38,7 @@ def test_build_writes_the_paper_fmus(tmp_path):
 
 
 def test_build_writes_every_fmu(tmp_path, capsys):
-    from scenarios.library import SCENARIOS
+    from rise_cbf.scenarios.library import SCENARIOS
 
     assert main(["build", "--out", str(tmp_path)]) == 0
     library = sorted(p.name for p in (tmp_path / "library").glob("*.fmu"))

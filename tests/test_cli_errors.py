@@ -9,14 +9,14 @@ from pathlib import Path
 
 import pytest
 
-import harness.cli as cli
-import harness.commands.build
-import harness.commands.paper
-import harness.commands.ssp
-import harness.training.secondary_model as secondary_model
-from harness.cli import main, make_parser
-from harness.commands.user_errors import user_error
-from rise_cbf_filter.secondary_model import DEFAULT_WEIGHTS_PATH
+import rise_cbf.harness.cli as cli
+import rise_cbf.harness.commands.build as build_command
+import rise_cbf.harness.commands.paper as paper_command
+import rise_cbf.harness.commands.ssp as ssp_command
+import rise_cbf.harness.training.secondary_model as secondary_model
+from rise_cbf.harness.cli import main, make_parser
+from rise_cbf.harness.commands.user_errors import user_error
+from rise_cbf.rise_cbf_filter.secondary_model import DEFAULT_WEIGHTS_PATH
 
 ROBOT = Path(__file__).resolve().parents[1] / "scenarios" / "descriptions" / "robot.py"
 #: A short training for main(): a few seconds, not the minutes of the defaults.
@@ -184,19 +184,19 @@ def test_negative_control_a_bug_of_ours_keeps_its_traceback(monkeypatch, tmp_pat
     def broken(args):
         return {}["x"]                           # a KeyError in the harness, not in a description
 
-    monkeypatch.setattr(harness.commands.build, "main", broken)
+    monkeypatch.setattr(build_command, "main", broken)
     with pytest.raises(KeyError):
         main(["build", "--out", str(tmp_path)])
     assert user_error(KeyError("x")) is None and user_error(ValueError("x")) is None
 
 
 def test_a_project_error_raised_anywhere_is_one_line(monkeypatch, tmp_path, capsys):
-    from harness.runs.loop_settings import SettingError
+    from rise_cbf.harness.runs.loop_settings import SettingError
 
     def refuses(args):
         raise SettingError("--set beta: got 'x', expected a number")
 
-    monkeypatch.setattr(harness.commands.paper, "main", refuses)
+    monkeypatch.setattr(paper_command, "main", refuses)
     assert main(["paper", "--out", str(tmp_path)]) == 2
     assert _one_error_line(capsys) == "rise-cbf paper: error: --set beta: got 'x', expected a number"
 
@@ -205,7 +205,7 @@ def test_a_file_the_run_cannot_write_fails_the_run_in_one_line(monkeypatch, tmp_
     def denied(args):
         raise PermissionError(13, "Permission denied", "/results/summary.json")
 
-    monkeypatch.setattr(harness.commands.ssp, "main", denied)
+    monkeypatch.setattr(ssp_command, "main", denied)
     assert main(["ssp", "x.ssp", "--out", str(tmp_path)]) == 1
     assert _one_error_line(capsys) == "rise-cbf ssp: error: /results/summary.json: Permission denied"
 
@@ -296,7 +296,7 @@ def test_train_model_out_under_a_file_is_refused_before_training(tmp_path, capsy
 
 def test_train_model_default_writes_the_current_folder_not_the_shipped_model(tmp_path, monkeypatch, capsys):
     pytest.importorskip("torch")
-    from rise_cbf_filter.secondary_model import MlpModel
+    from rise_cbf.rise_cbf_filter.secondary_model import MlpModel
 
     shipped = Path(DEFAULT_WEIGHTS_PATH)
     before = _snapshot(shipped)

@@ -5,11 +5,11 @@ h = 1e-4 is the shortest run in which the constraints matter.
 """
 import pytest
 
-from harness.runs.scenario_run import RunOptions, run_scenario, scenario_signals
-from harness.runs.verdicts import gain_verdict
-from plants.plant_model import resolve_model
-from scenarios.library import SCENARIOS
-from rise_cbf_filter.system import load_description
+from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario, scenario_signals
+from rise_cbf.harness.runs.verdicts import gain_verdict
+from rise_cbf.plants.plant_model import resolve_model
+from rise_cbf.scenarios.library import SCENARIOS
+from rise_cbf.rise_cbf_filter.system import load_description
 
 STOP, STEP = 12.0, 1e-4
 PAPER = SCENARIOS["paper"]

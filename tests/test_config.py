@@ -3,8 +3,8 @@ import math
 
 import pytest
 
-from rise_cbf_filter.config import BoundForm, ConfigError, FilterConfig, Mode
-from scenarios.paper_filter import build_paper_filter
+from rise_cbf.rise_cbf_filter.config import BoundForm, ConfigError, FilterConfig, Mode
+from rise_cbf.scenarios.paper_filter import build_paper_filter
 
 
 def test_paper_defaults():

@@ -4,13 +4,13 @@ import pytest
 
 from fmpy.validation import validate_fmu
 
-from harness.build.paper_fmus import PAPER_DESCRIPTION
-from harness.build.controller import build_controller_fmu
-from harness.fmi.fmi3_instance import Fmu3Instance
-from harness.fmi.errors import FmuCallError
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.runs.controller_outputs import CONTROLLER_REALS
-from plants.models.paper_example import euler_step, nominal_tracker
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
+from rise_cbf.harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.runs.controller_outputs import CONTROLLER_REALS
+from rise_cbf.plants.models.paper_example import euler_step, nominal_tracker
 
 
 @pytest.fixture(scope="module")

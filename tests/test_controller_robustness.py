@@ -1,7 +1,7 @@
 """The controller FMU under bad input and faults, through real FMUs (FMI 2 and FMI 3).
 
 Every case checks the three ways an event must show (the policy is
-:mod:`rise_cbf_fmu.controller_core`'s): a status output (``fault``, ``qp_status``),
+:mod:`rise_cbf.rise_cbf_fmu.controller_core`'s): a status output (``fault``, ``qp_status``),
 an FMI log message with the time and the offending values, and something the harness
 detects (a failed ``doStep``, or ``set_start`` raising because the FMU logged an error).
 No output is ever NaN, and a refused step leaves the state as it was: the run that
@@ -12,19 +12,19 @@ import math
 import numpy as np
 import pytest
 
-from harness.build.paper_fmus import PAPER_DESCRIPTION
-from harness.build.controller import build_controller_fmu
-from harness.fmi.fmi3_instance import Fmu3Instance
-from harness.fmi.errors import FmuCallError
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.runs.controller_outputs import CONTROLLER_INTEGERS, CONTROLLER_REALS
-from plants.models.acc import ACC_PLANT
-from scenarios.descriptions.acc import U_MAX
-from plants.models.paper_example import euler_step
-from scenarios.scenario import DESCRIPTIONS_DIR
-from rise_cbf_filter import FilterConfig
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
+from rise_cbf.harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.runs.controller_outputs import CONTROLLER_INTEGERS, CONTROLLER_REALS
+from rise_cbf.plants.models.acc import ACC_PLANT
+from rise_cbf.scenarios.descriptions.acc import U_MAX
+from rise_cbf.plants.models.paper_example import euler_step
+from rise_cbf.scenarios.scenario import DESCRIPTIONS_DIR
+from rise_cbf.rise_cbf_filter import FilterConfig
 
-from scenarios.paper_filter import build_paper_filter
+from rise_cbf.scenarios.paper_filter import build_paper_filter
 H = 1e-3
 INPUTS = ["x[1]", "x[2]", "u_nom[1]", "u_nom[2]"]
 REALS = list(CONTROLLER_REALS)
@@ -36,8 +36,8 @@ SINGULAR = '''
 nominal law is NaN for x > 0.5 (to exercise the controller's computed-value checks)."""
 import math
 import numpy as np
-from rise_cbf_filter.config import FilterConfig
-from rise_cbf_filter.system import SystemDescription
+from rise_cbf.rise_cbf_filter.config import FilterConfig
+from rise_cbf.rise_cbf_filter.system import SystemDescription
 
 
 def describe(resources):

@@ -16,12 +16,12 @@ import shutil
 import numpy as np
 import pytest
 
-from harness.cli import main
-from harness.cross_check.references import (MAX_FILE_BYTES, NATIVE_SOURCE, OPT_KEYS, PAPER_SOURCE, STEPS, SUMMARY_NAME,
+from rise_cbf.harness.cli import main
+from rise_cbf.harness.cross_check.references import (MAX_FILE_BYTES, NATIVE_SOURCE, OPT_KEYS, PAPER_SOURCE, STEPS, SUMMARY_NAME,
                                  CrossCheckError, compare_results, check_model_dir, fmu_ports, model_dirs,
                                  model_files, native_unavailable, read_csv, read_opt, reference_step,
                                  simulate_reference, tool_version)
-from scenarios.library import SCENARIOS
+from rise_cbf.scenarios.library import SCENARIOS
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +36,8 @@ def layout(tmp_path_factory):
 
 def expected_models():
     """(FMI folder, model name) of every model the layout must hold, from the sources."""
-    from plants.plant_model import resolve_model
-    from rise_cbf_filter.system import load_description
+    from rise_cbf.plants.plant_model import resolve_model
+    from rise_cbf.rise_cbf_filter.system import load_description
 
     fmi2 = {"RiseCbfController", "PaperPlant", "SpiralTracker"}      # the paper's build_all
     fmi3 = set()

@@ -19,11 +19,11 @@ import math
 import numpy as np
 import pytest
 
-from scenarios.scenario import DESCRIPTIONS_DIR
-from rise_cbf_filter import FilterConfig, SafetyQP
-from rise_cbf_filter.bounds import chi, disturbance_bound
-from rise_cbf_filter.config import Mode
-from rise_cbf_filter.system import load_description
+from rise_cbf.scenarios.scenario import DESCRIPTIONS_DIR
+from rise_cbf.rise_cbf_filter import FilterConfig, SafetyQP
+from rise_cbf.rise_cbf_filter.bounds import chi, disturbance_bound
+from rise_cbf.rise_cbf_filter.config import Mode
+from rise_cbf.rise_cbf_filter.system import load_description
 
 RNG_SEED = 11
 

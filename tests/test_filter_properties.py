@@ -26,10 +26,10 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings, strategies as st
 from scipy.optimize import linprog
 
-from scenarios.scenario import DESCRIPTIONS_DIR
-from rise_cbf_filter import FilterConfig, QPStatus, SafetyQP
-from rise_cbf_filter.bounds import disturbance_bound
-from rise_cbf_filter.system import load_description
+from rise_cbf.scenarios.scenario import DESCRIPTIONS_DIR
+from rise_cbf.rise_cbf_filter import FilterConfig, QPStatus, SafetyQP
+from rise_cbf.rise_cbf_filter.bounds import disturbance_bound
+from rise_cbf.rise_cbf_filter.system import load_description
 
 TOL = 1e-8
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])

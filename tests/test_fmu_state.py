@@ -15,16 +15,16 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from harness.build.paper_fmus import PAPER_DESCRIPTION
-from harness.build.controller import build_controller_fmu
-from harness.fmi.fmi3_instance import Fmu3Instance
-from harness.fmi.fmi2_instance import FmuInstance
-from rise_cbf_fmu.controller_core import STATE_VERSION
-from harness.runs.controller_outputs import CONTROLLER_INTEGERS, CONTROLLER_REALS
-from plants.models.paper_example import euler_step
-from rise_cbf_filter import FilterConfig
-from scenarios.paper_filter import build_paper_filter
-from rise_cbf_filter.config import TUNABLE
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.rise_cbf_fmu.controller_core import STATE_VERSION
+from rise_cbf.harness.runs.controller_outputs import CONTROLLER_INTEGERS, CONTROLLER_REALS
+from rise_cbf.plants.models.paper_example import euler_step
+from rise_cbf.rise_cbf_filter import FilterConfig
+from rise_cbf.scenarios.paper_filter import build_paper_filter
+from rise_cbf.rise_cbf_filter.config import TUNABLE
 
 H = 1e-3
 INPUTS = ["x[1]", "x[2]", "u_nom[1]", "u_nom[2]"]
@@ -214,7 +214,7 @@ def test_pythonfmu_default_state_misses_the_observer(tmp_path):
 
     from pythonfmu import Fmi2Slave
 
-    from rise_cbf_fmu.fmi2_controller import SystemControllerSlave
+    from rise_cbf.rise_cbf_fmu.fmi2_controller import SystemControllerSlave
 
     fmu = build_controller_fmu(PAPER_DESCRIPTION, tmp_path, n_samples=20)
     with zipfile.ZipFile(fmu) as z:
@@ -254,9 +254,9 @@ def _vr(slave, name):
 
 
 def test_incompatible_state_refused_with_a_clear_message(tmp_path):
-    from harness.build.controller import build_controller_fmu as build
-    from scenarios.scenario import DESCRIPTIONS_DIR
-    from rise_cbf_fmu.controller_core import ControllerCore
+    from rise_cbf.harness.build.controller import build_controller_fmu as build
+    from rise_cbf.scenarios.scenario import DESCRIPTIONS_DIR
+    from rise_cbf.rise_cbf_fmu.controller_core import ControllerCore
     import zipfile
 
     cores = {}

@@ -13,17 +13,17 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from fmi_units import Interval, UnitError, parse_unit, per_second
-from harness.build.documentation import allowed_range, documentation_html
-from harness.build.model_annotations import GAIN_RANGES, annotate_model_description, controller_annotations, unit_problems
-from harness.fmi.errors import FmuCallError
-from harness.fmi.fmi3_instance import Fmu3Instance
-from plants.fmu.core import PlantCore
-from plants.plant_model import PlantModel
-from scenarios.scenario import DESCRIPTIONS_DIR
-from scenarios.library import SCENARIOS
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.system import DescriptionError, SystemDescription, load_description, validate_description
+from rise_cbf.fmi_units import Interval, UnitError, parse_unit, per_second
+from rise_cbf.harness.build.documentation import allowed_range, documentation_html
+from rise_cbf.harness.build.model_annotations import GAIN_RANGES, annotate_model_description, controller_annotations, unit_problems
+from rise_cbf.harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
+from rise_cbf.plants.fmu.core import PlantCore
+from rise_cbf.plants.plant_model import PlantModel
+from rise_cbf.scenarios.scenario import DESCRIPTIONS_DIR
+from rise_cbf.scenarios.library import SCENARIOS
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.system import DescriptionError, SystemDescription, load_description, validate_description
 
 NAMES = list(SCENARIOS)
 REAL = ("Real", "Float64")
@@ -228,7 +228,7 @@ def test_every_fmu_validates_and_its_units_are_defined(fmus, scenario_fmus):
         role = label.rsplit("/", 1)[1]
         hand_written = label.startswith("paper-build/") and role != "controller"
         if role in ("plant", "controller") and not hand_written:  # they import the units module
-            assert "resources/fmi_units.py" in zipfile.ZipFile(path).namelist(), label
+            assert "resources/rise_cbf/fmi_units.py" in zipfile.ZipFile(path).namelist(), label
     print(f"\n{counts['fmus']} FMUs, {counts['with_unit']} of {counts['real']} real variables with a unit, "
           f"{len(counts['units'])} distinct units {sorted(counts['units'])}, {counts['ranged']} ranged variables")
     assert problems == {}

@@ -3,16 +3,16 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from harness.engines.dispatch import run_spec
-from harness.fmi.errors import FmuCallError
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.runs.scenario_run import RunOptions, coupled_system
-from plants.models.paper_example import euler_step, f_k, nominal_tracker
-from scenarios.library import SCENARIOS
-from rise_cbf_filter import FilterConfig
+from rise_cbf.harness.engines.dispatch import run_spec
+from rise_cbf.harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.runs.scenario_run import RunOptions, coupled_system
+from rise_cbf.plants.models.paper_example import euler_step, f_k, nominal_tracker
+from rise_cbf.scenarios.library import SCENARIOS
+from rise_cbf.rise_cbf_filter import FilterConfig
 
 
-from scenarios.paper_filter import build_paper_filter
+from rise_cbf.scenarios.paper_filter import build_paper_filter
 @pytest.mark.parametrize("role", ["controller", "plant", "tracker"])
 def test_fmu_passes_fmpy_validate(fmus, role):
     assert validate_fmu(str(fmus[role])) == []

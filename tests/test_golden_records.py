@@ -16,8 +16,8 @@ import pytest
 import contract
 from golden_records import (GOLDEN, PAPER_COLUMNS, PAPER_FORMS, SCENARIO_WIDTHS, paper_form_rows, scenario_rows,
                             v0_1_resources)
-from rise_cbf_filter.system import load_description
-from scenarios.library import SCENARIOS
+from rise_cbf.rise_cbf_filter.system import load_description
+from rise_cbf.scenarios.library import SCENARIOS
 
 TOLERANCES = contract.load_tolerances()["golden"]
 PAPER_NAMES = [f"{name}[{i + 1}]" if width > 1 else name for name, width in PAPER_COLUMNS for i in range(width)]
@@ -87,7 +87,7 @@ def test_portability_mode_fails_an_exact_comparison_and_passes_the_contract(name
     """What the portability mode checks: one ulp in the plant's derivative (as another machine's
     libm would give) changes the record, so a bit-for-bit comparison with a record made on
     another machine fails; the contract's comparison passes."""
-    import plants.numeric_perturbation as perturbation
+    import rise_cbf.plants.numeric_perturbation as perturbation
 
     golden = np.load(GOLDEN)[name]
     monkeypatch.setattr(perturbation, "ULPS", 1)

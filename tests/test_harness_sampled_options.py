@@ -16,15 +16,15 @@ import zipfile
 import numpy as np
 import pytest
 
-from harness.cli import main
-from harness.engines.dispatch import run_spec
-from harness.fmi.parameters import ParameterMismatch, check_parameters
-from harness.runs.loop_settings import (LoopSettings, SettingError, controller_parameters, convert_value,
+from rise_cbf.harness.cli import main
+from rise_cbf.harness.engines.dispatch import run_spec
+from rise_cbf.harness.fmi.parameters import ParameterMismatch, check_parameters
+from rise_cbf.harness.runs.loop_settings import (LoopSettings, SettingError, controller_parameters, convert_value,
                                         fmu_parameters, noise_bound, parse_settings, typed_settings)
-from harness.runs.jobs import Job, run_job_to_files
-from harness.runs.scenario_run import RunOptions, coupled_system
-from plants.plant_model import resolve_model
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.runs.jobs import Job, run_job_to_files
+from rise_cbf.harness.runs.scenario_run import RunOptions, coupled_system
+from rise_cbf.plants.plant_model import resolve_model
+from rise_cbf.scenarios.library import SCENARIOS
 
 STEP = 1e-3
 STOP = 0.2  # 200 steps
@@ -225,8 +225,8 @@ def test_zero_noise_is_bit_identical_to_no_noise(tmp_path, capsys):
 
 
 def test_the_verdict_uses_the_plant_true_state(fmus, paper_scenario_fmus, tmp_path):
-    from harness.build.paper_fmus import PAPER_DESCRIPTION
-    from rise_cbf_filter.system import load_description
+    from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
+    from rise_cbf.rise_cbf_filter.system import load_description
 
     sigma = 0.02  # large, so the controller's B (at the measured state) and the true B differ visibly
     summary, col = run_case(paper_scenario_fmus, tmp_path, settings=LoopSettings(None, sigma, 0))
@@ -271,7 +271,7 @@ def test_set_beta_2_arrives_as_real_and_is_read_back_by_libcosim(fmus, paper_sce
     assert summary["completed"] and summary["beta"] == 2.0 and isinstance(summary["beta"], float)
     assert re.search(r'name="beta">\s*<ssv:Real value="2.0"', ssp_bindings(tmp_path / summary["ssp"]))
     # negative control: the old writer (an Integer binding) -> libcosim keeps the FMU's start, the read-back says so
-    import harness.ssp.writer as writer
+    import rise_cbf.harness.ssp.writer as writer
 
     old = writer.format_value
     monkeypatch.setattr(writer, "format_value", lambda value, fmi_type=None: old(value))
@@ -281,7 +281,7 @@ def test_set_beta_2_arrives_as_real_and_is_read_back_by_libcosim(fmus, paper_sce
 
 def test_fmpy_reads_every_binding_back(fmus, monkeypatch):
     """A value that does not arrive (here: an FMU that reports another beta) stops the run before its first step."""
-    from harness.fmi.fmi2_instance import FmuInstance
+    from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
 
     real = FmuInstance.get_value
     monkeypatch.setattr(FmuInstance, "get_value",
@@ -344,7 +344,7 @@ def test_noise_without_a_noise_term_is_the_negative_control(fmus, paper_scenario
 # -- sweep ---------------------------------------------------------------------------------------------
 
 def test_sweep_spec_takes_bound_and_noise():
-    from harness.sweep.spec import SpecError, build_spec
+    from rise_cbf.harness.sweep.spec import SpecError, build_spec
 
     spec = build_spec(None, ["sensor_noise=0,1e-4"], scenarios="robot", bound="sampled", noise_seed=3)
     points = spec.points()

@@ -19,49 +19,48 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-#: top-level package or module -> the folder holding it
-SOURCE_ROOTS = {"harness": ROOT, "plants": ROOT, "scenarios": ROOT,
-                "rise_cbf_filter": ROOT / "fmu_src", "rise_cbf_fmu": ROOT / "fmu_src",
-                "native_controller": ROOT / "fmu_src", "native_plant": ROOT / "fmu_src",
-                "fmi_units": ROOT / "fmu_src", "fmi_guard": ROOT / "fmu_src", "fmi_namespace": ROOT / "fmu_src",
-                "fmi_glue": ROOT / "fmu_src", "casadi_trace": ROOT / "fmu_src"}
+#: The one top-level package and its parts mapped from the source folders (pyproject's package-dir)
+PACKAGE_FOLDERS = {"rise_cbf": ROOT / "fmu_src", "rise_cbf.harness": ROOT / "harness",
+                   "rise_cbf.plants": ROOT / "plants", "rise_cbf.scenarios": ROOT / "scenarios"}
+#: What the parts were called when each was a top-level package: none of them may be imported.
+OLD_TOP_LEVEL_NAMES = {"harness", "plants", "scenarios", "rise_cbf_filter", "rise_cbf_fmu", "native_controller",
+                       "native_plant", "fmi_glue", "fmi_units", "fmi_guard", "fmi_namespace", "casadi_trace"}
 FMI_LIBRARIES = {"fmpy", "pythonfmu", "pythonfmu3", "libcosimpy"}
 
 #: The rooms, top to bottom: a room may import its own modules and any room on a lower floor.
 FLOORS = [
-    ["harness.cli"],
-    ["harness.commands", "harness.cross_check", "harness.sweep"],
-    ["harness.runs"],
-    ["harness.engines"],
-    ["harness.build", "harness.ssp"],
-    ["harness.fmi", "harness.training"],
-    ["scenarios", "native_controller"],
-    ["rise_cbf_fmu"],
-    ["plants.fmu", "native_plant"],
-    ["plants.models"],
-    ["plants.plant_model"],
-    ["plants.numeric_perturbation"],
-    ["rise_cbf_filter", "fmi_namespace", "fmi_guard", "fmi_glue", "casadi_trace"],
-    ["fmi_units"],
+    ["rise_cbf.harness.cli"],
+    ["rise_cbf.harness.commands", "rise_cbf.harness.cross_check", "rise_cbf.harness.sweep"],
+    ["rise_cbf.harness.runs"],
+    ["rise_cbf.harness.engines"],
+    ["rise_cbf.harness.build", "rise_cbf.harness.ssp"],
+    ["rise_cbf.harness.fmi", "rise_cbf.harness.training"],
+    ["rise_cbf.scenarios", "rise_cbf.native_controller"],
+    ["rise_cbf.rise_cbf_fmu"],
+    ["rise_cbf.plants.fmu", "rise_cbf.native_plant"],
+    ["rise_cbf.plants.models"],
+    ["rise_cbf.plants.plant_model"],
+    ["rise_cbf.plants.numeric_perturbation"],
+    ["rise_cbf.rise_cbf_filter", "rise_cbf.fmi_namespace", "rise_cbf.fmi_guard", "rise_cbf.fmi_glue",
+     "rise_cbf.casadi_trace"],
+    ["rise_cbf.fmi_units"],
 ]
 #: Packages that are only a name over their rooms: they import nothing.
-UMBRELLAS = ("harness", "plants")
+UMBRELLAS = ("rise_cbf", "rise_cbf.harness", "rise_cbf.plants")
 #: module -> the name of its dict of project modules it imports by name (``importlib``), one per command.
-DISPATCH_TABLES = {"harness.cli": "COMMANDS"}
+DISPATCH_TABLES = {"rise_cbf.harness.cli": "COMMANDS"}
 
 
 def _modules() -> dict[str, Path]:
     found = {}
-    for top, base in SOURCE_ROOTS.items():
-        path = base / top
-        if path.with_suffix(".py").is_file():
-            found[top] = path.with_suffix(".py")
-            continue
-        for file in sorted(path.rglob("*.py")):
-            parts = list(file.relative_to(base).with_suffix("").parts)
+    for package, folder in PACKAGE_FOLDERS.items():
+        for file in sorted(folder.rglob("*.py")):
+            parts = list(file.relative_to(folder).with_suffix("").parts)
+            if any(p.endswith(".egg-info") or p == "__pycache__" for p in parts):
+                continue
             if parts[-1] == "__init__":
                 parts.pop()
-            found[".".join(parts)] = file
+            found[".".join([package, *parts])] = file
     return found
 
 
@@ -163,10 +162,10 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_the_graph_is_read():
     assert len(MODULES) > 80
-    assert "harness.runs.scenario_run" in GRAPH["harness.commands.run"][0]
+    assert "rise_cbf.harness.runs.scenario_run" in GRAPH["rise_cbf.harness.commands.run"][0]
     # the commands the CLI imports by name, at dispatch, are edges of the graph too
-    commands = {"harness.commands.run", "harness.sweep.command", "harness.training.secondary_model"}
-    assert commands <= GRAPH["harness.cli"][0]
+    commands = {"rise_cbf.harness.commands.run", "rise_cbf.harness.sweep.command", "rise_cbf.harness.training.secondary_model"}
+    assert commands <= GRAPH["rise_cbf.harness.cli"][0]
 
 
 def test_no_import_circles():
@@ -186,14 +185,15 @@ def test_imports_only_go_down():
             assert edges == set(), f"{module}/__init__.py imports {edges}: keep it a bare package"
             continue
         floor, room = _room(module)
-        for target in edges - set(UMBRELLAS):  # ``import plants`` for its folder
+        for target in edges - set(UMBRELLAS):  # ``from rise_cbf import plants`` for its folder
             t_floor, t_room = _room(target)
             if t_room != room and t_floor <= floor:
                 upward.append(f"{module} ({room}) -> {target} ({t_room})")
     assert upward == [], "imports up or sideways:\n" + "\n".join(sorted(upward))
 
 
-@pytest.mark.parametrize("package", ["rise_cbf_filter", "plants.models", "plants.plant_model", "scenarios"])
+@pytest.mark.parametrize("package", ["rise_cbf.rise_cbf_filter", "rise_cbf.plants.models", "rise_cbf.plants.plant_model",
+                                     "rise_cbf.scenarios"])
 def test_no_fmi_library_below_the_facades(package):
     users = sorted(m for m, (_, other) in GRAPH.items()
                    if (m == package or m.startswith(package + ".")) and other & FMI_LIBRARIES)
@@ -202,15 +202,46 @@ def test_no_fmi_library_below_the_facades(package):
 
 def test_the_method_imports_nothing_of_the_project_above_it():
     for module, (edges, _) in GRAPH.items():
-        if module.startswith("rise_cbf_filter"):
-            assert all(t.startswith("rise_cbf_filter") or t == "fmi_units" for t in edges), (module, edges)
+        if module.startswith("rise_cbf.rise_cbf_filter"):
+            assert all(t.startswith("rise_cbf.rise_cbf_filter") or t == "rise_cbf.fmi_units" for t in edges), \
+                (module, edges)
 
 
 def test_the_plants_know_nothing_of_the_controller():
-    # a plant FMU bundles ``plants`` alone: no method, no facades, no scenarios, no harness
-    above = sorted((m, t) for m, (edges, _) in GRAPH.items() if m.startswith("plants")
-                   for t in edges if not (t.startswith("plants") or t in ("fmi_units", "fmi_guard")))
+    # a plant FMU bundles ``rise_cbf.plants`` alone: no method, no facades, no scenarios, no harness
+    above = sorted((m, t) for m, (edges, _) in GRAPH.items() if m.startswith("rise_cbf.plants")
+                   for t in edges if not (t.startswith("rise_cbf.plants") or t in ("rise_cbf.fmi_units",
+                                                                                  "rise_cbf.fmi_guard")))
     assert above == []
+
+
+def _old_names(other: set) -> set:
+    return other & OLD_TOP_LEVEL_NAMES
+
+
+def test_one_top_level_package_is_imported():
+    old = sorted((m, n) for m, (_, other) in GRAPH.items() for n in _old_names(other))
+    assert old == [], f"imports of a name that is no longer top level (use rise_cbf.<name>): {old}"
+
+
+def test_an_old_top_level_import_is_found():
+    # negative control: a planted module that imports the harness by its old top-level name
+    tree = ast.parse("import harness.cli\nfrom plants.models import robot\nfrom rise_cbf import plants\n")
+    found = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
+    found |= {node.module.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+    assert _old_names(found) == {"harness", "plants"}
+
+
+def test_one_top_level_package_is_installed():
+    import tomllib  # noqa: PLC0415 -- test-only, Python 3.11's standard library
+    tool = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
+    packages = tool["packages"]
+    assert {p.split(".")[0] for p in packages} == {"rise_cbf"}, packages
+    assert "py-modules" not in tool
+    # every package of the source folders is listed, so the wheel holds them all
+    assert sorted(m for m, f in MODULES.items() if f.name == "__init__.py") == sorted(packages)
+    assert "rise_cbf.harness.commands" in packages  # the check sees the subpackages (not an empty list)
+    assert {k: ROOT / v for k, v in tool["package-dir"].items()} == PACKAGE_FOLDERS
 
 
 # --------------------------------------------------------------------------- function-local imports
@@ -250,7 +281,7 @@ LOCAL_IMPORTS = {
     ("harness/fmi/fmi2_instance.py", "fmpy.logging"):
         "platform: loads fmpy's logger binary, which ships for darwin64, linux64, win32 and win64 only",
     ("harness/sweep/run.py", "resource"): "platform: POSIX only",
-    ("harness/sweep/command.py", "harness.sweep.run"):
+    ("harness/sweep/command.py", "rise_cbf.harness.sweep.run"):
         "start-up: dask.distributed costs about 0.5 s, loaded once the sweep's specification is accepted",
     ("harness/sweep/security.py", "distributed"): "start-up (see harness/sweep/command.py): a tls:// scheduler only",
 }
@@ -385,14 +416,3 @@ def test_the_counter_finds_a_planted_local_import(tmp_path):
     assert not any("torch" in p or "casadi" in p for p in problems), problems  # the block's comment covers casadi
     lone = local_imports_of("def f():\n    x = 1\n    import torch\n    return x, torch\n", "harness/lone.py")
     assert not_allowed(lone) == ["harness/lone.py:3: import of torch inside a function without a comment saying why"]
-
-
-def test_every_package_is_installed():
-    # a package split off (harness/commands/) must be in pyproject's list, or a wheel lacks it
-    tomllib = pytest.importorskip("tomllib")
-    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    packages = {".".join(init.parent.relative_to(base).parts)
-                for top, base in SOURCE_ROOTS.items() if (base / top).is_dir()
-                for init in (base / top).rglob("__init__.py")}
-    assert packages - listed == set()
-    assert "harness.commands" in packages  # the check sees the packages (negative control of an empty set)

@@ -1,9 +1,9 @@
 """Instances reused with reset give the same runs as fresh instances, bit for bit."""
 import numpy as np
 
-from harness.fmi.instance_pool import InstancePool
-from harness.runs.scenario_run import RunOptions, run_scenario
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.fmi.instance_pool import InstancePool
+from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario
+from rise_cbf.scenarios.library import SCENARIOS
 
 
 def test_pooled_runs_equal_fresh_runs_and_instantiate_once(scenario_fmus):

@@ -14,10 +14,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _interrupt_when(args, ready, timeout=180.0, delay=2.0):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "fmu_src")]))
+    env = dict(os.environ)
     # preexec: a terminal's default SIGINT (a test run started in the background inherits it
     # ignored, and the CLI would never see the Ctrl-C)
-    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", *args], cwd=str(ROOT), env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "rise_cbf.harness.cli", *args], cwd=str(ROOT), env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + timeout

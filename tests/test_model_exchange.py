@@ -1,6 +1,6 @@
-"""Model-exchange plants integrated by the harness (:mod:`harness.engines.model_exchange`), FMI 2
-(:class:`harness.engines.model_exchange2.ModelExchangePlant2`) and FMI 3
-(:class:`harness.engines.model_exchange3.ModelExchangePlant`) alike, with the robot plant written
+"""Model-exchange plants integrated by the harness (:mod:`rise_cbf.harness.engines.model_exchange`), FMI 2
+(:class:`rise_cbf.harness.engines.model_exchange2.ModelExchangePlant2`) and FMI 3
+(:class:`rise_cbf.harness.engines.model_exchange3.ModelExchangePlant`) alike, with the robot plant written
 in C as a model-exchange FMU of each version (``examples/c_robot_plant_me.py``: made with gcc,
 not with pythonfmu) and its variant with a time, a state and a step event."""
 import dataclasses
@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.engines.model_exchange2 import ModelExchangePlant2
-from harness.engines.model_exchange3 import ModelExchangePlant
-from harness.fmi.errors import FmuCallError
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.fmi.fmi3_instance import Fmu3Instance
-from harness.runs.scenario_run import RunOptions, run_scenario
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.engines.model_exchange2 import ModelExchangePlant2
+from rise_cbf.harness.engines.model_exchange3 import ModelExchangePlant
+from rise_cbf.harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
+from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario
+from rise_cbf.scenarios.library import SCENARIOS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 from c_robot_plant_me import build_c_robot_plant_me  # noqa: E402

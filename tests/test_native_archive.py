@@ -3,7 +3,7 @@ import zipfile
 
 import pytest
 
-from harness.build.native_archive import NOTICE_MEMBER, notice_text, pack_fmu
+from rise_cbf.harness.build.native_archive import NOTICE_MEMBER, notice_text, pack_fmu
 
 
 def test_pack_adds_the_notice_and_every_file(tmp_path):
@@ -28,8 +28,8 @@ def test_the_notice_names_the_versions():
 
 def test_a_built_native_plant_carries_it(tmp_path):
     pytest.importorskip("casadi")
-    from harness.build.native_plants import build_native_plant
-    from scenarios.library import SCENARIOS
+    from rise_cbf.harness.build.native_plants import build_native_plant
+    from rise_cbf.scenarios.library import SCENARIOS
 
     path = build_native_plant(SCENARIOS["paper"].plant_ref, tmp_path)
     with zipfile.ZipFile(path) as z:

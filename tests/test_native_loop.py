@@ -1,6 +1,6 @@
 """The paper loop with no Python FMU: native tracker + native controller + native plant.
 
-Run through the harness exactly like the Python FMUs (harness.runs.scenario_run.run_scenario,
+Run through the harness exactly like the Python FMUs (rise_cbf.harness.runs.scenario_run.run_scenario,
 the 'rise' preset, 2 s at h = 1e-4): the verdicts must be the Python FMUs' and the figures
 agree under the reproducibility contract (docs/developers.md#reproducibility-contract): a
 native build against the Python one differs like another machine (another libm and order of
@@ -22,12 +22,12 @@ pytest.importorskip("casadi")
 if shutil.which("gcc") is None and shutil.which("cc") is None:
     pytest.skip("no C compiler", allow_module_level=True)
 
-from harness.build.paper_fmus import PAPER_DESCRIPTION, build_all  # noqa: E402
-from harness.build.native_controller import build_native_controller  # noqa: E402
-from harness.build.native_plants import build_native_plant, build_native_tracker  # noqa: E402
-from harness.fmi.output_timing import fmu_outputs_are_sampled  # noqa: E402
-from harness.runs.scenario_run import RunOptions, run_scenario  # noqa: E402
-from scenarios.library import SCENARIOS  # noqa: E402
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION, build_all  # noqa: E402
+from rise_cbf.harness.build.native_controller import build_native_controller  # noqa: E402
+from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker  # noqa: E402
+from rise_cbf.harness.fmi.output_timing import fmu_outputs_are_sampled  # noqa: E402
+from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario  # noqa: E402
+from rise_cbf.scenarios.library import SCENARIOS  # noqa: E402
 
 #: Verdicts (booleans and counts) that must be equal (the C loop against the Python loop).
 VERDICTS = contract.VERDICT_KEYS
@@ -80,11 +80,11 @@ def test_all_native_paper_loop_verdicts(fmus, preset):
 
 
 def test_c_loop_gives_the_python_loops_record(fmus, monkeypatch):
-    """harness.engines.c_loop.run_master_c: the same FMI calls in the same order, so the same record."""
+    """rise_cbf.harness.engines.c_loop.run_master_c: the same FMI calls in the same order, so the same record."""
     import numpy as np
 
-    import harness.engines.master as master
-    from harness.engines.c_loop import run_master_c
+    import rise_cbf.harness.engines.master as master
+    from rise_cbf.harness.engines.c_loop import run_master_c
 
     options = RunOptions(preset="rise", stop_time=0.5, step=1e-4)
     for label in ("native", "python"):
@@ -102,7 +102,7 @@ def test_c_loop_gives_the_python_loops_record(fmus, monkeypatch):
 def test_c_loop_refuses_what_it_does_not_do():
     from types import SimpleNamespace
 
-    from harness.engines.c_loop import run_master_c, supports
+    from rise_cbf.harness.engines.c_loop import run_master_c, supports
 
     assert "Jacobi" in supports(SimpleNamespace(coupling="jacobi", noise=None, components=[]))
     assert supports(SimpleNamespace(coupling="gauss-seidel", noise=object(), components=[])) == "sensor noise"

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 import contract
-from harness.cli import main
+from rise_cbf.harness.cli import main
 
 try:
     import casadi  # noqa: F401

@@ -26,14 +26,14 @@ if shutil.which("gcc") is None and shutil.which("cc") is None:
 from fmpy import read_model_description  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
 
-from harness.build.native_plants import build_native_plant  # noqa: E402
-from harness.build.plants import build_plant_fmu  # noqa: E402
-from plants.plant_model import resolve_model  # noqa: E402
+from rise_cbf.harness.build.native_plants import build_native_plant  # noqa: E402
+from rise_cbf.harness.build.plants import build_plant_fmu  # noqa: E402
+from rise_cbf.plants.plant_model import resolve_model  # noqa: E402
 from native_plant_driver import PlantDriver, plant_inputs  # noqa: E402
 
-PAPER = "plants.models.paper:PAPER_PLANT"
-ROBOT = "plants.models.robot:ROBOT_PLANT"
-PENDULUM = "plants.models.pendulum:PENDULUM_PLANT"
+PAPER = "rise_cbf.plants.models.paper:PAPER_PLANT"
+ROBOT = "rise_cbf.plants.models.robot:ROBOT_PLANT"
+PENDULUM = "rise_cbf.plants.models.pendulum:PENDULUM_PLANT"
 PLANT_REFS = (PAPER, ROBOT, PENDULUM)
 N_STEPS = 1000
 H = 1e-3
@@ -346,8 +346,8 @@ def test_start_time(built):
 
 
 def test_backend_plan_fmi3():
-    from harness.runs.scenario_run import NATIVE, PYTHON, RunOptions, backend_plan, plan_text
-    from scenarios.library import SCENARIOS
+    from rise_cbf.harness.runs.scenario_run import NATIVE, PYTHON, RunOptions, backend_plan, plan_text
+    from rise_cbf.scenarios.library import SCENARIOS
 
     robot, paper = SCENARIOS["robot"], SCENARIOS["paper"]
     cs3 = RunOptions(backend="native", fmi=3)
@@ -365,8 +365,8 @@ def test_backend_plan_fmi3():
 def test_cli_run_native_fmi3(tmp_path, capsys):
     """rise-cbf run robot --backend native --fmi 3: the native FMI 3 controller and plant, stepped
     by the Python master (the C loop is FMI 2 only), with the verdicts of the Python backend."""
-    from harness.cli import main
-    from harness.runs.scenario_run import NATIVE, PYTHON
+    from rise_cbf.harness.cli import main
+    from rise_cbf.harness.runs.scenario_run import NATIVE, PYTHON
 
     runs = {}
     for backend in ("python", "native"):
@@ -405,10 +405,10 @@ def test_harness_closed_loop_with_the_controller(built, tmp_path, name, stop, st
     libm): they agree under the reproducibility contract, each column within the tolerance the
     study measured for this loop across machines and backends (tests/contract.py)."""
     import contract
-    from harness.build.native_controller import build_native_controller
-    from harness.build.native_plants import build_native_tracker
-    from harness.runs.scenario_run import RunOptions, run_scenario
-    from scenarios.library import SCENARIOS
+    from rise_cbf.harness.build.native_controller import build_native_controller
+    from rise_cbf.harness.build.native_plants import build_native_tracker
+    from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario
+    from rise_cbf.scenarios.library import SCENARIOS
 
     scenario = SCENARIOS[name]
     fmus = {"controller": build_native_controller(scenario.description, tmp_path / "controller", fmi_version=3)}

@@ -22,11 +22,11 @@ if shutil.which("gcc") is None and shutil.which("cc") is None:
 from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 
-from harness.build.paper_fmus import FMU_SOURCES  # noqa: E402
-from harness.build.native_plants import build_native_plant, build_native_tracker  # noqa: E402
-from harness.build.plants import build_plant_fmu  # noqa: E402
-from plants.plant_model import resolve_model  # noqa: E402
-from scenarios.library import SCENARIOS  # noqa: E402
+from rise_cbf.harness.build.paper_fmus import FMU_SOURCES  # noqa: E402
+from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker  # noqa: E402
+from rise_cbf.harness.build.plants import build_plant_fmu  # noqa: E402
+from rise_cbf.plants.plant_model import resolve_model  # noqa: E402
+from rise_cbf.scenarios.library import SCENARIOS  # noqa: E402
 from native_plant_driver import PlantDriver, plant_inputs  # noqa: E402
 
 PLANT_REFS = sorted({s.plant_ref for s in SCENARIOS.values() if getattr(s, "plant_ref", None)})
@@ -85,7 +85,7 @@ def test_native_plant_matches_python(built, ref, integrator):
 
 
 def test_negative_control_changed_integrator_and_parameter(built):
-    ref = "plants.models.pendulum:PENDULUM_PLANT"
+    ref = "rise_cbf.plants.models.pendulum:PENDULUM_PLANT"
     model = resolve_model(ref)
     py, native = built[ref]
     u = _inputs(model)[:500]
@@ -160,7 +160,7 @@ def _refusals(path, params, bad_input=None):
 
 @pytest.mark.parametrize("which", ["python", "native"])
 def test_refusals_match(built, which):
-    ref = "plants.models.pendulum:PENDULUM_PLANT"
+    ref = "rise_cbf.plants.models.pendulum:PENDULUM_PLANT"
     path = built[ref][0 if which == "python" else 1]
     assert _refusals(path, {"mass": -1.0}) is True
     assert _refusals(path, {"integrator": "midpoint"}) is True
@@ -190,7 +190,7 @@ def run_tracker(path, start_time, xs, gain=5.0, h=H):
 
 @pytest.mark.parametrize("start_time", [0.0, 49.0])
 def test_native_tracker_matches_python(built, start_time):
-    from harness.fmi.output_timing import fmu_outputs_are_sampled
+    from rise_cbf.harness.fmi.output_timing import fmu_outputs_are_sampled
 
     py, native = built["tracker"]
     rng = np.random.default_rng(3)

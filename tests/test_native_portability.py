@@ -196,12 +196,12 @@ def fmpy_only_venv(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def native(tmp_path_factory) -> dict:
-    from harness.build.native_controller import build_native_controller
-    from harness.build.native_plants import build_native_plant, build_native_tracker
-    from harness.build.paper_fmus import PAPER_DESCRIPTION
-    from harness.runs.scenario_run import RunOptions, coupled_system
-    from harness.ssp.writer import write_ssp
-    from scenarios.library import SCENARIOS
+    from rise_cbf.harness.build.native_controller import build_native_controller
+    from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker
+    from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
+    from rise_cbf.harness.runs.scenario_run import RunOptions, coupled_system
+    from rise_cbf.harness.ssp.writer import write_ssp
+    from rise_cbf.scenarios.library import SCENARIOS
 
     out = tmp_path_factory.mktemp("native_portable")
     paths = {"controller2": build_native_controller(PAPER_DESCRIPTION, out),
@@ -267,7 +267,7 @@ def test_the_runs_are_closed_loops_that_agree_with_each_other(runs):
 
 
 def test_libcosim_runs_the_native_ssp_like_the_fmpy_jacobi_master(native):
-    from harness.engines.dispatch import run_ssp
+    from rise_cbf.harness.engines.dispatch import run_ssp
 
     lc, _ = run_ssp(Path(native["ssp_ns"]), "libcosim")
     fj, _ = run_ssp(Path(native["ssp_ns"]), "fmpy", coupling="jacobi")

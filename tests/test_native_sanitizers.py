@@ -34,9 +34,9 @@ VALGRIND_RUN = (4, 3000)
 
 
 def _build(kind: str, out: Path) -> Path:
-    from harness.build.native_controller import build_native_controller
-    from harness.build.native_plants import build_native_plant, build_native_tracker
-    from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
+    from rise_cbf.harness.build.native_controller import build_native_controller
+    from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker
+    from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
 
     return {"controller-fmi2": lambda: build_native_controller(PAPER_DESCRIPTION, out),
             "controller-fmi3": lambda: build_native_controller(PAPER_DESCRIPTION, out, fmi_version=3),
@@ -49,7 +49,7 @@ def _host(fmu: Path, folder: Path, sanitize: bool) -> tuple:
     """The fuzzing host compiled with the FMU's sources: (executable, number of variables)."""
     from fmpy import read_model_description
 
-    from harness.build.native_toolchain import fmi_headers
+    from rise_cbf.harness.build.native_toolchain import fmi_headers
 
     md = read_model_description(str(fmu), validate=False)
     version = 3 if md.fmiVersion.startswith("3") else 2

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from harness.runs.verdicts import identification_verdict
-from rise_cbf_filter.observer import RiseObserver, direction
-from rise_cbf_filter.rates import convergence_rate
+from rise_cbf.harness.runs.verdicts import identification_verdict
+from rise_cbf.rise_cbf_filter.observer import RiseObserver, direction
+from rise_cbf.rise_cbf_filter.rates import convergence_rate
 
 
 def simulate(disturbance, alpha=8.0, k_d=2.0, beta=1.5, h=1e-4, stop=8.0, x0=(0.3, -0.2)):

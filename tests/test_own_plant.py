@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.cli import main
-from harness.runs.own_plant import own_plant_scenario
-from harness.runs.plant_binding import CouplingError, read_connect_map
-from harness.runs.scenario_run import RunOptions, run_scenario
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.cli import main
+from rise_cbf.harness.runs.own_plant import own_plant_scenario
+from rise_cbf.harness.runs.plant_binding import CouplingError, read_connect_map
+from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario
+from rise_cbf.scenarios.library import SCENARIOS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 from c_robot_plant import build_c_robot_plant  # noqa: E402

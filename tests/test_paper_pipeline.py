@@ -3,7 +3,7 @@ scenario and ``rise-cbf paper`` runs them through the scenario jobs and evaluato
 library's generic plant FMU. The paper figures of that one pipeline are pinned by the
 stored reference ``tests/data/paper_2s_old_path.json``, recorded by the paper's former own
 path before it was deleted (hand-written PaperPlant FMU with ``f_true`` outputs,
-``harness.evaluate``): the records (CSV, with ``f_true`` named ``d_true``) and every
+``rise_cbf.harness.evaluate``): the records (CSV, with ``f_true`` named ``d_true``) and every
 summary figure must stay the same. The two DNN cases were re-recorded by this pipeline when
 the DNN was recalibrated (the reference's ``note_dnn``); the two cases without the DNN are
 still the old path's record.
@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import contract
-from harness.cli import main
+from rise_cbf.harness.cli import main
 
 DATA = Path(__file__).parent / "data"
 REFERENCE = json.loads((DATA / "paper_2s_old_path.json").read_text())

@@ -5,8 +5,8 @@ import json
 
 import numpy as np
 
-from harness.cli import main
-from harness.fmi.parameters import check_parameters
+from rise_cbf.harness.cli import main
+from rise_cbf.harness.fmi.parameters import check_parameters
 
 #: Summary keys that name the engine or its timing, not the run's outcome.
 #: plant_parameters_read_back: libcosim's observer reads Real and Integer parameters only (no String)

@@ -19,18 +19,18 @@ import pytest
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
-from harness.build.plants import build_plant_fmu, build_plant_fmus, model_identifier, slave_module_name
-from harness.fmi.fmi3_instance import Fmu3Instance
-from harness.fmi.errors import FmuCallError
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.engines.master import Component, Connection, CoSimulation
-from harness.engines.model_exchange3 import ModelExchangePlant
-from harness.runs.controller_outputs import CONTROLLER_INTEGERS, CONTROLLER_REALS
-from plants.models.paper import PAPER_PLANT
-from plants.models.paper_example import f_k
-from scenarios.library import PAPER_PRESETS
+from rise_cbf.harness.build.plants import build_plant_fmu, build_plant_fmus, model_identifier, slave_module_name
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
+from rise_cbf.harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.engines.master import Component, Connection, CoSimulation
+from rise_cbf.harness.engines.model_exchange3 import ModelExchangePlant
+from rise_cbf.harness.runs.controller_outputs import CONTROLLER_INTEGERS, CONTROLLER_REALS
+from rise_cbf.plants.models.paper import PAPER_PLANT
+from rise_cbf.plants.models.paper_example import f_k
+from rise_cbf.scenarios.library import PAPER_PRESETS
 
-REF = "plants.models.paper:PAPER_PLANT"
+REF = "rise_cbf.plants.models.paper:PAPER_PLANT"
 STEP, STOP = 1e-2, 5.0
 OUTPUTS = ["x[1]", "x[2]", "d_true[1]", "d_true[2]"]
 
@@ -59,7 +59,7 @@ def release_orphaned_fmi2_libraries():
     no-ops). pythonfmu3 libraries share the state with their instances and need nothing.
     """
     yield
-    from harness.fmi.fmi2_instance import release_orphans
+    from rise_cbf.harness.fmi.fmi2_instance import release_orphans
 
     release_orphans()  # only pythonfmu FMI 2 libraries have something to release
 
@@ -119,8 +119,8 @@ def test_names_do_not_clash_between_versions(plant_fmus):
             prefix, _, tag = module.rpartition("_")
             modules.add(prefix)
             assert len(tag) == 12 and f"resources/_rcfmu_{tag}.py" in z.namelist()  # its private namespace
-            assert f"resources/plants/fmu/fmi{version}_plant.py" in z.namelist()
-            assert "resources/plants/fmu/core.py" in z.namelist()
+            assert f"resources/rise_cbf/plants/fmu/fmi{version}_plant.py" in z.namelist()
+            assert "resources/rise_cbf/plants/fmu/core.py" in z.namelist()
     assert modules == {slave_module_name("PaperPlant", 2), slave_module_name("PaperPlant", 3)}
     assert model_identifier("PaperPlant", 3) == "PaperPlantFmi3"
     with pytest.raises(ValueError, match="fmi_version: got 4"):
@@ -226,7 +226,7 @@ def test_model_exchange_plant_rejects_bad_arguments(plant_fmus):
 
 
 def _closed_loop(fmus, plant, stop_time=1.0, step=1e-3):
-    """Tracker -> controller (dnn-rise) -> plant, as harness.runs.scenario_run.coupled_system wires
+    """Tracker -> controller (dnn-rise) -> plant, as rise_cbf.harness.runs.scenario_run.coupled_system wires
     the paper scenario."""
     tracker = FmuInstance(fmus["tracker"], "tracker", stop_time=stop_time)
     controller = FmuInstance(fmus["controller"], "controller", dict(PAPER_PRESETS["dnn-rise"].controller_parameters),

@@ -2,7 +2,7 @@
 short in-process closed loops (safe in 'rise', negative controls flagged), broken
 descriptions, and the linear factories.
 
-The closed loops are pure numpy (:mod:`scenarios.closed_loop`): the description's filter and
+The closed loops are pure numpy (:mod:`rise_cbf.scenarios.closed_loop`): the description's filter and
 nominal law, the plant integrated by RK4 at the scenario's step. Horizons are shortened
 where the constraint is already active well before the scenario's stop time.
 """
@@ -14,11 +14,11 @@ import functools
 import numpy as np
 import pytest
 
-from harness.runs.verdicts import identification_verdict, qp_health, safety_verdict
-from scenarios.closed_loop import ClosedLoopRecord, resolve_plant, simulate, simulate_scenario, split_overrides
-from scenarios.library import EXPECTED_FLAGS, SCENARIOS
-from rise_cbf_filter.config import FilterConfig
-from rise_cbf_filter.system import DescriptionError, load_description, sample_safe_set, validate_description
+from rise_cbf.harness.runs.verdicts import identification_verdict, qp_health, safety_verdict
+from rise_cbf.scenarios.closed_loop import ClosedLoopRecord, resolve_plant, simulate, simulate_scenario, split_overrides
+from rise_cbf.scenarios.library import EXPECTED_FLAGS, SCENARIOS
+from rise_cbf.rise_cbf_filter.config import FilterConfig
+from rise_cbf.rise_cbf_filter.system import DescriptionError, load_description, sample_safe_set, validate_description
 
 LIBRARY = ("acc", "robot", "timevarying", "linear", "pendulum")
 ALL = ("paper",) + LIBRARY
@@ -57,7 +57,7 @@ def test_library_has_every_scenario():
     assert set(SCENARIOS) == set(ALL), f"got {sorted(SCENARIOS)}, expected {sorted(ALL)}"
     paper = SCENARIOS["paper"]
     assert (paper.stop_time, paper.step) == (50.0, 1e-4)
-    assert paper.plant_ref == "plants.models.paper:PAPER_PLANT" and paper.description.name == "paper.py"
+    assert paper.plant_ref == "rise_cbf.plants.models.paper:PAPER_PLANT" and paper.description.name == "paper.py"
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -121,7 +121,7 @@ def test_d_bar_bounds_the_unknown_part_on_S(name):
 
 
 def test_acc_d_bar_covers_the_operating_region_beyond_the_sample_box():
-    from scenarios.descriptions.acc import V_MAX_OPERATING
+    from rise_cbf.scenarios.descriptions.acc import V_MAX_OPERATING
 
     plant, system = _loaded("acc")
     wide = dataclasses.replace(system, sample_upper=(V_MAX_OPERATING, 300.0))
@@ -218,8 +218,8 @@ def test_infeasible_input_bounds_are_rejected_by_remark7():
 def test_linear_factories_accept_a_user_state_space():
     import control
 
-    from plants.models.linear import make_linear_plant
-    from scenarios.linear_description import ecbf_position_rows, make_linear_description
+    from rise_cbf.plants.models.linear import make_linear_plant
+    from rise_cbf.scenarios.linear_description import ecbf_position_rows, make_linear_description
 
     sys = control.ss([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2), np.zeros((2, 1)))  # double integrator
 

@@ -73,7 +73,7 @@ def test_the_portability_environment_changes_the_numbers():
 def test_a_bad_perturbation_setting_is_refused_with_its_value():
     import pytest
 
-    from plants.numeric_perturbation import ENV_VAR, ulps_from_environment
+    from rise_cbf.plants.numeric_perturbation import ENV_VAR, ulps_from_environment
 
     assert ulps_from_environment({}) == 0 and ulps_from_environment({ENV_VAR: " -3 "}) == -3
     for bad in ("one", "1.5", "65", "-1000"):
@@ -82,8 +82,8 @@ def test_a_bad_perturbation_setting_is_refused_with_its_value():
 
 
 def test_the_cli_says_when_the_hook_is_on(monkeypatch, capsys):
-    import plants.numeric_perturbation as perturbation
-    from harness.cli import main
+    import rise_cbf.plants.numeric_perturbation as perturbation
+    from rise_cbf.harness.cli import main
 
     monkeypatch.setattr(perturbation, "ULPS", 2)
     assert main(["paper", "--cases", "nothing"]) == 2

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from rise_cbf_filter.barrier import BoxBarrier
-from rise_cbf_filter.config import FilterConfig
-from rise_cbf_filter.input_constraints import BoxInputConstraints
-from rise_cbf_filter.qp import QPFailedError, QPStatus, SafetyQP
-from rise_cbf_filter.safety_filter import NonFiniteInputError, SafetyFilter
+from rise_cbf.rise_cbf_filter.barrier import BoxBarrier
+from rise_cbf.rise_cbf_filter.config import FilterConfig
+from rise_cbf.rise_cbf_filter.input_constraints import BoxInputConstraints
+from rise_cbf.rise_cbf_filter.qp import QPFailedError, QPStatus, SafetyQP
+from rise_cbf.rise_cbf_filter.safety_filter import NonFiniteInputError, SafetyFilter
 
 A_BOX = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
 

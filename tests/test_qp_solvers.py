@@ -11,14 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plants.models.paper_example import f_k, nominal_tracker
-from rise_cbf_filter import qp as qp_module
-from rise_cbf_filter.barrier import Barrier
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.input_constraints import BoxInputConstraints
-from rise_cbf_filter.qp import AUTO_DAQP_MIN_M, QP_SOLVERS, QPStatus, SafetyQP, resolve_solver
-from rise_cbf_filter.safety_filter import SafetyFilter
-from rise_cbf_filter.system import load_description
+from rise_cbf.plants.models.paper_example import f_k, nominal_tracker
+from rise_cbf.rise_cbf_filter import qp as qp_module
+from rise_cbf.rise_cbf_filter.barrier import Barrier
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.input_constraints import BoxInputConstraints
+from rise_cbf.rise_cbf_filter.qp import AUTO_DAQP_MIN_M, QP_SOLVERS, QPStatus, SafetyQP, resolve_solver
+from rise_cbf.rise_cbf_filter.safety_filter import SafetyFilter
+from rise_cbf.rise_cbf_filter.system import load_description
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "descriptions" / "paper.py"

@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from rise_cbf_filter.bounds import chi, disturbance_bound
-from rise_cbf_filter.config import BoundForm
-from rise_cbf_filter.rates import convergence_rate, estimate_derivative_bounds, gain_condition_met, required_beta
+from rise_cbf.rise_cbf_filter.bounds import chi, disturbance_bound
+from rise_cbf.rise_cbf_filter.config import BoundForm
+from rise_cbf.rise_cbf_filter.rates import convergence_rate, estimate_derivative_bounds, gain_condition_met, required_beta
 
 
 def test_rate_8():

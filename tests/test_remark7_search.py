@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.cli import main
-from rise_cbf_filter.config import FilterConfig
-from rise_cbf_filter.feasibility import (DEFAULT_SEARCH, RANDOM_ONLY, FeasibilityError, Remark7Margin, SearchSettings,
+from rise_cbf.harness.cli import main
+from rise_cbf.rise_cbf_filter.config import FilterConfig
+from rise_cbf.rise_cbf_filter.feasibility import (DEFAULT_SEARCH, RANDOM_ONLY, FeasibilityError, Remark7Margin, SearchSettings,
                                          margin_upper_bound, search_worst_margin, uniform_margin)
-from rise_cbf_filter.system import (DescriptionError, SystemDescription, load_description, sample_safe_set,
+from rise_cbf.rise_cbf_filter.system import (DescriptionError, SystemDescription, load_description, sample_safe_set,
                                     validate_description)
 
 ROOT = Path(__file__).resolve().parents[1]

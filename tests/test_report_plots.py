@@ -8,15 +8,15 @@ import re
 import numpy as np
 import pytest
 
-from harness.cli import main
-from harness.engines.master import Record
-from harness.runs.plot_barrier import max_barrier_point, zoom_window
-from harness.runs.plot_identification import draw_identification, envelope_label, identification_reasons, \
+from rise_cbf.harness.cli import main
+from rise_cbf.harness.engines.master import Record
+from rise_cbf.harness.runs.plot_barrier import max_barrier_point, zoom_window
+from rise_cbf.harness.runs.plot_identification import draw_identification, envelope_label, identification_reasons, \
     identification_title, level_labels
-from harness.runs.plot_states import common_unit, group_by_unit
-from harness.runs.plot_style import curve_in_view, fmt_barrier, legend_in_view, peak_decimate, pyplot
-from harness.runs.plot_xy import barrier_grid
-from harness.runs.report import verdict_table
+from rise_cbf.harness.runs.plot_states import common_unit, group_by_unit
+from rise_cbf.harness.runs.plot_style import curve_in_view, fmt_barrier, legend_in_view, peak_decimate, pyplot
+from rise_cbf.harness.runs.plot_xy import barrier_grid
+from rise_cbf.harness.runs.report import verdict_table
 
 MAX_B = re.compile(r"^[+-]\d\.\d{3}e[+-]\d\d$")  # 4 significant digits: +5.888e-04
 

@@ -11,12 +11,12 @@ import math
 import numpy as np
 import pytest
 
-from plants.models.paper_example import f_k, nominal_tracker
-from rise_cbf_filter.barrier import Barrier
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.observer import euler_step_limit, matched_coefficients
-from rise_cbf_filter.safety_filter import SafetyFilter, StepTimingError
-from rise_cbf_filter.system import DescriptionError, SystemDescription, load_description, validate_description
+from rise_cbf.plants.models.paper_example import f_k, nominal_tracker
+from rise_cbf.rise_cbf_filter.barrier import Barrier
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.observer import euler_step_limit, matched_coefficients
+from rise_cbf.rise_cbf_filter.safety_filter import SafetyFilter, StepTimingError
+from rise_cbf.rise_cbf_filter.system import DescriptionError, SystemDescription, load_description, validate_description
 
 from golden_records import PAPER, paper_filter
 
@@ -191,7 +191,7 @@ def test_matched_observer_is_stable_where_euler_diverges():
     """The issue's case: alpha = 8, h = 0.3, x held. The Euler observer (driven directly,
     past the filter's refusal) grows without bound; the matched one stays bounded (the
     beta h = 0.45 sign steps leave a bounded limit cycle, no growth)."""
-    from rise_cbf_filter.observer import RiseObserver
+    from rise_cbf.rise_cbf_filter.observer import RiseObserver
 
     def held(integrator):
         obs = RiseObserver(2, 8.0, 2.0, 1.5, integrator=integrator)

@@ -4,12 +4,12 @@ refused before any step."""
 import numpy as np
 import pytest
 
-from harness.fmi.fmi3_instance import Fmu3Instance
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.engines.model_exchange3 import ModelExchangePlant
-from harness.runs.scenario_run import CouplingError, RunOptions, run_scenario
-from plants.plant_model import resolve_model
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.engines.model_exchange3 import ModelExchangePlant
+from rise_cbf.harness.runs.scenario_run import CouplingError, RunOptions, run_scenario
+from rise_cbf.plants.plant_model import resolve_model
+from rise_cbf.scenarios.library import SCENARIOS
 from session_results import computed_once
 
 NAMES = list(SCENARIOS)

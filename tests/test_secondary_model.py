@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.training.secondary_model import (
+from rise_cbf.harness.training.secondary_model import (
     TrainingSettings,
     build_network,
     main,
@@ -22,8 +22,8 @@ from harness.training.secondary_model import (
     save_weights,
     train,
 )
-from plants.models.paper_example import f_k_batch
-from rise_cbf_filter.secondary_model import (
+from rise_cbf.plants.models.paper_example import f_k_batch
+from rise_cbf.rise_cbf_filter.secondary_model import (
     DEFAULT_WEIGHTS_PATH,
     PAPER_LAYER_SIZES,
     MlpModel,
@@ -91,8 +91,8 @@ def test_shipped_forward_equals_torch(shipped):
 
 
 def test_runtime_module_does_not_import_torch():
-    code = ("import sys, rise_cbf_filter.secondary_model as m; m.MlpModel.load(); "
-            "import harness.training.secondary_model; "
+    code = ("import sys, rise_cbf.rise_cbf_filter.secondary_model as m; m.MlpModel.load(); "
+            "import rise_cbf.harness.training.secondary_model; "
             "sys.exit(1 if 'torch' in sys.modules else 0)")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,

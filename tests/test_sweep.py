@@ -11,12 +11,12 @@ import os
 import psutil
 import pytest
 
-from harness.cli import main as cli_main
-from harness.runs.scenario_run import build_scenario_fmus
-from harness.sweep.run import run_sweep, start_local_cluster
-from harness.sweep.spec import (Axis, FmuParameters, SpecError, SweepSpec, build_spec, check_against_fmus,
+from rise_cbf.harness.cli import main as cli_main
+from rise_cbf.harness.runs.scenario_run import build_scenario_fmus
+from rise_cbf.harness.sweep.run import run_sweep, start_local_cluster
+from rise_cbf.harness.sweep.spec import (Axis, FmuParameters, SpecError, SweepSpec, build_spec, check_against_fmus,
                                 parse_axis, point_run, read_spec_file)
-from scenarios.library import SCENARIOS
+from rise_cbf.scenarios.library import SCENARIOS
 
 
 @pytest.fixture(scope="module")

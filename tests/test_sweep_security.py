@@ -10,10 +10,10 @@ import subprocess
 
 import pytest
 
-from harness.cli import main as cli_main
-from harness.sweep.run import run_sweep
-from harness.sweep.security import SchedulerSecurityError, is_loopback, scheduler_security, split_address
-from harness.sweep.spec import build_spec
+from rise_cbf.harness.cli import main as cli_main
+from rise_cbf.harness.sweep.run import run_sweep
+from rise_cbf.harness.sweep.security import SchedulerSecurityError, is_loopback, scheduler_security, split_address
+from rise_cbf.harness.sweep.spec import build_spec
 
 
 @pytest.fixture(scope="module")

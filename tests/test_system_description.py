@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from harness.build.controller import build_controller_fmu
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.runs.verdicts import safety_verdict
-from rise_cbf_filter.config import FilterConfig
-from rise_cbf_filter.system import (DescriptionError, SystemDescription, complex_step_jacobian, load_description,
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.runs.verdicts import safety_verdict
+from rise_cbf.rise_cbf_filter.config import FilterConfig
+from rise_cbf.rise_cbf_filter.system import (DescriptionError, SystemDescription, complex_step_jacobian, load_description,
                                     validate_description)
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,7 +1,6 @@
 """Tests of training_rates (c1, c2 from the training trajectory).
 
-Run: PYTHONPATH=/tmp/dnn_cal:/tmp/dnn_cal/repo/fmu_src:/tmp/dnn_cal/repo \
-     python -m pytest -q /tmp/dnn_cal/test_training_rates.py
+Run: python -m pytest -q tests/test_training_rates.py
 """
 from __future__ import annotations
 
@@ -10,8 +9,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from plants.models.paper_example import f_k_batch, f_k_jacobian
-from harness.training.training_rates import (
+from rise_cbf.plants.models.paper_example import f_k_batch, f_k_jacobian
+from rise_cbf.harness.training.training_rates import (
     TrainingRates,
     residual_along,
     training_rates,
@@ -100,7 +99,7 @@ def test_no_model_matches_jacobian_along_training_trajectory():
 
 
 def test_training_trajectory_shape():
-    from harness.training.secondary_model import TrainingSettings
+    from rise_cbf.harness.training.secondary_model import TrainingSettings
 
     s = TrainingSettings(stop_time=2.0, n_samples=1000)
     t, x = training_trajectory(s)
@@ -159,7 +158,7 @@ def test_bad_model_outputs():
 
 
 def test_paper_summaries_get_both_kinds_of_c1_c2():
-    from harness.training.training_rates import add_training_rates
+    from rise_cbf.harness.training.training_rates import add_training_rates
 
     summaries = [{"case": "dnn-rise", "secondary_model": True, "alpha": 8.0, "k_d": 2.0},
                  {"case": "rise", "secondary_model": False, "alpha": 8.0, "k_d": 2.0},

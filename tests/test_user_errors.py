@@ -7,9 +7,9 @@ import threading
 
 import pytest
 
-from harness.cli import main
-from harness.fmi.fmi2_instance import FmuCallError
-from harness.runs.processes import TaskError, error_text, portable_error, run_in_processes
+from rise_cbf.harness.cli import main
+from rise_cbf.harness.fmi.fmi2_instance import FmuCallError
+from rise_cbf.harness.runs.processes import TaskError, error_text, portable_error, run_in_processes
 
 
 class _Unpicklable(RuntimeError):

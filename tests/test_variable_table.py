@@ -10,20 +10,24 @@ import math
 import re
 import subprocess
 import zipfile
+from pathlib import Path
 
 import pytest
 from fmpy import read_model_description
 
-from harness.build import variable_docs
-from harness.build.controller import build_controller_fmu
-from harness.build.model_annotations import RANGE_PREFIX
-from harness.build.native_controller import build_native_controller, c_compiler
-from harness.fmi.errors import FmuCallError
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.build.paper_fmus import PAPER_DESCRIPTION
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.system import load_description
-from rise_cbf_filter.variables import CONFIG_FIELDS, FMI_TYPES, VARIABLES, ControllerVariable, entries, resolve_unit
+from rise_cbf.harness.build import variable_docs
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.harness.build.model_annotations import RANGE_PREFIX
+from rise_cbf.harness.build.native_controller import build_native_controller, c_compiler
+from rise_cbf.harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.system import load_description
+from rise_cbf.rise_cbf_filter.variables import CONFIG_FIELDS, FMI_TYPES, VARIABLES, ControllerVariable, entries, resolve_unit
+
+#: The checkout's user guide (the tests run against the installed package, whose default is a checkout's)
+USER_GUIDE = Path(__file__).resolve().parents[1] / "docs" / "user_guide.md"
 
 #: FMI 3 type names as FMI 2's, to compare the two versions' variables.
 AS_FMI2 = {names[3]: names[2] for names in FMI_TYPES.values()}
@@ -146,7 +150,7 @@ def test_a_bad_entry_is_refused():
 
 # --- the user guide -------------------------------------------------------------------------------
 def test_the_user_guides_tables_are_the_generated_ones():
-    text = variable_docs.USER_GUIDE.read_text(encoding="utf-8")
+    text = USER_GUIDE.read_text(encoding="utf-8")
     variable_docs.check(text)
     assert variable_docs.render(text) == text
     assert "| `beta` | Real / Float64 | tunable | 1.5 | >= 0 |" in text
@@ -158,7 +162,7 @@ def test_the_user_guides_tables_are_the_generated_ones():
     (("<!-- end variable table: parameters -->", ""), "0 end markers of the parameters table"),
 ])
 def test_an_edited_table_is_caught(edit, message):
-    text = variable_docs.USER_GUIDE.read_text(encoding="utf-8")
+    text = USER_GUIDE.read_text(encoding="utf-8")
     assert edit[0] in text
     with pytest.raises(variable_docs.TableMismatch, match=re.escape(message)):
         variable_docs.check(text.replace(edit[0], edit[1]))
@@ -166,7 +170,7 @@ def test_an_edited_table_is_caught(edit, message):
 
 def test_the_command_checks_and_rewrites(tmp_path, capsys):
     page = tmp_path / "guide.md"
-    text = variable_docs.USER_GUIDE.read_text(encoding="utf-8")
+    text = USER_GUIDE.read_text(encoding="utf-8")
     page.write_text(text.replace("| `k_b` | Real / Float64 | tunable | 10 |", "| `k_b` | Real | tunable | 10 |"))
     assert variable_docs.main(["--check", "--file", str(page)]) == 1
     assert "the parameters table" in capsys.readouterr().err

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from harness.runs.verdicts import identification_verdict, qp_health, safety_verdict, settle_time
+from rise_cbf.harness.runs.verdicts import identification_verdict, qp_health, safety_verdict, settle_time
 
 
 def test_safety_verdict_finds_max_and_time():

@@ -6,7 +6,7 @@ value reference, the facts in ``fg_model``) and the helpers the glue offers it.
 hooks, ``glue_common.c`` (with ``glue_common.h``) what both share. The native controller
 (``native_controller/c/controller_hooks.c``), the native plants
 (``native_plant/c/plant_hooks.c``) and the spiral tracker (``native_plant/c/tracker.c``) are the
-models; :func:`harness.build.native_toolchain.copy_glue` puts the glue beside a model's sources.
+models; :func:`rise_cbf.harness.build.native_toolchain.copy_glue` puts the glue beside a model's sources.
 """
 from pathlib import Path
 

@@ -2,7 +2,7 @@
 
 This package is the method layer: no FMI in it. The controller FMUs carry it in their
 ``resources/`` folder; their facades (:mod:`rise_cbf_fmu`, beside this package) are thin
-layers over :class:`~rise_cbf_filter.safety_filter.SafetyFilter`.
+layers over :class:`~rise_cbf.rise_cbf_filter.safety_filter.SafetyFilter`.
 
 Reference: Isaly, Patil, Sweatland, Sanfelice, Dixon, "Adaptive Safety with a
 RISE-Based Disturbance Observer" (equation numbers in docstrings are the paper's).

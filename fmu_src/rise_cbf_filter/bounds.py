@@ -63,7 +63,7 @@ def sampled_bound(residual: float, reach: float, last_step: float, variation: fl
           + variation + 2 eps / H
 
     with d_m the disturbance measured over the last W intervals (of total length H;
-    :class:`~rise_cbf_filter.increment.IncrementMeter`). The first L_d term moves d from
+    :class:`~rise_cbf.rise_cbf_filter.increment.IncrementMeter`). The first L_d term moves d from
     where d_m measured it (the samples within ``reach`` of x_k) to x_k, the second covers
     the next interval's excursion; ``variation`` (the known dynamics' largest change over
     one interval) is the first-order error of the interval average when the plant is not
@@ -83,7 +83,7 @@ def sampled_bound(residual: float, reach: float, last_step: float, variation: fl
     span : float
         H, the window's length in time.
     lipschitz_d, noise_bound : float
-        L_d and eps of :class:`~rise_cbf_filter.config.FilterConfig`.
+        L_d and eps of :class:`~rise_cbf.rise_cbf_filter.config.FilterConfig`.
     """
     eps = noise_bound
     return (residual + lipschitz_d * (reach + 2.0 * eps) + lipschitz_d * (last_step + 2.0 * eps) + variation

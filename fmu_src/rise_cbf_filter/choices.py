@@ -1,8 +1,8 @@
 """The named choices of the filter's configuration: mode, bound form, observer integrator.
 
-Their own module, below :mod:`rise_cbf_filter.config` and :mod:`rise_cbf_filter.variables`,
+Their own module, below :mod:`rise_cbf.rise_cbf_filter.config` and :mod:`rise_cbf.rise_cbf_filter.variables`,
 so that the table of the controller's variables can name them and the configuration can
-validate against the table. :mod:`rise_cbf_filter.config` re-exports them.
+validate against the table. :mod:`rise_cbf.rise_cbf_filter.config` re-exports them.
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ class ObserverIntegrator(str, Enum):
     """How the observer (5)-(6) is advanced over one sample."""
 
     #: explicit Euler, as the paper's simulation (stable only for h below
-    #: :func:`rise_cbf_filter.observer.euler_step_limit`; larger steps are refused)
+    #: :func:`rise_cbf.rise_cbf_filter.observer.euler_step_limit`; larger steps are refused)
     EULER = "euler"
     #: pole-matched: the error dynamics' linear part has the eigenvalues exp(s_i h) of the
     #: continuous flow, stable at every h (docs/sampled_bound.md)

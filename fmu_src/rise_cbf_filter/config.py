@@ -164,14 +164,14 @@ _DOC = """Gains and bounds of the RISE observer and CBF-QP, with the paper's val
         it is not installed) or 'auto' (default: OSQP for m < AUTO_DAQP_MIN_M = 3 inputs,
         which keeps every recorded result bit for bit, DAQP from m = 3 on when it is
         installed; docs/qp_scaling.md). Either way the other solver and the slack-relaxed
-        QP are the fallbacks (rise_cbf_filter.qp).
+        QP are the fallbacks (rise_cbf.rise_cbf_filter.qp).
 
     Notes
     -----
     The fields, their defaults and their ranges are the configuration entries of
-    :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES` (the class is made from them).
+    :data:`rise_cbf.rise_cbf_filter.variables.CONTROLLER_VARIABLES` (the class is made from them).
     :data:`TUNABLE` lists the gains a running filter may change
-    (:meth:`rise_cbf_filter.safety_filter.SafetyFilter.set_gains`); the others fix the
+    (:meth:`rise_cbf.rise_cbf_filter.safety_filter.SafetyFilter.set_gains`); the others fix the
     observer's dynamics (alpha, k_d set lambda and so the envelope d_UB(t)), the QP's
     structure or its solver, and are fixed once the filter is built.
 """

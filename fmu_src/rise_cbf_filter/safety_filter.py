@@ -13,7 +13,7 @@ the same step may be retried; the FMU turns it into a failed ``doStep`` and a
   the previous step (t = t_prev + h_prev, to 1e-3 h_prev) (:class:`StepTimingError`);
   a step size that changes from one step to the next is fine: the observer integrates
   with the h given; in mode 'rise' with the Euler observer, a step at or beyond the
-  observer's stability limit (:func:`~rise_cbf_filter.observer.euler_step_limit`:
+  observer's stability limit (:func:`~rise_cbf.rise_cbf_filter.observer.euler_step_limit`:
   h >= 0.255 s at alpha = 8, k_d = 2), and with the 'sampled' bound a step with
   k_b h > 1 (the sampled CBF condition B_{k+1} <= (1 - k_b h) B_k no longer keeps
   B <= 0) (:class:`StepTimingError`);
@@ -23,8 +23,8 @@ the same step may be retried; the FMU turns it into a failed ``doStep`` and a
   (:class:`ComputedValueError`, naming the quantity and the state).
 
 A QP that is infeasible or not solved to tolerance is not refused: it is reported
-(:class:`~rise_cbf_filter.qp.QPStatus`, ``slack``) with the policy of
-:mod:`rise_cbf_filter.qp`.
+(:class:`~rise_cbf.rise_cbf_filter.qp.QPStatus`, ``slack``) with the policy of
+:mod:`rise_cbf.rise_cbf_filter.qp`.
 """
 from __future__ import annotations
 

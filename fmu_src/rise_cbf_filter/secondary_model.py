@@ -190,7 +190,7 @@ class MlpModel:
         if not path.is_file():
             raise FileNotFoundError(
                 f"secondary-model weights file {str(path)!r} not found; create it with "
-                f"'python -m harness.training.secondary_model --out {path}'")
+                f"'python -m rise_cbf.harness.training.secondary_model --out {path}'")
         try:
             archive = np.load(path, allow_pickle=False)
         except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:

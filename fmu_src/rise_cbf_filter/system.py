@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 import numpy as np
-from fmi_units import UnitError, check_annotations
+from rise_cbf.fmi_units import UnitError, check_annotations
 
 from .barrier import Barrier
 from .config import ConfigError, FilterConfig
@@ -80,7 +80,7 @@ class SystemDescription:
     params : dict
         Named parameters (float, int, bool or str defaults) the FMU exposes.
     check_params : callable, optional
-        ``check_params(params)`` raising :class:`~rise_cbf_filter.config.ConfigError`
+        ``check_params(params)`` raising :class:`~rise_cbf.rise_cbf_filter.config.ConfigError`
         for a value out of range; called whenever the filter is built.
     sample_lower, sample_upper : sequence of float
         A box containing S; the safe set is sampled from it (rejecting B > 0).
@@ -96,9 +96,9 @@ class SystemDescription:
         FMU's model description carries them and the derived units (``x_hat`` as x,
         ``d_hat`` and ``f_hat`` as x per second, the gains alpha, k_d and k_b in 1/s, and,
         where every state has the same unit, beta, d_bar and d_UB); see
-        :func:`harness.build.model_annotations.controller_annotations`.
+        :func:`rise_cbf.harness.build.model_annotations.controller_annotations`.
     ranges : dict, optional
-        ``{parameter name: range}`` of numeric parameters, a :class:`fmi_units.Interval`
+        ``{parameter name: range}`` of numeric parameters, a :class:`rise_cbf.fmi_units.Interval`
         or its text (``"> 0"``, ``">= 0 and <= 1"``); :meth:`bound_params` refuses a
         value outside it and the FMU's model description states it.
     time_varying_barrier : bool
@@ -385,7 +385,7 @@ class ValidationReport:
         Largest |J - J_fd| / max(1, |J_fd|) over the samples.
     feasibility_margin : float
         min over the points searched (the samples, the boundary of S, local searches; see
-        :func:`rise_cbf_filter.feasibility.search_worst_margin`) of the largest uniform
+        :func:`rise_cbf.rise_cbf_filter.feasibility.search_worst_margin`) of the largest uniform
         margin s (capped at MARGIN_CAP) with which K_UB(x) is met (s >= 0: feasible; the
         cap means unbounded); see Remark 7.
     worst_point : list of float
@@ -468,9 +468,9 @@ def validate_description(system: SystemDescription, params: Optional[dict] = Non
     ``jacobian_rtol``) on ``n_samples`` points of S; and Remark 7, K_UB(x) =
     {u in Psi(x) : grad B_i^T (f + g u) + d_bar ||grad B_i|| <= -gamma_i(x)} nonempty on S
     (at t = 0), by a linear program that maximises a uniform margin s <= MARGIN_CAP at each
-    point of a worst-case search (:func:`rise_cbf_filter.feasibility.search_worst_margin`:
+    point of a worst-case search (:func:`rise_cbf.rise_cbf_filter.feasibility.search_worst_margin`:
     the samples, the boundary of S, local searches from the worst points, a refinement;
-    ``search`` sets its budget, default :data:`~rise_cbf_filter.feasibility.DEFAULT_SEARCH`).
+    ``search`` sets its budget, default :data:`~rise_cbf.rise_cbf_filter.feasibility.DEFAULT_SEARCH`).
     """
     p = system.bound_params(params)
     n, m = system.n, system.m

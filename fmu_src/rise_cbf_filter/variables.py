@@ -1,17 +1,17 @@
 """The controller's parameters, inputs and outputs as one table (data, no FMI).
 
 Every consumer reads this table instead of spelling the names out again: the
-configuration's validation and its messages (:mod:`rise_cbf_filter.config`), the
-controller FMUs' variables (:mod:`rise_cbf_fmu.controller_core` and the facades), the
+configuration's validation and its messages (:mod:`rise_cbf.rise_cbf_filter.config`), the
+controller FMUs' variables (:mod:`rise_cbf.rise_cbf_fmu.controller_core` and the facades), the
 native controller's generated C checks and value references
-(:mod:`native_controller.generate`), the units and ranges in the model descriptions
-(:mod:`harness.build.model_annotations`), the harness's gain and output names and the user
-guide's tables (:mod:`harness.build.variable_docs`).
+(:mod:`rise_cbf.native_controller.generate`), the units and ranges in the model descriptions
+(:mod:`rise_cbf.harness.build.model_annotations`), the harness's gain and output names and the user
+guide's tables (:mod:`rise_cbf.harness.build.variable_docs`).
 
 One :class:`ControllerVariable` per entry, in the order the FMUs register them (value
 references follow it: a new variable is only ever appended). An entry is one variable, or
 one per component (``per``: the states, the inputs, the barrier's components or the
-description's own parameters). Ranges are :class:`fmi_units.Interval` (written in its
+description's own parameters). Ranges are :class:`rise_cbf.fmi_units.Interval` (written in its
 words, ``"> 1"``, ``">= 0 and <= 1"``), the notation of the validation messages and of the
 model descriptions' ``allowed: ...``.
 
@@ -26,7 +26,7 @@ from dataclasses import KW_ONLY, dataclass
 from enum import Enum
 from typing import Optional, Sequence
 
-from fmi_units import Interval, per_second
+from rise_cbf.fmi_units import Interval, per_second
 
 from .choices import BoundForm, Mode, ObserverIntegrator
 from .qp import QP_SOLVERS
@@ -94,9 +94,9 @@ class ControllerVariable:
     group : str
         One of :data:`GROUPS`.
     default : object
-        The value of :class:`rise_cbf_filter.config.FilterConfig`'s default (the paper's
+        The value of :class:`rise_cbf.rise_cbf_filter.config.FilterConfig`'s default (the paper's
         gains), or an output's value before the first step.
-    range : fmi_units.Interval or str, optional
+    range : rise_cbf.fmi_units.Interval or str, optional
         The allowed values of a numeric parameter.
     choices : tuple of str or Enum class
         The allowed values of a string parameter.
@@ -356,7 +356,7 @@ def names(fmi_version: Optional[int] = None, **match) -> tuple:
 
 #: Every entry by name (a family by its family name: ``x``, ``u_nom``, ``B``, ``params``, ...).
 VARIABLES = {e.name: e for e in CONTROLLER_VARIABLES}
-#: The fields of :class:`rise_cbf_filter.config.FilterConfig`, in its order.
+#: The fields of :class:`rise_cbf.rise_cbf_filter.config.FilterConfig`, in its order.
 CONFIG_FIELDS = entries(causality="parameter", per=None)
 #: The configuration fields the FMUs expose as parameters.
 FMU_CONFIG_NAMES = names(2, causality="parameter")

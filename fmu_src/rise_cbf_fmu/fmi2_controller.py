@@ -1,8 +1,8 @@
 """Controller FMU (FMI 2 co-simulation, pythonfmu) for any system description.
 
-The pythonfmu adapter of :class:`rise_cbf_fmu.controller_facade.ControllerFacade` (one
-implementation for both FMI versions) over :class:`rise_cbf_fmu.controller_core.ControllerCore`
-(which wraps :class:`rise_cbf_filter.safety_filter.SafetyFilter`). The FMU carries the
+The pythonfmu adapter of :class:`rise_cbf.rise_cbf_fmu.controller_facade.ControllerFacade` (one
+implementation for both FMI versions) over :class:`rise_cbf.rise_cbf_fmu.controller_core.ControllerCore`
+(which wraps :class:`rise_cbf.rise_cbf_filter.safety_filter.SafetyFilter`). The FMU carries the
 ``rise_cbf_filter`` package and the user's description as
 ``resources/system_description.py`` (plus its data files); ``rise-cbf build --system``
 generates a one-line subclass ``<name>Controller`` of :class:`SystemControllerSlave`.
@@ -28,7 +28,7 @@ state refusal is fatal, as pythonfmu offers nothing else, but leaves the instanc
 to call again and to free. Messages are %-escaped (pythonfmu hands them to the host's
 printf-style logger) and errors reach the host even with loggingOn = False.
 
-Failures (the policy is :mod:`rise_cbf_fmu.controller_core`'s): a refused step
+Failures (the policy is :mod:`rise_cbf.rise_cbf_fmu.controller_core`'s): a refused step
 (NaN, inf or |v| > 1e100 input, bad step size or time, non-finite computed value,
 exception in the description, a parameter set refused since the last step) makes
 ``doStep`` fail with an fmi2Error-status log message naming the cause, the time and
@@ -58,8 +58,8 @@ import pythonfmu.variables
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 
-from fmi_guard import Fmi2HostSafety
-from rise_cbf_fmu.controller_facade import ControllerFacade, library_types, status_levels
+from rise_cbf.fmi_guard import Fmi2HostSafety
+from rise_cbf.rise_cbf_fmu.controller_facade import ControllerFacade, library_types, status_levels
 
 
 class SystemControllerSlave(ControllerFacade, Fmi2HostSafety, Fmi2Slave):

@@ -1,8 +1,8 @@
 """Controller FMU (FMI 3 co-simulation, pythonfmu3) for any system description.
 
-The pythonfmu3 adapter of :class:`rise_cbf_fmu.controller_facade.ControllerFacade`, as
-:mod:`rise_cbf_fmu.fmi2_controller` is pythonfmu's: the same
-:class:`~rise_cbf_fmu.controller_core.ControllerCore`, the same variable names (and the
+The pythonfmu3 adapter of :class:`rise_cbf.rise_cbf_fmu.controller_facade.ControllerFacade`, as
+:mod:`rise_cbf.rise_cbf_fmu.fmi2_controller` is pythonfmu's: the same
+:class:`~rise_cbf.rise_cbf_fmu.controller_core.ControllerCore`, the same variable names (and the
 independent variable ``time`` first),
 start values, variabilities (beta, d_bar, d_ub_floor, k_b tunable), timing semantics,
 failure behaviour and FMU state. Differences: pythonfmu3 reports a failed ``doStep``
@@ -22,8 +22,8 @@ import pythonfmu3
 from pythonfmu3 import CoSimulation, Fmi3Causality, Fmi3Initial, Fmi3SlaveBase, Fmi3Status, Fmi3StepResult, \
     Fmi3Variability
 
-from fmi_guard import Fmi3HostSafety
-from rise_cbf_fmu.controller_facade import ControllerFacade, library_types, status_levels
+from rise_cbf.fmi_guard import Fmi3HostSafety
+from rise_cbf.rise_cbf_fmu.controller_facade import ControllerFacade, library_types, status_levels
 
 
 class SystemControllerSlave3(ControllerFacade, Fmi3HostSafety, Fmi3SlaveBase, CoSimulation):

@@ -1,11 +1,12 @@
 """What one FMU build bundles: its private namespace, its manifest and its runtime requirements.
 
-Every builder of this project (:mod:`harness.build.paper_fmus`, :mod:`harness.build.controller`,
-:mod:`harness.build.plants`) stages the FMU's ``resources/`` in a temporary folder with
+Every builder of this project (:mod:`rise_cbf.harness.build.paper_fmus`, :mod:`rise_cbf.harness.build.controller`,
+:mod:`rise_cbf.harness.build.plants`) stages the FMU's ``resources/`` in a temporary folder with
 :func:`stage` and hands pythonfmu / pythonfmu3 the staged files:
 
-* the bundled packages and modules (``rise_cbf_filter``, ``plants``, ``fmi_units``,
-  ``fmi_guard``, ...), copied without ``__pycache__``;
+* the bundled parts of the ``rise_cbf`` package (``rise_cbf/rise_cbf_filter``, ``rise_cbf/plants``,
+  ``rise_cbf/fmi_units.py``, ``rise_cbf/fmi_guard.py``, ...) under ``rise_cbf/``, and a user's own
+  packages beside a description at the top, copied without ``__pycache__``;
 * ``_rcfmu_<tag>.py``, a copy of ``fmi_namespace.py``: the build's private namespace.
   ``<tag>`` is a SHA-256 of everything staged, so two builds with different code get
   different module names (the generated slave module carries the tag as well), and an
@@ -13,7 +14,7 @@ Every builder of this project (:mod:`harness.build.paper_fmus`, :mod:`harness.bu
 * ``fmu_manifest.json``: the tag, the privately loaded names, the FMI version, the kind
   of FMU, the versions of pythonfmu/pythonfmu3 it was built with, and the runtime
   requirements (:func:`runtime_requirements`). After the build :func:`finish` adds the
-  model description's GUID (checked at instantiation by :mod:`fmi_guard`) and writes the
+  model description's GUID (checked at instantiation by :mod:`rise_cbf.fmi_guard`) and writes the
   requirements into the model description (FMI 2 ``VendorAnnotations``, FMI 3
   ``Annotations``), from where the documentation page shows them.
 
@@ -29,6 +30,7 @@ import ast
 import contextlib
 import hashlib
 import importlib.metadata
+import importlib.util
 import json
 import re
 import shutil
@@ -39,16 +41,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
-import fmi_units
+from rise_cbf import fmi_units
 
-from harness.fmi.archive import replace_members
+from rise_cbf.harness.fmi.archive import replace_members
 
 #: The dependency-free top-level modules of ``fmu_src/`` beside ``fmi_units``. They are
 #: located by path (they are bundled, never imported by the harness): ``fmi_namespace.py``
 #: becomes each build's namespace module, ``fmi_guard.py`` is bundled into every FMU.
 _FMU_SRC = Path(fmi_units.__file__).resolve().parent
 NAMESPACE_SOURCE = _FMU_SRC / "fmi_namespace.py"
-#: Name of the manifest in ``resources/`` (``fmi_namespace.MANIFEST``).
+#: Name of the manifest in ``resources/`` (``rise_cbf.fmi_namespace.MANIFEST``).
 MANIFEST = "fmu_manifest.json"
 #: Prefix of the private namespace module (``_rcfmu_<tag>``).
 NAMESPACE_PREFIX = "_rcfmu_"
@@ -89,7 +91,7 @@ class StagedBundle:
     items: list = field(default_factory=list)
 
     def private(self, dotted: str) -> str:
-        """``rise_cbf_filter.config`` -> ``_rcfmu_<tag>.rise_cbf_filter.config``."""
+        """``rise_cbf.rise_cbf_filter.config`` -> ``_rcfmu_<tag>.rise_cbf_filter.config``."""
         return f"{self.namespace}.{dotted}"
 
     def write_script(self, module_name: str, source: str) -> Path:
@@ -103,6 +105,29 @@ def _top_level_name(path: Path) -> Optional[str]:
     if path.is_dir():
         return path.name if (path / "__init__.py").is_file() else None
     return path.stem if path.suffix == ".py" else None
+
+
+#: The project's one top-level package. Its parts an FMU bundles are staged under
+#: ``resources/rise_cbf/`` (with the package's own ``__init__.py``) and loaded privately.
+PROJECT_PACKAGE = "rise_cbf"
+_PACKAGE_INIT = _FMU_SRC / "__init__.py"
+
+
+def bundled_name(path: Path) -> str:
+    """The dotted name a bundled package folder or module file is imported by:
+    ``rise_cbf.<name>`` for a part of this project (``plants/`` -> ``rise_cbf.plants``),
+    else its own top-level name (a user's package beside a description)."""
+    path = Path(path).resolve()
+    name = path.name if path.is_dir() else path.stem
+    try:
+        spec = importlib.util.find_spec(f"{PROJECT_PACKAGE}.{name}")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is not None:
+        where = list(spec.submodule_search_locations or ()) or ([spec.origin] if spec.origin else [])
+        if any(Path(w).resolve() == path for w in where):
+            return f"{PROJECT_PACKAGE}.{name}"
+    return name
 
 
 def _digest(folder: Path) -> str:
@@ -127,7 +152,7 @@ def stage(folder: Path, files: Iterable[Path], entry_modules: Sequence[str], fmi
         Packages (folders) and files to bundle; :data:`GUARD_MODULES` are added.
     entry_modules : sequence of str
         Dotted names (of bundled modules) the FMU imports first, for
-        :func:`runtime_requirements` (e.g. ``rise_cbf_fmu.fmi2_controller``).
+        :func:`runtime_requirements` (e.g. ``rise_cbf.rise_cbf_fmu.fmi2_controller``).
     fmi_version : int
     kind : str
         'controller', 'plant' or 'tracker' (recorded in the manifest).
@@ -141,13 +166,21 @@ def stage(folder: Path, files: Iterable[Path], entry_modules: Sequence[str], fmi
     staged, private = [], set()
     for src in [*map(Path, files), *GUARD_MODULES]:
         src = Path(src).resolve()
-        dst = folder / src.name
+        in_project = bundled_name(src).startswith(PROJECT_PACKAGE + ".")
+        dst = (folder / PROJECT_PACKAGE if in_project else folder) / src.name
         if dst.exists():
             continue
+        dst.parent.mkdir(parents=True, exist_ok=True)
         if src.is_dir():
             shutil.copytree(src, dst, ignore=_IGNORE)
         else:
             shutil.copy2(src, dst)
+        if in_project:
+            if not (folder / PROJECT_PACKAGE / "__init__.py").exists():
+                shutil.copy2(_PACKAGE_INIT, folder / PROJECT_PACKAGE / "__init__.py")
+                staged.append(folder / PROJECT_PACKAGE)
+            private.add(PROJECT_PACKAGE)
+            continue
         staged.append(dst)
         name = _top_level_name(dst)
         if name is not None and name not in FMI_LIBRARIES:
@@ -390,7 +423,7 @@ def annotate_requirements(xml: bytes, manifest: dict) -> bytes:
 
 def finish(fmu_path: Path) -> Path:
     """Record the model description's GUID in the manifest and the requirements in the
-    model description (after the build and :func:`harness.build.model_annotations.annotate_fmu`)."""
+    model description (after the build and :func:`rise_cbf.harness.build.model_annotations.annotate_fmu`)."""
     fmu_path = Path(fmu_path)
     with zipfile.ZipFile(fmu_path) as z:
         xml = z.read("modelDescription.xml")

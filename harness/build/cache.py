@@ -31,13 +31,16 @@ import subprocess
 import sys
 from pathlib import Path
 
-from harness.build.file_lock import exclusive
+import rise_cbf
+from rise_cbf import plants, scenarios
+from rise_cbf.harness.build.file_lock import exclusive
 
 ENV_VAR = "RISE_CBF_BUILD_CACHE"
 
-_ROOT = Path(__file__).resolve().parents[2]
-#: What an FMU is built from: every file below these folders of the project.
-_SOURCES = ("fmu_src", "plants", "scenarios", "harness/build", "examples")
+#: What an FMU is built from: every file below these folders, wherever the package is
+#: (a checkout's fmu_src/, plants/, ... or an installation's rise_cbf/), and a checkout's examples/.
+_SOURCES = tuple(dict.fromkeys(Path(m.__file__).resolve().parent for m in (rise_cbf, plants, scenarios)))
+_SOURCES += (Path(__file__).resolve().parent, Path(__file__).resolve().parents[2] / "examples")
 _PACKAGES = ("pythonfmu", "pythonfmu3", "fmpy", "casadi", "numpy")
 _SUFFIXES = (".py", ".c", ".h", ".npz", ".xml", ".txt", ".json", ".toml")
 
@@ -50,11 +53,10 @@ def _environment_fingerprint() -> str:
             h.update(f"{name}={importlib.metadata.version(name)}".encode())
         except importlib.metadata.PackageNotFoundError:
             h.update(f"{name}=none".encode())
-    for folder in _SOURCES:
-        base = _ROOT / folder
+    for base in _SOURCES:
         for path in sorted(p for p in base.rglob("*") if p.is_file() and p.suffix in _SUFFIXES
                            and "__pycache__" not in p.parts and ".egg-info" not in str(p)):
-            h.update(str(path.relative_to(_ROOT)).encode() + b"\0" + path.read_bytes())
+            h.update(path.relative_to(base).as_posix().encode() + b"\0" + path.read_bytes())
     return h.hexdigest()
 
 

@@ -3,7 +3,7 @@
 The page says what the FMU does (its description attribute), how to use it (FMI
 version, interfaces), and lists every variable: inputs, outputs and parameters with
 their type, unit, start value, allowed range and description. The allowed range of a
-parameter is the phrase ``allowed: ...`` that :func:`harness.build.model_annotations.annotate_fmu`
+parameter is the phrase ``allowed: ...`` that :func:`rise_cbf.harness.build.model_annotations.annotate_fmu`
 ends its description with (it states open bounds such as ``> 1`` too), else the range
 its ``min`` / ``max`` attributes give.
 """
@@ -14,9 +14,9 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from harness.build.bundle import pip_line, read_manifest
-from harness.build.model_annotations import RANGE_PREFIX
-from harness.fmi.archive import replace_members
+from rise_cbf.harness.build.bundle import pip_line, read_manifest
+from rise_cbf.harness.build.model_annotations import RANGE_PREFIX
+from rise_cbf.harness.fmi.archive import replace_members
 
 _SECTIONS = (("input", "Inputs"), ("output", "Outputs"), ("parameter", "Parameters"))
 
@@ -52,7 +52,7 @@ def allowed_range(variable) -> str:
 
 
 def runtime_note(fmu_path: Path) -> str:
-    """What the host needs to run the FMU, from its build manifest (:mod:`harness.build.bundle`)."""
+    """What the host needs to run the FMU, from its build manifest (:mod:`rise_cbf.harness.build.bundle`)."""
     manifest = read_manifest(fmu_path)
     python = html.escape(manifest.get("python") or "3")
     packages = manifest.get("requirements")

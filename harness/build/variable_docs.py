@@ -1,7 +1,7 @@
 """The user guide's tables of the controller's variables and parameters, from the variable table.
 
-``python -m harness.build.variable_docs`` rewrites the tables between their markers in
-``docs/user_guide.md`` from :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`;
+``python -m rise_cbf.harness.build.variable_docs`` rewrites the tables between their markers in
+``docs/user_guide.md`` from :data:`rise_cbf.rise_cbf_filter.variables.CONTROLLER_VARIABLES`;
 ``--check`` only says whether the committed tables are the generated ones (exit 1 if not;
 ``tests/test_variable_table.py`` runs the same check).
 
@@ -17,12 +17,12 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-from rise_cbf_filter.variables import ALL_BOUND_FORMS, ALL_MODES, FMI_TYPES, UNIT_FORMS, entries
+from rise_cbf.rise_cbf_filter.variables import ALL_BOUND_FORMS, ALL_MODES, FMI_TYPES, UNIT_FORMS, entries
 
 #: The user guide, relative to the repository.
 USER_GUIDE = Path(__file__).resolve().parents[2] / "docs" / "user_guide.md"
 #: The blocks this module writes: {name: (start marker, end marker)}.
-MARKERS = {name: (f"<!-- variable table: {name} (python -m harness.build.variable_docs) -->",
+MARKERS = {name: (f"<!-- variable table: {name} (python -m rise_cbf.harness.build.variable_docs) -->",
                   f"<!-- end variable table: {name} -->") for name in ("variables", "parameters")}
 
 #: The paper controller's component labels, and how a family's description names its component.
@@ -132,11 +132,11 @@ def check(text: str) -> None:
             raise TableMismatch(
                 f"{USER_GUIDE.name}, the {name} table, line {line + 1} of the block: got "
                 f"{(got[line] if line < len(got) else '(nothing)')!r}, expected "
-                f"{(want[line] if line < len(want) else '(nothing)')!r}: run python -m harness.build.variable_docs")
+                f"{(want[line] if line < len(want) else '(nothing)')!r}: run python -m rise_cbf.harness.build.variable_docs")
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m harness.build.variable_docs", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m rise_cbf.harness.build.variable_docs", description=__doc__.split("\n")[0])
     parser.add_argument("--check", action="store_true", help="only check that the committed tables are current")
     parser.add_argument("--file", type=Path, default=USER_GUIDE, help="the Markdown file (default: the user guide)")
     args = parser.parse_args(argv)
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
             return 0
         args.file.write_text(render(text), encoding="utf-8")
     except TableMismatch as err:
-        print(f"python -m harness.build.variable_docs: {err}", file=sys.stderr)
+        print(f"python -m rise_cbf.harness.build.variable_docs: {err}", file=sys.stderr)
         return 1
     print(f"wrote the variable tables of {args.file}")
     return 0

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rise_cbf_filter.system import load_description
+from rise_cbf.rise_cbf_filter.system import load_description
 
-from harness.build.controller import controller_parameter_table
-from harness.engines.tools import resolve_coupling
-from harness.runs.loop_settings import controller_parameters
+from rise_cbf.harness.build.controller import controller_parameter_table
+from rise_cbf.harness.engines.tools import resolve_coupling
+from rise_cbf.harness.runs.loop_settings import controller_parameters
 
 #: Files that mark a folder as holding a run's results (``paper``/``run``: summary.json, ``matrix``).
 RESULT_FILES = ("summary.json", "matrix.json")

@@ -4,16 +4,16 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from scenarios.library import SCENARIOS
+from rise_cbf.scenarios.library import SCENARIOS
 
-from harness.commands.checks import check_multiple, check_out, check_settings, scenario_names
-from harness.commands.results import print_backend, run_jobs_and_report
-from harness.engines.tools import resolve_coupling
-from harness.runs.jobs import Job
-from harness.runs.loop_settings import loop_from_args, parse_settings
-from harness.runs.report import verdict_table
-from harness.runs.scenario_run import RunOptions, check_backend
-from harness.training.training_rates import add_training_rates
+from rise_cbf.harness.commands.checks import check_multiple, check_out, check_settings, scenario_names
+from rise_cbf.harness.commands.results import print_backend, run_jobs_and_report
+from rise_cbf.harness.engines.tools import resolve_coupling
+from rise_cbf.harness.runs.jobs import Job
+from rise_cbf.harness.runs.loop_settings import loop_from_args, parse_settings
+from rise_cbf.harness.runs.report import verdict_table
+from rise_cbf.harness.runs.scenario_run import RunOptions, check_backend
+from rise_cbf.harness.training.training_rates import add_training_rates
 
 
 def main(args) -> int:

@@ -7,11 +7,11 @@ import sys
 import time
 from pathlib import Path
 
-from harness.runs.jobs import run_jobs
-from harness.runs.loop_settings import SettingError
-from harness.runs.plant_binding import CouplingError
-from harness.runs.processes import was_interrupted
-from harness.runs.scenario_run import backend_plan, plan_text
+from rise_cbf.harness.runs.jobs import run_jobs
+from rise_cbf.harness.runs.loop_settings import SettingError
+from rise_cbf.harness.runs.plant_binding import CouplingError
+from rise_cbf.harness.runs.processes import was_interrupted
+from rise_cbf.harness.runs.scenario_run import backend_plan, plan_text
 
 
 def wrote_line(json_path: Path, summaries, out: Path, t0: float) -> str:
@@ -30,7 +30,7 @@ def matrix_table(summaries) -> str:
     header = ["run", "tool", "bound", "safe", "max B", "closest", "mean|u-u_nom|", "ident.", "floor", "env.ratio",
               "(7) met", "beta req", "QP fails"]
     formats = {"max_barrier": "+.3e", "closest_approach": ".3e"}  # margins of ~1e-3 need the digits
-    #: without ground truth, the measured figures (harness.runs.verdicts.MeasuredIdentification)
+    #: without ground truth, the measured figures (rise_cbf.harness.runs.verdicts.MeasuredIdentification)
     measured = {"dtilde_floor": "d_residual_floor", "worst_envelope_ratio": "xtilde_worst_ratio"}
     rows = []
     for s in summaries:
@@ -58,7 +58,7 @@ def matrix_table(summaries) -> str:
 
 def run_jobs_and_report(jobs, args, json_name, keep_ssp: bool, table=None, csv_interval: float = 0.01,
                         augment=None) -> int:
-    """Run the jobs (:func:`harness.runs.jobs.run_jobs`), write ``json_name``, print
+    """Run the jobs (:func:`rise_cbf.harness.runs.jobs.run_jobs`), write ``json_name``, print
     ``table(summaries)`` (the matrix table by default) and what was written; for a
     ``run`` or ``paper`` whose runs all failed before recording, only their errors.
     ``augment(summaries)`` adds figures that are not a run's own before they are written."""

@@ -1,4 +1,4 @@
-"""The arguments of ``rise-cbf cross-check`` (:func:`harness.cross_check.references.main` runs it).
+"""The arguments of ``rise-cbf cross-check`` (:func:`rise_cbf.harness.cross_check.references.main` runs it).
 
 Standard library only: the command line's parser imports this module without loading
 the builders and engines the command needs.
@@ -10,7 +10,7 @@ import argparse
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``cross-check`` on the CLI's subparsers (``rise-cbf cross-check --out DIR``; it runs
-    :func:`harness.cross_check.references.main`)."""
+    :func:`rise_cbf.harness.cross_check.references.main`)."""
     p = subparsers.add_parser(
         "cross-check", help="write reference results of every FMU in the fmi-cross-check layout "
                             "(<Model>.fmu, _in.csv, _ref.csv, _ref.opt, ReadMe.txt) for checking other tools")

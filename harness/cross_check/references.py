@@ -1,8 +1,8 @@
 """Reference results of our FMUs in the modelica/fmi-cross-check layout, for other tools.
 
 ``rise-cbf cross-check --out DIR`` builds every co-simulation FMU the project makes (the
-paper's controller, plant and tracker of :func:`harness.build.paper_fmus.build_all`, and for every
-scenario of :data:`scenarios.library.SCENARIOS` its controller and plant in FMI 2 and
+paper's controller, plant and tracker of :func:`rise_cbf.harness.build.paper_fmus.build_all`, and for every
+scenario of :data:`rise_cbf.scenarios.library.SCENARIOS` its controller and plant in FMI 2 and
 FMI 3, and the native (C) builds of the paper's FMUs: the controller FMI 2 and FMI 3, the
 plant and the tracker FMI 2, as ``<identifier>_native``, when casadi and a C compiler are
 available) and writes, per FMU, the files of the FMI Cross-Check rules (4.1, "Files to
@@ -31,9 +31,9 @@ is read back bit for bit), integers unquoted, at most 1 MB per file.
 How a reference is made
 -----------------------
 1. **Inputs.** A short closed loop of the FMUs with the harness
-   (the ``paper`` scenario's preset ``dnn-rise`` through :func:`harness.runs.scenario_run.coupled_system`
-   and :func:`harness.engines.dispatch.run_spec`, every FMU at its start values, for the paper's FMUs;
-   :func:`harness.runs.scenario_run.run_scenario` for each scenario and FMI version), N + 1 = 1025
+   (the ``paper`` scenario's preset ``dnn-rise`` through :func:`rise_cbf.harness.runs.scenario_run.coupled_system`
+   and :func:`rise_cbf.harness.engines.dispatch.run_spec`, every FMU at its start values, for the paper's FMUs;
+   :func:`rise_cbf.harness.runs.scenario_run.run_scenario` for each scenario and FMI version), N + 1 = 1025
    communication points. A controller's ``_in.csv`` holds what it read (the plant's states, and
    the tracker's ``u_nom`` for the paper controller), a plant's the controller's outputs it read,
    the tracker's the plant's states; row t_k is the value set before ``doStep(t_k, h)``.
@@ -83,14 +83,14 @@ from fmpy import read_model_description
 from fmpy.util import read_csv as fmpy_read_csv
 from numpy.lib import recfunctions
 
-from plants.fmu.core import DEFAULT_SUBSTEPS
-from scenarios.library import SCENARIOS
+from rise_cbf.plants.fmu.core import DEFAULT_SUBSTEPS
+from rise_cbf.scenarios.library import SCENARIOS
 
-from harness.build.native_controller import NativeBuildError, build_native_controller, c_compiler
-from harness.build.native_plants import build_native_plant, build_native_tracker
-from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF, build_all
-from harness.engines.dispatch import run_spec
-from harness.runs.scenario_run import RunOptions, build_scenario_fmus, coupled_system, run_scenario
+from rise_cbf.harness.build.native_controller import NativeBuildError, build_native_controller, c_compiler
+from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF, build_all
+from rise_cbf.harness.engines.dispatch import run_spec
+from rise_cbf.harness.runs.scenario_run import RunOptions, build_scenario_fmus, coupled_system, run_scenario
 
 try:
     import tomllib
@@ -136,12 +136,12 @@ OPT_KEYS = ("StartTime", "StopTime", "StepSize", "RelTol")
 #: The paper case whose controller parameters are the FMU's start values.
 PAPER_LOOP_CASE = "dnn-rise"
 
-#: ``source`` of the paper's three FMUs of :func:`harness.build.paper_fmus.build_all` (else a scenario name).
+#: ``source`` of the paper's three FMUs of :func:`rise_cbf.harness.build.paper_fmus.build_all` (else a scenario name).
 PAPER_SOURCE = "paper-fmus"
 
 #: ``source`` of the native (C) builds of the paper's FMUs (issue 14: the controller FMI 2 and
-#: FMI 3, :func:`harness.build.native_controller.build_native_controller`; the plant and the
-#: tracker FMI 2, :mod:`harness.build.native_plants`).
+#: FMI 3, :func:`rise_cbf.harness.build.native_controller.build_native_controller`; the plant and the
+#: tracker FMI 2, :mod:`rise_cbf.harness.build.native_plants`).
 NATIVE_SOURCE = "paper-native-fmus"
 
 #: Suffix of the native models' names in the layout (their model identifiers are the Python
@@ -509,7 +509,7 @@ def loop_agreement(result: np.ndarray, record, instance: str, sampled: bool, rto
     ----------
     result : ndarray
         fmpy's result over N steps (N + 1 rows).
-    record : harness.engines.master.Record
+    record : rise_cbf.harness.engines.master.Record
         The loop, with at least N + 1 rows (t_0 .. t_N).
     instance : str
         The FMU's instance name in the loop ('controller', 'plant', 'tracker').
@@ -543,7 +543,7 @@ class LoopRun:
         ``paper`` (the paper's three FMUs) or ``<scenario>-fmi<2|3>``.
     description : str
         What ran, for the ReadMe files.
-    record : harness.engines.master.Record
+    record : rise_cbf.harness.engines.master.Record
     step : float
     steps : int
         N; the record has N + 1 rows.
@@ -653,9 +653,9 @@ def build_models(build_dir: Path, scenarios: Optional[Sequence[str]] = None, pap
     build_dir : Path
         Where to build (``paper/`` and ``library/`` below it, as ``rise-cbf build`` does).
     scenarios : sequence of str, optional
-        Scenario names (default: all of :data:`scenarios.library.SCENARIOS`).
+        Scenario names (default: all of :data:`rise_cbf.scenarios.library.SCENARIOS`).
     paper : bool
-        Include the paper's three FMUs of :func:`harness.build.paper_fmus.build_all`.
+        Include the paper's three FMUs of :func:`rise_cbf.harness.build.paper_fmus.build_all`.
     native : bool, optional
         Include the native (C) builds of the paper's FMUs (controller FMI 2 and 3, plant,
         tracker); None: when they can be built here (casadi and a C compiler), else they are
@@ -731,7 +731,7 @@ def _paper_loop(fmus: dict, step: float, steps: int, key: str = "paper") -> Loop
     chain = (f"{names['tracker']} -> {names['controller']} -> {names['plant']}" if key != "paper" else
              "SpiralTracker -> RiseCbfController -> PaperPlant")
     description = (f"the paper's closed loop, preset '{preset.name}' ({preset.description}) of scenario 'paper', "
-                   "with harness.runs.scenario_run.coupled_system and harness.engines.dispatch.run_spec: "
+                   "with rise_cbf.harness.runs.scenario_run.coupled_system and rise_cbf.harness.engines.dispatch.run_spec: "
                    f"{chain}, Gauss-Seidel, step h = {step!r} s, {steps + 1} steps "
                    f"(recorded at t = 0 .. {steps} h), every FMU at its start values (the preset's controller "
                    f"parameters {parameters['controller']} and plant parameters {parameters['plant']} are the "
@@ -752,7 +752,7 @@ def _scenario_loop(name: str, fmi: int, fmus: dict, step: float, steps: int) -> 
     parameters = {"controller": dict(scenario.controller_parameters), "plant": plant}
     if "tracker" in fmus:
         parameters["tracker"] = {}
-    description = (f"scenario '{name}' ({scenario.summary}) with harness.runs.scenario_run.run_scenario, FMI {fmi} "
+    description = (f"scenario '{name}' ({scenario.summary}) with rise_cbf.harness.runs.scenario_run.run_scenario, FMI {fmi} "
                    f"co-simulation, step h = {step!r} s, {steps + 1} steps (recorded at t = 0 .. {steps} h); the "
                    f"plant ran with {plant}, the "
                    f"controller with {parameters['controller'] or 'its start values'}")

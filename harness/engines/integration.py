@@ -1,5 +1,5 @@
 """What the harness's model-exchange integration needs beyond FMI: the solver settings,
-the RK4 substeps and the CVODE plumbing (used by :class:`harness.engines.model_exchange.ModelExchangeEngine`).
+the RK4 substeps and the CVODE plumbing (used by :class:`rise_cbf.harness.engines.model_exchange.ModelExchangeEngine`).
 
 A class using :class:`HarnessIntegrator` provides ``_derivatives(t, x_c)`` (set t and the
 stage state, read the derivatives into ``_dx``), ``_complete_step(t)`` (hand the accepted
@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.errors import FmuCallError
 
 #: Values of the ``solver`` argument.
 SOLVERS = ("rk4", "cvode")

@@ -54,7 +54,7 @@ def import_traceback(unzipdir: Path, timeout: float = 60.0) -> str:
     return done.stderr.strip() if done.returncode != 0 else ""
 
 
-#: The build manifest our builders put into ``resources/`` (:mod:`harness.build.bundle`).
+#: The build manifest our builders put into ``resources/`` (:mod:`rise_cbf.harness.build.bundle`).
 MANIFEST_FILE = "fmu_manifest.json"
 
 

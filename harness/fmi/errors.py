@@ -10,7 +10,7 @@ import collections
 from pathlib import Path
 from typing import Optional, Sequence
 
-from harness.fmi.diagnosis import import_traceback
+from rise_cbf.harness.fmi.diagnosis import import_traceback
 
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
 

@@ -1,5 +1,5 @@
 """FMI 2 instances (fmpy) with their log captured and fast ports: the FMI 2 adapter of
-:class:`harness.fmi.access.FmuAccess` and the co-simulation instance.
+:class:`rise_cbf.harness.fmi.access.FmuAccess` and the co-simulation instance.
 
 fmpy's ``FMU2Slave.getReal``/``setReal`` build ctypes arrays on every call; the master
 loop calls them 10^6 times per run, so :class:`RealPort` and :class:`IntegerPort` bind
@@ -9,7 +9,7 @@ instance, the function, the time and the FMU's last log lines.
 
 :class:`Fmu2Access` is what differs in FMI 2 (instantiation with the routed logger,
 ``fmi2SetupExperiment``, freeing, the types and ports); :class:`FmuInstance` adds
-co-simulation stepping, :class:`harness.engines.model_exchange2.ModelExchangePlant2` model
+co-simulation stepping, :class:`rise_cbf.harness.engines.model_exchange2.ModelExchangePlant2` model
 exchange integrated by the harness.
 """
 from __future__ import annotations
@@ -25,9 +25,9 @@ from fmpy import calloc, free
 from fmpy.fmi2 import FMU2Model, FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
     fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2Integer, fmi2Real, fmi2ValueReference
 
-from harness.fmi.access import FmuAccess
-from harness.fmi.errors import STATUS_NAMES, FmuCallError
-from harness.fmi.ports import RawPort
+from rise_cbf.harness.fmi.access import FmuAccess
+from rise_cbf.harness.fmi.errors import STATUS_NAMES, FmuCallError
+from rise_cbf.harness.fmi.ports import RawPort
 
 #: Logger callbacks of instantiations that failed, kept alive for the process's lifetime.
 _ORPHANED_CALLBACKS = []
@@ -77,7 +77,7 @@ def release_orphans() -> None:
 
 
 class _Fmi2Port(RawPort):
-    """An FMI 2 port (see :mod:`harness.fmi.ports`)."""
+    """An FMI 2 port (see :mod:`rise_cbf.harness.fmi.ports`)."""
 
     PREFIX = "fmi2"
     VR_TYPE = fmi2ValueReference
@@ -96,12 +96,12 @@ class IntegerPort(_Fmi2Port):
 
 
 class Fmu2Access(FmuAccess):
-    """The FMI 2 adapter of :class:`harness.fmi.access.FmuAccess`: instantiation with the
+    """The FMI 2 adapter of :class:`rise_cbf.harness.fmi.access.FmuAccess`: instantiation with the
     routed logger, setupExperiment, freeing with pythonfmu's interpreter state released,
     the FMI 2 types and ports.
 
     Used by :class:`FmuInstance` (co-simulation) and
-    :class:`harness.engines.model_exchange2.ModelExchangePlant2` (model exchange).
+    :class:`rise_cbf.harness.engines.model_exchange2.ModelExchangePlant2` (model exchange).
     """
 
     FMU_CLASSES = {"coSimulation": FMU2Slave, "modelExchange": FMU2Model}

@@ -1,15 +1,15 @@
 """FMI 3 instances (fmpy) with their log captured and fast ports: the FMI 3 adapter of
-:class:`harness.fmi.access.FmuAccess` and the co-simulation instance.
+:class:`rise_cbf.harness.fmi.access.FmuAccess` and the co-simulation instance.
 
-:class:`Fmu3Instance` has the interface of :class:`harness.fmi.fmi2_instance.FmuInstance`, so
-:class:`harness.engines.master.CoSimulation` can step it: ``name``, ``variable``,
+:class:`Fmu3Instance` has the interface of :class:`rise_cbf.harness.fmi.fmi2_instance.FmuInstance`, so
+:class:`rise_cbf.harness.engines.master.CoSimulation` can step it: ``name``, ``variable``,
 ``set_start``, ``get_value``, ``do_step``, ``real_port``, ``integer_port``, ``log`` (a
-:class:`harness.fmi.errors.FmuLog`), ``close``.
+:class:`rise_cbf.harness.fmi.errors.FmuLog`), ``close``.
 
 Ports bind the raw C functions ``fmi3GetFloat64`` / ``fmi3SetFloat64`` (Real) and
 ``fmi3GetInt32`` / ``fmi3SetInt32`` (Integer) to preallocated buffers, as the FMI 2
 ports do. A status worse than fmi3Warning raises
-:class:`harness.fmi.errors.FmuCallError` with the instance, the function, the time
+:class:`rise_cbf.harness.fmi.errors.FmuCallError` with the instance, the function, the time
 and the FMU's last log lines.
 
 pythonfmu3 trap: when the Python code of a pythonfmu3 FMU raises, its C++ wrapper
@@ -28,9 +28,9 @@ from typing import Mapping, Optional
 import numpy as np
 from fmpy.fmi3 import FMU3Model, FMU3Slave, fmi3Boolean, fmi3Float64, fmi3Int32, fmi3ValueReference
 
-from harness.fmi.access import FmuAccess
-from harness.fmi.errors import STATUS_NAMES, FmuCallError
-from harness.fmi.ports import RawPort
+from rise_cbf.harness.fmi.access import FmuAccess
+from rise_cbf.harness.fmi.errors import STATUS_NAMES, FmuCallError
+from rise_cbf.harness.fmi.ports import RawPort
 
 #: FMI 3 instances that failed with error or fatal (or failed to initialise), kept alive
 #: for the process's lifetime together with their log callbacks (see the module docstring).
@@ -42,7 +42,7 @@ _INTEGER_TYPES = ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64"
 
 
 class _Fmi3Port(RawPort):
-    """An FMI 3 port (see :mod:`harness.fmi.ports`): the calls take the values' count too."""
+    """An FMI 3 port (see :mod:`rise_cbf.harness.fmi.ports`): the calls take the values' count too."""
 
     PREFIX = "fmi3"
     VR_TYPE = fmi3ValueReference
@@ -62,12 +62,12 @@ class Int32Port(_Fmi3Port):
 
 
 class Fmu3Access(FmuAccess):
-    """The FMI 3 adapter of :class:`harness.fmi.access.FmuAccess`: instantiation with a log
+    """The FMI 3 adapter of :class:`rise_cbf.harness.fmi.access.FmuAccess`: instantiation with a log
     callback, an instance whose Python code failed kept (never freed), the FMI 3 types and
     ports.
 
     Used by :class:`Fmu3Instance` (co-simulation) and
-    :class:`harness.engines.model_exchange3.ModelExchangePlant` (model exchange).
+    :class:`rise_cbf.harness.engines.model_exchange3.ModelExchangePlant` (model exchange).
     """
 
     FMI = "fmi3"

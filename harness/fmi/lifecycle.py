@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Mapping, Optional
 
-from harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.errors import FmuCallError
 
 
 class InstanceLifecycle:

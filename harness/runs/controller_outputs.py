@@ -1,14 +1,14 @@
 """Names of the outputs of the paper's controller FMU, for loops that read it by hand.
 
-The engines (:mod:`harness.engines.dispatch`) record every output of a model description; these
+The engines (:mod:`rise_cbf.harness.engines.dispatch`) record every output of a model description; these
 lists are for the tests and benchmarks that drive the controller FMU with their own
-ports (:class:`harness.fmi.fmi2_instance.FmuInstance`, :class:`harness.engines.master.Component`).
-They are the table's (:data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`) for the paper's
+ports (:class:`rise_cbf.harness.fmi.fmi2_instance.FmuInstance`, :class:`rise_cbf.harness.engines.master.Component`).
+They are the table's (:data:`rise_cbf.rise_cbf_filter.variables.CONTROLLER_VARIABLES`) for the paper's
 shape.
 """
 from __future__ import annotations
 
-from rise_cbf_filter.variables import entries
+from rise_cbf.rise_cbf_filter.variables import entries
 
 #: The paper's states and inputs (``scenarios/descriptions/paper.py``) and its barrier's size.
 PAPER_STATES = ("x[1]", "x[2]")

@@ -7,7 +7,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from harness.runs.plot_style import FIGSIZE, MAX_POINTS, axis_label, fmt_barrier, peak_decimate, pyplot, save, \
+from rise_cbf.harness.runs.plot_style import FIGSIZE, MAX_POINTS, axis_label, fmt_barrier, peak_decimate, pyplot, save, \
     verdict_word
 
 

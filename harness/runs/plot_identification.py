@@ -1,14 +1,14 @@
 """||d_tilde(t)|| against Theorem 1's envelope ||d_tilde(0)|| exp(-lambda t) (``<label>_dtilde.png``),
 with the d_UB floor and the tolerance labelled, and a title that says why a case is
-not identified (the keys of :mod:`harness.runs.verdicts`)."""
+not identified (the keys of :mod:`rise_cbf.harness.runs.verdicts`)."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-from harness.engines.master import Record
-from harness.runs.plot_style import FIGSIZE, MAX_POINTS, legend_in_view, peak_decimate, pyplot, save, stride_of
+from rise_cbf.harness.engines.master import Record
+from rise_cbf.harness.runs.plot_style import FIGSIZE, MAX_POINTS, legend_in_view, peak_decimate, pyplot, save, stride_of
 
 #: Floor and tolerance closer than this factor get their labels pushed apart.
 CLOSE_FACTOR = 2.0
@@ -21,8 +21,8 @@ def _g(v, spec=".3g") -> str:
 def identification_reasons(summary: dict) -> list:
     """Why the case is not identified, each reason a short text ("floor 0.11 > 0.01");
     empty when it is (``identified`` true). Reads the keys of
-    :class:`harness.runs.verdicts.IdentificationVerdict` or, with no ground truth
-    (``identification_basis`` 'measured'), :class:`~harness.runs.verdicts.MeasuredIdentification`."""
+    :class:`rise_cbf.harness.runs.verdicts.IdentificationVerdict` or, with no ground truth
+    (``identification_basis`` 'measured'), :class:`~rise_cbf.harness.runs.verdicts.MeasuredIdentification`."""
     if summary.get("identified"):
         return []
     tol = summary.get("tolerance", 0.01)
@@ -107,7 +107,7 @@ def level_labels(levels) -> list:
 def plot_identification(record: Record, summary: dict, path: Path, max_points: int = MAX_POINTS, *,
                         signals: dict, unit=None) -> Path:
     """||d_tilde(t)|| against ||d_tilde(0)|| exp(-lambda t), log axis, with the floor
-    (``signals``: d_tilde and ||x_tilde||, :func:`harness.runs.scenario_run.scenario_signals`;
+    (``signals``: d_tilde and ||x_tilde||, :func:`rise_cbf.harness.runs.scenario_run.scenario_signals`;
     ``unit``: the states' common unit, when they have one: d_tilde is in it per second)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=FIGSIZE)

@@ -8,7 +8,7 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from harness.runs.plot_style import MAX_POINTS, axis_label, fmt_barrier, pyplot, save, stride_of, verdict_word
+from rise_cbf.harness.runs.plot_style import MAX_POINTS, axis_label, fmt_barrier, pyplot, save, stride_of, verdict_word
 
 
 def group_by_unit(names: Sequence[str], units: Optional[Mapping[str, str]] = None) -> list:

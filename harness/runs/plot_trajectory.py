@@ -8,8 +8,8 @@ from typing import Optional
 
 import numpy as np
 
-from harness.engines.master import Record
-from harness.runs.plot_style import MAX_POINTS, fmt_barrier, pyplot, save, stride_of, verdict_word
+from rise_cbf.harness.engines.master import Record
+from rise_cbf.harness.runs.plot_style import MAX_POINTS, fmt_barrier, pyplot, save, stride_of, verdict_word
 
 #: The boundary of S is drawn above the trajectory in this colour.
 BOUNDARY_COLOUR = "#d62728"

@@ -8,7 +8,7 @@ from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from harness.runs.plot_style import MAX_POINTS, axis_label, fmt_barrier, pyplot, save, stride_of, verdict_word
+from rise_cbf.harness.runs.plot_style import MAX_POINTS, axis_label, fmt_barrier, pyplot, save, stride_of, verdict_word
 
 #: Grid points per axis of the contour of max_i B_i.
 GRID = 161

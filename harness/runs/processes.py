@@ -1,7 +1,7 @@
 """Run tasks in parallel processes with one shared progress bar.
 
 :func:`run_in_processes` is the one pool loop of the harness (``rise-cbf paper``, ``run``
-and ``matrix`` through :mod:`harness.runs.jobs`)."""
+and ``matrix`` through :mod:`rise_cbf.harness.runs.jobs`)."""
 from __future__ import annotations
 
 import copy

@@ -9,8 +9,8 @@ from typing import Optional
 
 import numpy as np
 
-from rise_cbf_filter.qp import QPStatus
-from rise_cbf_filter.rates import estimate_derivative_bounds, gain_condition_met, required_beta
+from rise_cbf.rise_cbf_filter.qp import QPStatus
+from rise_cbf.rise_cbf_filter.rates import estimate_derivative_bounds, gain_condition_met, required_beta
 
 
 @dataclass(frozen=True)
@@ -310,7 +310,7 @@ class GainVerdict:
     c1, c2 : float
     derivative_spacing : float
         Finite-difference spacing used for c1, c2 (see
-        :func:`rise_cbf_filter.rates.estimate_derivative_bounds`).
+        :func:`rise_cbf.rise_cbf_filter.rates.estimate_derivative_bounds`).
     beta_required : float
         c1 + c2 / max(1, alpha - k_d).
     gain_condition_met : bool or None

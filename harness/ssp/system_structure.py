@@ -1,7 +1,7 @@
 """The data model of a coupled system: FMU components, connections, parameter bindings,
-the experiment. No FMI calls and no XML here: :mod:`harness.ssp.writer` writes it as an
-SSP archive, :mod:`harness.ssp.reader` reads it back (validated against the FMUs), and
-the engines (:mod:`harness.engines.fmpy_engine`, :mod:`harness.engines.libcosim_engine`) run it.
+the experiment. No FMI calls and no XML here: :mod:`rise_cbf.harness.ssp.writer` writes it as an
+SSP archive, :mod:`rise_cbf.harness.ssp.reader` reads it back (validated against the FMUs), and
+the engines (:mod:`rise_cbf.harness.engines.fmpy_engine`, :mod:`rise_cbf.harness.engines.libcosim_engine`) run it.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Write a :class:`~harness.ssp.system_structure.CoupledSystem` as an SSP 1.0 archive.
+"""Write a :class:`~rise_cbf.harness.ssp.system_structure.CoupledSystem` as an SSP 1.0 archive.
 
 The archive holds ``SystemStructure.ssd`` and the FMUs under ``resources/``. The SSD
 declares every input and output of each FMU as a connector (typed from its model
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from harness.ssp.system_structure import CoupledSystem
+from rise_cbf.harness.ssp.system_structure import CoupledSystem
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",

@@ -1,18 +1,18 @@
 """``rise-cbf sweep``: check the arguments and the specification, then run the sweep
-(:func:`harness.sweep.run.run_sweep`, which imports dask only then)."""
+(:func:`rise_cbf.harness.sweep.run.run_sweep`, which imports dask only then)."""
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-from harness.build.native_controller import NativeBuildError
-from harness.runs.own_plant import own_plant_scenario
-from harness.runs.plant_binding import read_connect_map
-from harness.runs.processes import was_interrupted
-from harness.runs.scenario_run import RunOptions, backend_plan, check_backend, plan_text
-from harness.sweep.report import failure_summary
-from harness.sweep.security import SchedulerSecurityError, scheduler_security
-from harness.sweep.spec import SpecError, SweepSpec, build_spec, read_spec_file
+from rise_cbf.harness.build.native_controller import NativeBuildError
+from rise_cbf.harness.runs.own_plant import own_plant_scenario
+from rise_cbf.harness.runs.plant_binding import read_connect_map
+from rise_cbf.harness.runs.processes import was_interrupted
+from rise_cbf.harness.runs.scenario_run import RunOptions, backend_plan, check_backend, plan_text
+from rise_cbf.harness.sweep.report import failure_summary
+from rise_cbf.harness.sweep.security import SchedulerSecurityError, scheduler_security
+from rise_cbf.harness.sweep.spec import SpecError, SweepSpec, build_spec, read_spec_file
 
 
 def spec_from_args(args) -> SweepSpec:
@@ -76,7 +76,7 @@ def main(args) -> int:
             print(f"{point['scenario']} fmi{point['fmi']}-{point['interface']} {point['tool']}: "
                   + plan_text(backend_plan(spec.scenario(point["scenario"]), options), options))
     # dask.distributed costs about 0.5 s to import (measured): only once the spec is accepted
-    from harness.sweep.run import ClusterError, run_sweep
+    from rise_cbf.harness.sweep.run import ClusterError, run_sweep
 
     try:
         result = run_sweep(spec, Path(args.out), scheduler=args.scheduler, workers=args.workers,

@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 from typing import Optional, Sequence
 
-from harness.runs.plot_style import pyplot
+from rise_cbf.harness.runs.plot_style import pyplot
 
 #: The verdict keys every row carries (None where a run produced no verdict).
 VERDICT_KEYS = ("safe", "max_barrier", "closest_approach", "identified", "dtilde_floor", "worst_envelope_ratio",

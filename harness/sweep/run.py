@@ -2,22 +2,22 @@
 
 How a sweep runs
 ----------------
-1. The specification (:mod:`harness.sweep.spec`) is expanded into points, and every
+1. The specification (:mod:`rise_cbf.harness.sweep.spec`) is expanded into points, and every
    (scenario, FMI version) pair's FMUs are built once on the client
-   (:func:`harness.runs.scenario_run.build_scenario_fmus`, into ``<out>/fmus``); the varied
+   (:func:`rise_cbf.harness.runs.scenario_run.build_scenario_fmus`, into ``<out>/fmus``); the varied
    names and values are checked against the FMUs' model descriptions before any cluster
    starts.
 2. A ``LocalCluster`` (``processes=True``, one thread per worker) is started, or the client
    connects to ``--scheduler tls://host:port`` (Dask's TLS security; plain ``tcp://`` only
-   to this machine unless ``--allow-insecure-remote``: :mod:`harness.sweep.security`). The FMUs' bytes are scattered to every
+   to this machine unless ``--allow-insecure-remote``: :mod:`rise_cbf.harness.sweep.security`). The FMUs' bytes are scattered to every
    worker (``broadcast=True``, content-addressed by SHA-256), so the workers need no
    shared disk, only this package installed (the scheduler too: it unpickles the task
    graph); each worker writes every FMU once into its own cache folder
-   (:class:`harness.sweep.worker.SweepWorker`).
-3. One task per point (:func:`harness.sweep.worker.run_point_task`) runs
-   :func:`harness.runs.scenario_run.run_scenario` (SSP written to a temporary file, run with the
+   (:class:`rise_cbf.harness.sweep.worker.SweepWorker`).
+3. One task per point (:func:`rise_cbf.harness.sweep.worker.run_point_task`) runs
+   :func:`rise_cbf.harness.runs.scenario_run.run_scenario` (SSP written to a temporary file, run with the
    point's engine) and returns a flat row: the point's parameters, the verdict keys
-   (:data:`harness.sweep.report.VERDICT_KEYS`), ``task_s`` and the worker's address. A
+   (:data:`rise_cbf.harness.sweep.report.VERDICT_KEYS`), ``task_s`` and the worker's address. A
    point that raises becomes a row with ``completed = False`` and
    ``error = "<Type>: <message>"``; a task lost with its worker (e.g. a crash in an FMU)
    is reported the same way from the future's exception. The others complete.
@@ -28,7 +28,7 @@ How a sweep runs
    flushed), so a sweep whose client is killed outright keeps the points that finished.
 
 The worker side (what each worker process keeps between tasks, the task itself, and
-where FMU instance reuse plugs in) is :mod:`harness.sweep.worker`.
+where FMU instance reuse plugs in) is :mod:`rise_cbf.harness.sweep.worker`.
 """
 from __future__ import annotations
 
@@ -46,12 +46,12 @@ import distributed
 from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
-from harness.runs.processes import INTERRUPTED
-from harness.runs.scenario_run import build_scenario_fmus, check_backend
-from harness.sweep.report import plot_sweep, write_csv, write_parquet
-from harness.sweep.security import scheduler_security
-from harness.sweep.spec import FmuParameters, SweepSpec, check_against_fmus, point_run
-from harness.sweep.worker import PLUGIN_NAME, SweepWorkerPlugin, failed_row, run_point_task
+from rise_cbf.harness.runs.processes import INTERRUPTED
+from rise_cbf.harness.runs.scenario_run import build_scenario_fmus, check_backend
+from rise_cbf.harness.sweep.report import plot_sweep, write_csv, write_parquet
+from rise_cbf.harness.sweep.security import scheduler_security
+from rise_cbf.harness.sweep.spec import FmuParameters, SweepSpec, check_against_fmus, point_run
+from rise_cbf.harness.sweep.worker import PLUGIN_NAME, SweepWorkerPlugin, failed_row, run_point_task
 
 
 def build_fmus(spec: SweepSpec, fmu_dir: Path) -> dict:
@@ -105,7 +105,7 @@ JOURNAL = "points.jsonl"
 
 def _connect(address: str, security=None):
     """A client of the scheduler at ``address`` (``security``: a :class:`distributed.Security`
-    for tls://, see :mod:`harness.sweep.security`)."""
+    for tls://, see :mod:`rise_cbf.harness.sweep.security`)."""
     try:
         return Client(address, timeout=f"{CLUSTER_TIMEOUT}s", security=security)
     except (OSError, TimeoutError) as err:
@@ -164,10 +164,10 @@ def run_sweep(spec: SweepSpec, out_dir: Path, client=None, scheduler: Optional[s
         such as ``tls://host:8786``, connected with ``security``) or for a new
         :func:`start_local_cluster` of ``workers`` processes, and closed at the end.
     security : distributed.Security, optional
-        For a ``tls://`` scheduler (:func:`harness.sweep.security.scheduler_security`).
+        For a ``tls://`` scheduler (:func:`rise_cbf.harness.sweep.security.scheduler_security`).
     allow_insecure_remote : bool
         Accept a plain ``tcp://`` scheduler that is not on this machine (refused otherwise,
-        with :class:`harness.sweep.security.SchedulerSecurityError`, before anything runs).
+        with :class:`rise_cbf.harness.sweep.security.SchedulerSecurityError`, before anything runs).
     show_progress : bool
         A tqdm bar over the completed points (on a terminal).
     log : callable, optional

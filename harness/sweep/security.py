@@ -91,7 +91,7 @@ def scheduler_security(address: str, ca_file: Optional[str] = None, cert: Option
             if not Path(value).is_file():
                 raise SchedulerSecurityError(f"{name}: got {value!r}, expected an existing PEM file")
         # dask.distributed costs about 0.5 s to import (measured): the checks above run
-        # before any sweep starts (harness.sweep.command), and most sweeps never get here
+        # before any sweep starts (rise_cbf.harness.sweep.command), and most sweeps never get here
         from distributed import Security
 
         return Security(tls_ca_file=str(ca_file), tls_client_cert=str(cert), tls_client_key=str(key),

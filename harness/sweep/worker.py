@@ -5,14 +5,14 @@ Instance reuse
 --------------
 Every worker process holds one :class:`SweepWorker` (made by :class:`SweepWorkerPlugin` when
 the client registers it, or lazily by :func:`worker_state` outside dask), which outlives the
-tasks. Its ``engine_state`` is an :class:`harness.fmi.instance_pool.InstancePool`: the fmpy
+tasks. Its ``engine_state`` is an :class:`rise_cbf.harness.fmi.instance_pool.InstancePool`: the fmpy
 engine takes each point's instances from it (``reset``, then initialized with the point's
 parameters) and gives them back after a completed run; :meth:`SweepWorker.close`, called
 by the plugin's ``teardown`` before the worker process exits, closes them (pythonfmu's
 libraries must be finalized before they are unloaded). libcosim points make their own.
 
 The worker runs one task at a time (one thread per worker, see
-:func:`harness.sweep.run.start_local_cluster`); a cache shared by several threads of one worker
+:func:`rise_cbf.harness.sweep.run.start_local_cluster`); a cache shared by several threads of one worker
 would need a lock or one cache per thread.
 """
 from __future__ import annotations
@@ -28,13 +28,13 @@ from typing import Optional
 
 from distributed import get_worker
 from distributed.diagnostics.plugin import WorkerPlugin
-from rise_cbf_filter.system import load_description
+from rise_cbf.rise_cbf_filter.system import load_description
 
-from scenarios.library import SCENARIOS
+from rise_cbf.scenarios.library import SCENARIOS
 
-from harness.fmi.instance_pool import InstancePool
-from harness.runs.scenario_run import RunOptions, run_scenario
-from harness.sweep.report import VERDICT_KEYS
+from rise_cbf.harness.fmi.instance_pool import InstancePool
+from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario
+from rise_cbf.harness.sweep.report import VERDICT_KEYS
 
 #: Name of the worker plugin (re-registering it replaces the previous one).
 PLUGIN_NAME = "rise-cbf-sweep"
@@ -189,9 +189,9 @@ def run_point_task(point: dict, run: dict, files: dict) -> dict:
     Parameters
     ----------
     point : dict
-        From :meth:`harness.sweep.spec.SweepSpec.points`.
+        From :meth:`rise_cbf.harness.sweep.spec.SweepSpec.points`.
     run : dict
-        Its overrides, from :func:`harness.sweep.spec.point_run`.
+        Its overrides, from :func:`rise_cbf.harness.sweep.spec.point_run`.
     files : dict
         {role: {"name", "sha256", "data"}} (``data`` resolved from the scattered bytes).
     """

@@ -18,14 +18,13 @@ trajectory nor the noise; this module fixes them (see ``TrainingSettings`` and
 - training: full-batch Adam on the MSE, cosine learning-rate decay, float64,
   torch default initialisation, all seeded and deterministic on one CPU thread.
 
-The result is written as an ``.npz`` for ``rise_cbf_filter.secondary_model``, which
+The result is written as an ``.npz`` for ``rise_cbf.rise_cbf_filter.secondary_model``, which
 evaluates it with numpy only. torch is imported lazily inside the functions that
 need it, so importing this module (or ``make_dataset`` / ``save_weights``) works
 without torch.
 
 Run ``rise-cbf train-model --out PATH`` (it calls :func:`main`; ``python -m
-harness.training.secondary_model --out PATH`` is the same, with ``/work/main`` and
-``/work/main/fmu_src`` on ``PYTHONPATH``). ``--out`` defaults to ``./secondary_model.npz``
+rise_cbf.harness.training.secondary_model --out PATH`` is the same). ``--out`` defaults to ``./secondary_model.npz``
 in the current folder; the model shipped with the package (``DEFAULT_WEIGHTS_PATH``) is
 written only with ``--out`` naming it and ``--overwrite-shipped``.
 """
@@ -45,8 +44,8 @@ from typing import Sequence
 
 import numpy as np
 
-from plants.models.paper_example import TRACKER_GAIN, f_k_batch, f_k_jacobian, simulate_tracking
-from rise_cbf_filter.secondary_model import (
+from rise_cbf.plants.models.paper_example import TRACKER_GAIN, f_k_batch, f_k_jacobian, simulate_tracking
+from rise_cbf.rise_cbf_filter.secondary_model import (
     DEFAULT_WEIGHTS_PATH,
     METADATA_PREFIX,
     MlpModel,
@@ -106,7 +105,7 @@ class TrainingSettings:
         Euler step [s] of that simulation.
     x0 : tuple of 2 float, default (0.0, 0.0)
         Initial state of the simulation.
-    tracker_gain : float, default ``plants.models.paper_example.TRACKER_GAIN``
+    tracker_gain : float, default ``rise_cbf.plants.models.paper_example.TRACKER_GAIN``
         Gain K of the nominal tracker used to generate the trajectory.
     n_samples : int, default 4000
         Training states, taken evenly spaced in time from the trajectory.
@@ -414,7 +413,7 @@ def _metadata(layer_sizes: Sequence[int], settings: TrainingSettings | None,
     """Settings and report as flat ``name -> value`` (timings left out: reproducible)."""
     metadata = {"format_version": FORMAT_VERSION, "activation": "tanh",
                 "layer_sizes": [int(n) for n in layer_sizes],
-                "generator": "harness.training.secondary_model",
+                "generator": "rise_cbf.harness.training.secondary_model",
                 "numpy_version": np.__version__}
     if settings is not None:
         for name, value in asdict(settings).items():
@@ -488,8 +487,8 @@ def _format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-#: A negative number as a value, as ``harness.cli.NEGATIVE_NUMBER`` (tests/test_cli_errors.py
-#: checks they are the same; harness.training sits below harness.cli in the import graph).
+#: A negative number as a value, as ``rise_cbf.harness.cli.NEGATIVE_NUMBER`` (tests/test_cli_errors.py
+#: checks they are the same; rise_cbf.harness.training sits below rise_cbf.harness.cli in the import graph).
 _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*(e[-+]?\d+)?|\.\d+(e[-+]?\d+)?|inf(inity)?|nan)$", re.IGNORECASE)
 
 
@@ -606,4 +605,4 @@ def make_parser(prog: str = "rise-cbf train-model") -> argparse.ArgumentParser:
 
 
 if __name__ == "__main__":
-    sys.exit(main(prog="python -m harness.training.secondary_model"))
+    sys.exit(main(prog="python -m rise_cbf.harness.training.secondary_model"))

@@ -3,13 +3,13 @@
 The paper (Sec. V) takes the bounds c1 >= ||d_dot|| and c2 >= ||d_ddot|| in the gain
 condition (7) from "numerical derivatives of the training dataset", not from the
 closed loop. Here the training dataset is the simulated trajectory the secondary
-model was trained on (``harness.training.secondary_model``: the unfiltered spiral
+model was trained on (``rise_cbf.harness.training.secondary_model``: the unfiltered spiral
 tracker, ``simulate_tracking(stop_time, step, x0, tracker_gain)``), and along it
 
     d(t) = f_k(x(t)) - f_hat(x(t))        (f_hat = 0 without a secondary model)
 
 is differentiated in time by central finite differences. The differencing itself is
-:func:`rise_cbf_filter.rates.estimate_derivative_bounds` (the estimator used on the
+:func:`rise_cbf.rise_cbf_filter.rates.estimate_derivative_bounds` (the estimator used on the
 closed-loop records), reused unchanged; this module only builds d along the training
 states and validates the inputs.
 
@@ -28,11 +28,11 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from plants.models.paper_example import f_k_batch, simulate_tracking
-from rise_cbf_filter.rates import estimate_derivative_bounds, required_beta
-from rise_cbf_filter.secondary_model import DEFAULT_WEIGHTS_PATH, MlpModel
+from rise_cbf.plants.models.paper_example import f_k_batch, simulate_tracking
+from rise_cbf.rise_cbf_filter.rates import estimate_derivative_bounds, required_beta
+from rise_cbf.rise_cbf_filter.secondary_model import DEFAULT_WEIGHTS_PATH, MlpModel
 
-from harness.training.secondary_model import TrainingSettings  # torch is not imported
+from rise_cbf.harness.training.secondary_model import TrainingSettings  # torch is not imported
 
 #: Default time spacing of the central differences, s (that of the closed-loop estimate).
 DEFAULT_SPACING = 0.01
@@ -174,7 +174,7 @@ def training_rates(times, states, model: Optional[Callable] = None,
     spacing : float, default 0.01
         Time spacing of the central differences, s, > 0; rounded to a whole number
         of samples (at least one). See
-        :func:`rise_cbf_filter.rates.estimate_derivative_bounds` for the trade-off
+        :func:`rise_cbf.rise_cbf_filter.rates.estimate_derivative_bounds` for the trade-off
         between truncation error and noise amplification.
 
     Returns
@@ -204,7 +204,7 @@ def training_trajectory(settings=None) -> tuple[np.ndarray, np.ndarray]:
 
     Parameters
     ----------
-    settings : harness.training.secondary_model.TrainingSettings, optional
+    settings : rise_cbf.harness.training.secondary_model.TrainingSettings, optional
         Its ``stop_time``, ``step``, ``x0`` and ``tracker_gain`` are used; default
         ``TrainingSettings()``. (Training uses ``n_samples`` of these states, evenly
         spaced in time but not on a uniform grid; the full trajectory is used here

@@ -1,11 +1,11 @@
-"""A generic FMI 2 co-simulation plant FMU (pythonfmu) driven by a :class:`~plants.plant_model.PlantModel`.
+"""A generic FMI 2 co-simulation plant FMU (pythonfmu) driven by a :class:`~rise_cbf.plants.plant_model.PlantModel`.
 
 A concrete FMU is a two-line subclass that names its model::
 
     class PaperPlant(PlantSlave2):
-        model_ref = "plants.models.paper:PAPER_PLANT"
+        model_ref = "rise_cbf.plants.models.paper:PAPER_PLANT"
 
-(``harness.build.plants`` writes such scripts and builds them). The model is
+(``rise_cbf.harness.build.plants`` writes such scripts and builds them). The model is
 resolved with importlib when the slave is instantiated, so the FMU carries the
 model's package as project files.
 
@@ -26,9 +26,9 @@ error-status log message ``invalid parameter 'X': got ..., expected ...``; a
 non-finite input fails ``fmi2DoStep`` (pythonfmu reports fmi2Discard) with an
 error-status log message naming the input, and the outputs keep their last values.
 
-The FMI-independent parts (:mod:`plants.fmu.core`, :mod:`plants.fmu.plant_slave`: the
-variables and the step, written once for both versions; :func:`plants.plant_model.resolve_model`)
-are shared with the FMI 3 slave of :mod:`plants.fmu.fmi3_plant`. Host safety: :mod:`fmi_guard`
+The FMI-independent parts (:mod:`rise_cbf.plants.fmu.core`, :mod:`rise_cbf.plants.fmu.plant_slave`: the
+variables and the step, written once for both versions; :func:`rise_cbf.plants.plant_model.resolve_model`)
+are shared with the FMI 3 slave of :mod:`rise_cbf.plants.fmu.fmi3_plant`. Host safety: :mod:`fmi_guard`
 (the first base class) keeps every exception away from pythonfmu's C++ layer and makes
 the log messages safe for the host's printf-style logger.
 """
@@ -37,15 +37,15 @@ from __future__ import annotations
 import sys
 from typing import ClassVar, Optional
 
-from fmi_guard import Fmi2HostSafety
+from rise_cbf.fmi_guard import Fmi2HostSafety
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer, Real, String
 
-from plants.fmu.core import PlantCore
-from plants.fmu.plant_slave import PlantSteps, SlaveVocabulary, register_plant_variables
-from plants.fmu.variables import hold_module_refs
-from plants.plant_model import resolve_model
+from rise_cbf.plants.fmu.core import PlantCore
+from rise_cbf.plants.fmu.plant_slave import PlantSteps, SlaveVocabulary, register_plant_variables
+from rise_cbf.plants.fmu.variables import hold_module_refs
+from rise_cbf.plants.plant_model import resolve_model
 
 
 #: Log levels -> pythonfmu's statuses.
@@ -60,7 +60,7 @@ class PlantSlave2(Fmi2HostSafety, PlantSteps, Fmi2Slave):
 
     Subclasses set ``model_ref = "module.path:ATTRIBUTE"``; everything else comes from
     the model (see the module docstring for the variables). The subclass's module must
-    call :func:`plants.fmu.variables.hold_module_refs` on its ``globals()`` at import
+    call :func:`rise_cbf.plants.fmu.variables.hold_module_refs` on its ``globals()`` at import
     (pythonfmu 0.7's loader drops references to the slave module's globals on every
     instantiation; each instance holds them again for the next one).
     """

@@ -10,7 +10,7 @@ from pythonfmu.variables import Real
 
 #: pythonfmu 0.7's C++ loader drops one reference to the slave module's globals dict and to
 #: every value in it on each instantiation; extra references compensate (see
-#: rise_cbf_fmu.pythonfmu_guard, which has the same guard).
+#: rise_cbf.rise_cbf_fmu.pythonfmu_guard, which has the same guard).
 _incref = ctypes.pythonapi.Py_IncRef
 _incref.argtypes = [ctypes.py_object]
 _incref.restype = None

@@ -1,4 +1,4 @@
-"""Adaptive cruise control (Ames et al., 2014) as a :class:`~plants.plant_model.PlantModel`.
+"""Adaptive cruise control (Ames et al., 2014) as a :class:`~rise_cbf.plants.plant_model.PlantModel`.
 
 State x = (v, z): follower speed v (m/s) and gap z (m) to a lead car driving at the
 constant speed ``v_lead``. Input u = F_w / m (m/s^2), the wheel force per unit mass
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plants.plant_model import PlantModel
+from rise_cbf.plants.plant_model import PlantModel
 
 #: Default plant parameters (Ames et al., 2014).
 ACC_PARAMS = {"mass": 1650.0, "f0": 0.1, "f1": 5.0, "f2": 0.25, "v_lead": 14.0}

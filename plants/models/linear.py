@@ -4,15 +4,15 @@ A user passes any continuous-time ``control.StateSpace`` (A, B; the state is mea
 so C and D are not used) and an unknown model error d(t, x, params):
 
 * :func:`make_linear_plant` gives the TRUE plant, xdot = A x + B u + d(t, x), as a
-  :class:`~plants.plant_model.PlantModel` (ground truth d);
-* :func:`scenarios.linear_description.make_linear_description` gives what the CONTROLLER
+  :class:`~rise_cbf.plants.plant_model.PlantModel` (ground truth d);
+* :func:`rise_cbf.scenarios.linear_description.make_linear_description` gives what the CONTROLLER
   knows, f = A x, g = B, an affine barrier B(x) = C_b x - c_b, and a built-in LQR nominal law
   u_nom = -K (x - x_ref) with K from ``control.lqr(sys, Q, R)``.
 
 Relative degree: the filter needs every barrier row to be relative degree one,
 grad B_i^T g = (C_b B)_i != 0. A position limit x1 <= c on a double integrator or a
 mass-spring-damper (x = (position, velocity), B = (0, 1/m)^T) is relative degree TWO
-(C_b B = 0); :func:`scenarios.linear_description.ecbf_position_rows` builds the exponential-CBF style surrogate
+(C_b B = 0); :func:`rise_cbf.scenarios.linear_description.ecbf_position_rows` builds the exponential-CBF style surrogate
 B = x1 + k x2 - c instead (C_b B = k / m != 0): keeping x1 + k x2 <= c means
 x1_dot <= (c - x1) / k, so x1 - c <= (x1(0) - c) exp(-t / k) <= 0 whenever x1(0) <= c, i.e.
 the position limit itself holds for all time, and S intersected with {x1 <= c} is forward
@@ -32,7 +32,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from plants.plant_model import PlantModel
+from rise_cbf.plants.plant_model import PlantModel
 
 #: Default plant: a mass-spring-damper, x = (position, velocity), u = force.
 MSD_MASS, MSD_STIFFNESS, MSD_DAMPING = 1.0, 1.0, 0.5
@@ -97,7 +97,7 @@ def make_linear_plant(sys, model_error: Callable, name: str = "LinearPlant", x0:
     description : str
     units, ranges : dict, optional
         Units of the states, inputs and parameters, and allowed ranges of the
-        parameters, as in :class:`~plants.plant_model.PlantModel`.
+        parameters, as in :class:`~rise_cbf.plants.plant_model.PlantModel`.
 
     Returns
     -------

@@ -1,12 +1,12 @@
-"""The paper's plant (Sec. V) as a :class:`~plants.plant_model.PlantModel`.
+"""The paper's plant (Sec. V) as a :class:`~rise_cbf.plants.plant_model.PlantModel`.
 
 The controller's description knows f = 0 (or the DNN) and g = I; the ground truth
 reported is f_k(x) itself (the harness subtracts the controller's f_hat).
 """
 from __future__ import annotations
 
-from plants.models.paper_example import f_k
-from plants.plant_model import PlantModel
+from rise_cbf.plants.models.paper_example import f_k
+from rise_cbf.plants.plant_model import PlantModel
 
 
 def _dynamics(t, x, u, params):

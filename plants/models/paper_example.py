@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plants.numeric_perturbation import perturbed
+from rise_cbf.plants.numeric_perturbation import perturbed
 
 N_STATES = 2
 N_INPUTS = 2
@@ -90,7 +90,7 @@ def dynamics(t: float, x: np.ndarray, u: np.ndarray, params=None) -> np.ndarray:
 
 def euler_step(x: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
     """One explicit Euler step of length h with u held, as the paper integrates (its xdot
-    moved by the test-only hook of :mod:`plants.numeric_perturbation` when that is set)."""
+    moved by the test-only hook of :mod:`rise_cbf.plants.numeric_perturbation` when that is set)."""
     return x + h * perturbed(dynamics(0.0, x, u))
 
 

@@ -1,4 +1,4 @@
-"""A pendulum with unknown viscous damping and smooth Coulomb friction, as a :class:`~plants.plant_model.PlantModel`.
+"""A pendulum with unknown viscous damping and smooth Coulomb friction, as a :class:`~rise_cbf.plants.plant_model.PlantModel`.
 
 State x = (theta, omega) (rad, rad/s), theta = 0 hanging down; input u = torque (N m).
 True dynamics::
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plants.plant_model import PlantModel
+from rise_cbf.plants.plant_model import PlantModel
 
 #: Default parameters: mass (kg), length (m), gravity (m/s^2), viscous damping b (N m s),
 #: Coulomb torque tau_c (N m), smoothing speed w_s (rad/s).

@@ -1,4 +1,4 @@
-"""A planar single-integrator robot in an unknown wind field, as a :class:`~plants.plant_model.PlantModel`.
+"""A planar single-integrator robot in an unknown wind field, as a :class:`~rise_cbf.plants.plant_model.PlantModel`.
 
 State x = p = (p1, p2) (m), input u = commanded velocity (m/s). True dynamics::
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plants.plant_model import PlantModel
+from rise_cbf.plants.plant_model import PlantModel
 
 #: Default wind amplitudes, m/s.
 ROBOT_PARAMS = {"wind_1": 0.3, "wind_2": 0.2}

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plants.plant_model import PlantModel
+from rise_cbf.plants.plant_model import PlantModel
 
 #: Default amplitude (m/s) and angular frequency (rad/s) of the disturbance.
 TIMEVARYING_PARAMS = {"amplitude": 0.5, "omega": 1.0}

@@ -1,4 +1,4 @@
-"""System description of adaptive cruise control (plant: :mod:`plants.models.acc`).
+"""System description of adaptive cruise control (plant: :mod:`rise_cbf.plants.models.acc`).
 
 Known part (what the controller knows)
 --------------------------------------
@@ -64,8 +64,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.system import SystemDescription
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.system import SystemDescription
 
 #: Standard gravity, m/s^2.
 G0 = 9.81

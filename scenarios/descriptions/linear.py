@@ -1,9 +1,9 @@
-"""System description of the default linear plant, a mass-spring-damper (plant: :mod:`plants.models.linear`).
+"""System description of the default linear plant, a mass-spring-damper (plant: :mod:`rise_cbf.plants.models.linear`).
 
-Built by :func:`scenarios.linear_description.make_linear_description` from the python-control model
+Built by :func:`rise_cbf.scenarios.linear_description.make_linear_description` from the python-control model
 ``control.ss(A, B, I, 0)`` of m x1_ddot = -k x1 - c x1_dot + u (m = 1 kg, k = 1 N/m,
 c = 0.5 N s/m), x = (x1, x2) = (position, velocity), u = force. This file imports
-``plants.models.linear``, ``scenarios.linear_description`` and ``control``: a controller FMU
+``rise_cbf.plants.models.linear``, ``rise_cbf.scenarios.linear_description`` and ``control``: a controller FMU
 built from it runs only in a host where they are importable (the repository installed, e.g. ``pip install -e .``).
 
 Known part
@@ -17,7 +17,7 @@ The limit |x1| <= c = 1 m is relative degree TWO in u (grad(x1)^T B = 0). The fi
 uses the exponential-CBF style surrogate B = (x1 + T x2 - c, -x1 - T x2 - c), T = 0.5 s:
 grad B_1^T g = T / m = 0.5 != 0 (relative degree one), and B <= 0 for all t gives
 x1_dot <= (c - x1) / T, hence |x1(t)| <= c for all t when |x1(0)| <= c (see
-:mod:`plants.models.linear`). S' = S intersected with {|x1| <= c} is forward invariant and
+:mod:`rise_cbf.plants.models.linear`). S' = S intersected with {|x1| <= c} is forward invariant and
 bounded (|x2| <= 2 c / T = 4 m/s on it), so the sample box is [-1, 1] x [-4, 4], whose
 intersection with S is exactly S'.
 
@@ -56,10 +56,10 @@ from pathlib import Path
 import control
 import numpy as np
 
-from plants.models.linear import DEFAULT_A, DEFAULT_B
-from scenarios.linear_description import ecbf_position_rows, make_linear_description
-from rise_cbf_filter.config import FilterConfig
-from rise_cbf_filter.system import SystemDescription
+from rise_cbf.plants.models.linear import DEFAULT_A, DEFAULT_B
+from rise_cbf.scenarios.linear_description import ecbf_position_rows, make_linear_description
+from rise_cbf.rise_cbf_filter.config import FilterConfig
+from rise_cbf.rise_cbf_filter.system import SystemDescription
 
 #: Position limit c (m) and look-ahead time T (s) of the surrogate barrier.
 LIMIT, LOOK_AHEAD = 1.0, 0.5

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.secondary_model import DEFAULT_WEIGHTS_PATH, MlpModel
-from rise_cbf_filter.system import SystemDescription
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.secondary_model import DEFAULT_WEIGHTS_PATH, MlpModel
+from rise_cbf.rise_cbf_filter.system import SystemDescription
 
 JACOBIAN = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
 JACOBIAN.setflags(write=False)
@@ -19,7 +19,7 @@ JACOBIAN.setflags(write=False)
 def describe(resources: Path) -> SystemDescription:
     # the FMU's own copy of the weights (pythonfmu FMUs share one interpreter, so the
     # imported package may live in another FMU's resources)
-    weights = Path(resources) / "rise_cbf_filter" / "data" / "secondary_model.npz"
+    weights = Path(resources) / "rise_cbf" / "rise_cbf_filter" / "data" / "secondary_model.npz"
     model = MlpModel.load(weights if weights.is_file() else DEFAULT_WEIGHTS_PATH)
     zeros = np.zeros(2)
 

@@ -1,4 +1,4 @@
-"""System description of a torque-limited pendulum with unknown friction (plant: :mod:`plants.models.pendulum`).
+"""System description of a torque-limited pendulum with unknown friction (plant: :mod:`rise_cbf.plants.models.pendulum`).
 
 Known part
 ----------
@@ -57,8 +57,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.system import SystemDescription
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.system import SystemDescription
 
 #: Angle limit (rad) and look-ahead time (s) of the barrier.
 THETA_MAX, LOOK_AHEAD = np.pi / 4.0, 0.5

@@ -1,4 +1,4 @@
-"""System description of a planar robot avoiding a disc in an unknown wind (plant: :mod:`plants.models.robot`).
+"""System description of a planar robot avoiding a disc in an unknown wind (plant: :mod:`rise_cbf.plants.models.robot`).
 
 Known part
 ----------
@@ -49,8 +49,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.system import SystemDescription
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.system import SystemDescription
 
 #: Speed bound per component, m/s.
 U_MAX = 1.0

@@ -1,4 +1,4 @@
-"""System description of a scalar plant with a time-varying disturbance (plant: :mod:`plants.models.timevarying`).
+"""System description of a scalar plant with a time-varying disturbance (plant: :mod:`rise_cbf.plants.models.timevarying`).
 
 Known part
 ----------
@@ -51,8 +51,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.system import SystemDescription
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.system import SystemDescription
 
 #: Input bound |u| <= U_MAX.
 U_MAX = 3.0

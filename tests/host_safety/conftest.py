@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.build.cache import ENV_VAR as BUILD_CACHE
+from rise_cbf.harness.build.cache import ENV_VAR as BUILD_CACHE
 
 from .kinds import KINDS, NATIVE, Kind
 from .runner import VIEWS, make_view
@@ -31,9 +31,9 @@ HERE = Path(__file__).resolve().parent
 
 def _build(out: Path) -> dict:
     """{kind name: FMU path} of the Python kinds, built into ``out``."""
-    from harness.build.paper_fmus import FMU_SOURCES, PAPER_DESCRIPTION, PAPER_PLANT_REF
-    from harness.build.plants import build_plant_fmu
-    from harness.build.controller import build_controller_fmu
+    from rise_cbf.harness.build.paper_fmus import FMU_SOURCES, PAPER_DESCRIPTION, PAPER_PLANT_REF
+    from rise_cbf.harness.build.plants import build_plant_fmu
+    from rise_cbf.harness.build.controller import build_controller_fmu
 
     ref = PAPER_PLANT_REF
     return {
@@ -47,9 +47,9 @@ def _build(out: Path) -> dict:
 
 def _build_native(out: Path) -> dict:
     """{kind name: FMU path} of the native kinds, built into ``out``."""
-    from harness.build.native_controller import build_native_controller
-    from harness.build.native_plants import build_native_plant, build_native_tracker
-    from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
+    from rise_cbf.harness.build.native_controller import build_native_controller
+    from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker
+    from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
 
     return {
         "native-controller-fmi2": build_native_controller(PAPER_DESCRIPTION, out),
@@ -89,7 +89,7 @@ def kind(request, name) -> Kind:
 def variants(tmp_path_factory) -> dict:
     """{kind name: Path} of a second build of each Python kind with other bundled code."""
     def build(out: Path) -> dict:
-        import harness.build.bundle as bundle
+        import rise_cbf.harness.build.bundle as bundle
 
         marker = out / "host_safety_variant.py"
         marker.write_text('"""Bundled by the variant builds only."""\nVARIANT = True\n')
@@ -110,7 +110,7 @@ def variants(tmp_path_factory) -> dict:
 def fault_controllers(tmp_path_factory) -> dict:
     """{2: Path, 3: Path}: controllers whose description raises on demand."""
     def build(out: Path) -> dict:
-        from harness.build.controller import build_controller_fmu
+        from rise_cbf.harness.build.controller import build_controller_fmu
 
         return {v: build_controller_fmu(HERE / "fault_description.py", out, validate=False, fmi_version=v)
                 for v in (2, 3)}

@@ -6,8 +6,8 @@ It checks that what a description raises, whatever it is, is contained by the FM
 """
 import numpy as np
 
-from rise_cbf_filter.config import FilterConfig
-from rise_cbf_filter.system import SystemDescription
+from rise_cbf.rise_cbf_filter.config import FilterConfig
+from rise_cbf.rise_cbf_filter.system import SystemDescription
 
 RAISED = {1: KeyboardInterrupt, 2: SystemExit, 3: ValueError}
 

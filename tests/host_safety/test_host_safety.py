@@ -147,7 +147,7 @@ _MISSING = '''
 @pytest.mark.parametrize("name", kind_names(PYTHON, role="controller"))
 def test_missing_dependency_fmpy_only(kind, views):
     """A venv with only fmpy (numpy is one of fmpy's own requirements)."""
-    from harness.build.bundle import pip_line, read_manifest
+    from rise_cbf.harness.build.bundle import pip_line, read_manifest
 
     result = run_case(_MISSING, kind.spec(), view=views["fmpy"])
     # the exact install line of the FMU's manifest (checked against the requirements below)
@@ -165,7 +165,7 @@ def test_missing_dependency_libcosim_only(kind, views):
         say("step", lc.step(1))
         say("alive")
     ''', kind.spec(), view=views["libcosim"])
-    from harness.build.bundle import pip_line, read_manifest
+    from rise_cbf.harness.build.bundle import pip_line, read_manifest
 
     assert_survived(result, "alive", "step False", "the Python module 'numpy' is missing",
                     pip_line(read_manifest(kind.path)))
@@ -241,7 +241,7 @@ def test_libcosim_alone_without_numpy(kind, views, tmp_path):
 
 @pytest.mark.parametrize("name", kind_names(PYTHON))
 def test_runtime_requirements_are_stated(kind):
-    from harness.build.bundle import pip_line, read_manifest
+    from rise_cbf.harness.build.bundle import pip_line, read_manifest
 
     manifest = read_manifest(kind.path)
     # daqp: the exact active-set fallback of the QP (docs/failure_policy.md, "The QP and its fallbacks")
@@ -302,8 +302,8 @@ def test_harness_routes_around_a_folder_pythonfmu_cannot_decode(kind, tmp_path):
         import json, tempfile
         k = json.loads(sys.argv[1])
         say("tempdir", tempfile.gettempdir())
-        from harness.fmi.fmi2_instance import FmuInstance
-        from harness.fmi.archive import uri_safe_tmpdir
+        from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+        from rise_cbf.harness.fmi.archive import uri_safe_tmpdir
         with FmuInstance(k["fmu"], "h") as inst:
             inst.do_step(0.0, 1e-3)
             say("harness instance ran in", inst._unzipdir)
@@ -864,8 +864,8 @@ def test_do_step_after_terminate_is_refused(kind):
 def test_two_builds_and_the_host_project_never_share_code(kind, variants, name):
     result = run_case('''
         import gc, inspect, json, os
-        import rise_cbf_filter, plants, fmi_units  # the host's own (installed) copy, imported first
-        host_files = {m: sys.modules[m].__file__ for m in ("rise_cbf_filter", "plants", "fmi_units")}
+        from rise_cbf import rise_cbf_filter, plants, fmi_units  # the host's own (installed) copy, imported first
+        host_files = {m: sys.modules[m].__file__ for m in ("rise_cbf.rise_cbf_filter", "rise_cbf.plants", "rise_cbf.fmi_units")}
         k = json.loads(sys.argv[1])
         instances = []
         for n, path in enumerate(sys.argv[2:4]):
@@ -1045,8 +1045,8 @@ def test_guid(kind, tmp_path):
             attempt("init (model description of another build)", g.init)
             attempt("step", lambda: g.step(1e-3))
             g.free()
-        from harness.fmi.fmi2_instance import FmuInstance
-        from harness.fmi.fmi3_instance import Fmu3Instance
+        from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+        from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
         attempt("harness", lambda: (FmuInstance if k["fmi"] == 2 else Fmu3Instance)(sys.argv[2], "h"))
         f = Fmpy(k["fmu"])
         f.init()

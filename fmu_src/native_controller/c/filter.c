@@ -1,6 +1,6 @@
 /* The native safety filter: RISE observer (5)-(6), bound chi, online monitor, CBF-QP (14).
  *
- * Mirrors rise_cbf_filter.safety_filter.SafetyFilter.step_values operation by operation
+ * Mirrors rise_cbf.rise_cbf_filter.safety_filter.SafetyFilter.step_values operation by operation
  * (the same IEEE operations in the same order where the Python form fixes one; build
  * with -ffp-contract=off), so that outputs agree with the Python FMU to rounding before
  * the QP becomes active. nc_step runs step_values' stages in its order, one static
@@ -163,7 +163,7 @@ static int config_error(char* err, int len, const char* name, const char* got, c
 }
 
 /* The configuration's checks are generated from the variable table (model.h: NC_CONFIG_*,
-   rise_cbf_filter.variables); the C's choice numbering must be the table's order. */
+   rise_cbf.rise_cbf_filter.variables); the C's choice numbering must be the table's order. */
 typedef char nc_choice_order_matches_the_table[
     (NC_MODE_RISE == NC_CHOICE_MODE_RISE && NC_MODE_ROBUST == NC_CHOICE_MODE_ROBUST &&
      NC_MODE_MODEL == NC_CHOICE_MODE_MODEL && NC_BOUND_FLOORED == NC_CHOICE_BOUND_FORM_FLOORED &&
