@@ -73,8 +73,11 @@ def scenario_of(args) -> tuple:
     if args.system is None or args.plant is None:
         raise ValueError("--system and --plant: got one of them, expected both (your description and your plant FMU)")
     connect = read_connect_map(Path(args.connect)) if args.connect is not None else None
+    plant_set = getattr(args, "plant_set", None)
     own_plant = own_plant_scenario(Path(args.system), Path(args.plant), Path(args.nominal) if args.nominal else None,
-                                   connect, args.stop_time, args.step, getattr(args, "interface", None))
+                                   connect, args.stop_time, args.step, getattr(args, "interface", None),
+                                   plant_parameters=parse_settings(plant_set, option="--plant-set") if plant_set
+                                   else None)
     if getattr(args, "fmi", None) is not None and args.fmi != own_plant.fmi:
         raise ValueError(f"--fmi {args.fmi}: the plant FMU is FMI {own_plant.fmi}, expected the same version "
                          "(the controller is built for the plant's)")

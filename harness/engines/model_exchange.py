@@ -69,6 +69,7 @@ import numpy as np
 
 from harness.engines.integration import MAX_EVENT_ITERATIONS, HarnessIntegrator, HeldInputs, cvode_set_stop_time, \
     cvode_solver_class
+from harness.fmi.arrays import count_elements
 from harness.fmi.errors import FmuCallError
 
 
@@ -168,7 +169,8 @@ class ModelExchangeEngine(HarnessIntegrator):
         self._event_iteration(start_time)
         self._call(calls.enter_continuous_time_mode, self.fmu.enterContinuousTimeMode, start_time)
         self.nx = self._count_states()
-        self.nz = int(self.description.numberOfEventIndicators or 0)
+        self.nz = (count_elements(self.description, self.description.eventIndicators, self.structural)
+                   if self.description.eventIndicators else int(self.description.numberOfEventIndicators or 0))
         dll = self.fmu.dll
         raw = {}
         for function, argtypes in calls.argument_types().items():

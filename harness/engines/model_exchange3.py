@@ -6,13 +6,15 @@ points, with time, state and step events, as
 same component interface). Loading, the log callback, start values, ports and freeing
 (an instance whose Python code failed is never freed) are those of every FMI 3 instance
 (:class:`harness.fmi.fmi3_instance.Fmu3Access`); the number of states is asked from the
-FMU and checked against the model description.
+FMU and checked against the model description (array derivatives counted at the sizes
+the structural parameters give them).
 """
 from __future__ import annotations
 
 from fmpy.fmi3 import fmi3Boolean
 
 from harness.engines.model_exchange import ModelExchangeCalls, ModelExchangeEngine
+from harness.fmi.arrays import count_elements
 from harness.fmi.errors import FmuCallError
 from harness.fmi.fmi3_instance import Fmu3Access
 
@@ -31,8 +33,9 @@ class ModelExchangePlant(ModelExchangeEngine, Fmu3Access):
     def _count_states(self) -> int:
         """fmi3GetNumberOfContinuousStates, which must equal the model description's derivatives."""
         nx = int(self._call("fmi3GetNumberOfContinuousStates", self.fmu.getNumberOfContinuousStates))
-        if nx != self.description.numberOfContinuousStates:
+        expected = count_elements(self.description, self.description.derivatives, self.structural)
+        if nx != expected:
             raise FmuCallError(self.name, "fmi3GetNumberOfContinuousStates", "ok", None, self.log.lines,
-                               detail=f" with {nx} states, expected {self.description.numberOfContinuousStates} "
-                                      f"(the model description's derivatives)")
+                               detail=f" with {nx} states, expected {expected} "
+                                      f"(the model description's derivatives, arrays at their sizes)")
         return nx

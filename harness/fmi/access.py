@@ -19,6 +19,12 @@ and defines ``_instantiate()`` (fmpy's ``instantiate`` with the version's logger
 ``_enter_initialization(start, stop)``, ``_free()`` (after ``terminate``) and
 ``_release_failed()`` (after a failed initialization).
 
+FMI 3 arrays (:mod:`harness.fmi.arrays`): ``variable('y[2]')`` is an element of the array
+``y``; ``set_start``, ``get_value`` and the ports take element names (a single element is
+written by reading the array, changing it and writing it whole). Structural parameters
+among the parameters are set first, in configuration mode (``fmi3EnterConfigurationMode`` /
+``fmi3ExitConfigurationMode``), and the array sizes are taken from them.
+
 The co-simulation instances (:class:`harness.fmi.fmi2_instance.FmuInstance`,
 :class:`harness.fmi.fmi3_instance.Fmu3Instance`) and the model-exchange plants the harness
 integrates (:mod:`harness.engines.model_exchange`) are built on these adapters.
@@ -33,6 +39,7 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
 from harness.fmi.archive import extract_fmu, remove_extraction
+from harness.fmi.arrays import STRUCTURAL, Element, flat_variables
 from harness.fmi.diagnosis import guid_mismatch
 from harness.fmi.errors import STATUS_NAMES, FmuCallError, FmuLog, instantiation_error
 from harness.fmi.lifecycle import InstanceLifecycle
@@ -82,6 +89,8 @@ class FmuAccess(InstanceLifecycle):
                              f"{'without' if part is None else 'with'} {words}, "
                              f"expected an FMI {major} {words.replace(' ', '-')} FMU")
         self.variables = {v.name: v for v in self.description.modelVariables}
+        self.structural = {}
+        self._flat = flat_variables(self.description)
         self.log = FmuLog()
         self._poisoned = False
         self._instantiated = False
@@ -102,13 +111,31 @@ class FmuAccess(InstanceLifecycle):
     # --- initialization ---
 
     def _initialize(self, start_time: float, stop_time: Optional[float], parameters: Optional[Mapping]) -> None:
-        """Enter initialization mode, set ``parameters``, exit initialization mode."""
+        """Set the structural parameters among ``parameters`` in configuration mode, enter
+        initialization mode, set the other ``parameters``, exit initialization mode."""
+        parameters = dict(parameters or {})
+        structural = {k: v for k, v in parameters.items()
+                      if getattr(self.variables.get(k), "causality", None) == STRUCTURAL}
+        self._configure(structural)
         self._enter_initialization(start_time, stop_time)
-        for key, value in (parameters or {}).items():
-            self.set_start(key, value)
+        for key, value in parameters.items():
+            if key not in structural:
+                self.set_start(key, value)
         # our FMUs refuse an invalid parameter by logging it and then refusing every step (a
         # fatal status here would make libcosim abort): the logged error fails the call here
         self._call_checked(f"{self.FMI}ExitInitializationMode", self.fmu.exitInitializationMode)
+
+    def _configure(self, structural: Mapping) -> None:
+        """Set the structural parameters ``structural`` in configuration mode (FMI 3) and size
+        the arrays by them (the sizes at their start values without any)."""
+        self.structural = dict(structural)
+        self._flat = flat_variables(self.description, structural)
+        if not structural:
+            return
+        self._call(f"{self.FMI}EnterConfigurationMode", self.fmu.enterConfigurationMode)
+        for key, value in structural.items():
+            self.set_start(key, value)
+        self._call_checked(f"{self.FMI}ExitConfigurationMode", self.fmu.exitConfigurationMode)
 
     def _initialize_or_release(self, initialize) -> None:
         """Run ``initialize()``; on failure release the instance as the version requires
@@ -147,7 +174,11 @@ class FmuAccess(InstanceLifecycle):
         try:
             return self.variables[name]
         except KeyError:
-            known = ", ".join(sorted(self.variables))
+            pass
+        try:
+            return self._flat[name]
+        except KeyError:
+            known = ", ".join(sorted(self._flat))
             raise KeyError(f"FMU '{self.name}' has no variable '{name}'; it has: {known}") from None
 
     def _value_type(self, var, name: str) -> tuple:
@@ -169,6 +200,11 @@ class FmuAccess(InstanceLifecycle):
         var = self.variable(name)
         suffix, convert = self._value_type(var, name)
         values = [convert(value)]
+        if isinstance(var, Element):  # the array whole, with this element changed
+            getter = getattr(self.fmu, f"get{suffix}")
+            values = list(self._call(f"{self.FMI}Get{suffix} '{var.array.name}'",
+                                     lambda: getter([var.valueReference], var.size)))
+            values[var.index] = convert(value)
         setter = getattr(self.fmu, f"set{suffix}")
         self._call_checked(f"{self.FMI}Set{suffix} '{name}'", lambda: setter([var.valueReference], values))
 
@@ -177,7 +213,11 @@ class FmuAccess(InstanceLifecycle):
         var = self.variable(name)
         suffix, _ = self._value_type(var, name)
         getter = getattr(self.fmu, f"get{suffix}")
-        value = self._call(f"{self.FMI}Get{suffix} '{name}'", lambda: getter([var.valueReference]))[0]
+        if isinstance(var, Element):  # fmpy's getters read one value per reference unless told nValues
+            value = self._call(f"{self.FMI}Get{suffix} '{name}'",
+                               lambda: getter([var.valueReference], var.size))[var.index]
+        else:
+            value = self._call(f"{self.FMI}Get{suffix} '{name}'", lambda: getter([var.valueReference]))[0]
         if suffix == "Boolean":
             return bool(value)
         return value.decode("utf-8") if isinstance(value, bytes) else value

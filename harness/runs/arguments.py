@@ -72,4 +72,6 @@ def add_own_plant_arguments(parser, plant_set: bool = True) -> None:
                         help='description name = "plant variable" lines, for plant variables named otherwise')
     if plant_set:
         parser.add_argument("--plant-set", action="append", default=None, metavar="NAME=VALUE",
-                            help="set a plant FMU parameter (repeatable; typed by its model description, read back)")
+                            help="set a plant FMU parameter (repeatable; typed by its model description, read back); "
+                                 'an FMI 3 array whole, A="0 1 -2 -0.6" or A="[0, 1, -2, -0.6]", or by element, '
+                                 "A[3]=-2; structural parameters (n=3) are set in configuration mode")

@@ -86,7 +86,7 @@ def run_job_to_files(slot: int, job: Job, fmus: dict, out_dir: str, csv_interval
     out = Path(out_dir)
     ssp = out / "ssp" / f"{job.ssp_name}.ssp" if keep_ssp else None
     system = load_description(scenario.description)  # once per run: the run and its reports share it
-    binding = scenario_binding(scenario, system, fmus["plant"])
+    binding = scenario_binding(scenario, system, fmus["plant"], job.options.plant_parameters)
     record, summary = run_scenario(scenario, fmus, job.options, progress=progress_callback(slot), ssp_path=ssp,
                                    system=system, binding=binding)
     summary["label"] = job.label

@@ -51,6 +51,7 @@ import numpy as np
 from fmpy import read_model_description
 
 from harness.engines.master import SensorNoise
+from harness.fmi.arrays import STRUCTURAL, expand_array_settings, flat_variables
 from harness.runs.arguments import BOUNDS
 
 #: noise_bound = NOISE_SIGMAS * sigma * sqrt(n) (module docstring).
@@ -192,6 +193,33 @@ def typed_settings(raw: Mapping, types: Mapping, fmu: str, option: str = "--set"
                                + ", ".join(sorted(types)))
         out[name] = convert_value(name, value, types[name], option)
     return out
+
+
+def plant_settings(raw: Mapping, md, fmu: str, option: str = "--plant-set") -> dict:
+    """``--plant-set`` values ({name: text or value}) typed by the plant's model description
+    (fmpy ModelDescription ``md``): its parameters and, FMI 3, its structural parameters and
+    arrays, a whole array given as ``A="0 1 -2 -0.6"`` or ``A="[0, 1, -2, -0.6]"`` (set as its
+    elements ``A[1]`` .. ``A[4]``), sized by the structural parameters set with it
+    (:func:`harness.fmi.arrays.expand_array_settings`).
+
+    Raises
+    ------
+    SettingError
+        An unknown name, a wrong type, or a wrong number of values (``got 3 values, expected 4
+        (A is 2 x 2 (n x n))``).
+    """
+    try:
+        expanded = expand_array_settings(raw, md, option)
+        by_name = {v.name: v for v in md.modelVariables}
+        structural = {k: convert_value(k, v, by_name[k].type, option) for k, v in expanded.items()
+                      if k in by_name and by_name[k].causality == STRUCTURAL}
+        variables = flat_variables(md, structural)
+    except SettingError:
+        raise
+    except ValueError as err:
+        raise SettingError(str(err)) from None
+    types = {name: v.type for name, v in variables.items() if v.causality in ("parameter", STRUCTURAL)}
+    return typed_settings(expanded, types, fmu, option)
 
 
 def controller_parameters(base: Mapping, user: Mapping, settings: LoopSettings, types: Mapping,

@@ -5,7 +5,10 @@ loads, the plant FMU is FMI 2 or 3 with an interface the harness drives (co-simu
 or model exchange integrated by the harness), its variables fit the description
 (by name or through ``--connect``: :mod:`harness.runs.plant_binding`), a description without
 a built-in nominal law has a nominal FMU, and the experiment (stop time and step) is
-known: given, or the plant's ``DefaultExperiment``.
+known: given, or the plant's ``DefaultExperiment``. With the ``--plant-set`` values, the
+plant parameters are typed and, for an FMI 3 plant, its array sizes computed from its
+structural parameters, so an array of the wrong size or an element beyond an array is
+refused here too.
 """
 from __future__ import annotations
 
@@ -18,6 +21,8 @@ from fmpy import read_model_description
 from scenarios.scenario import Scenario
 from rise_cbf_filter.system import load_description
 
+from harness.fmi.arrays import flat_variables, structural_parameters
+from harness.runs.loop_settings import plant_settings
 from harness.runs.plant_binding import CouplingError, PlantBinding, resolve_binding
 from harness.runs.scenario_run import nominal_connections
 
@@ -57,7 +62,8 @@ def _experiment(md, stop_time: Optional[float], step: Optional[float], plant: st
 
 def own_plant_scenario(description: Path, plant_fmu: Path, nominal_fmu: Optional[Path] = None,
                        connect: Optional[Mapping[str, str]] = None, stop_time: Optional[float] = None,
-                       step: Optional[float] = None, interface: Optional[str] = None) -> OwnPlant:
+                       step: Optional[float] = None, interface: Optional[str] = None,
+                       plant_parameters: Optional[Mapping] = None) -> OwnPlant:
     """A :class:`~scenarios.scenario.Scenario` for a user's description and plant FMU.
 
     Parameters
@@ -75,6 +81,9 @@ def own_plant_scenario(description: Path, plant_fmu: Path, nominal_fmu: Optional
         The experiment; the plant's DefaultExperiment when None.
     interface : str, optional
         'cs' or 'me'; co-simulation when the plant has it, else model exchange.
+    plant_parameters : mapping, optional
+        The ``--plant-set`` values ({name: text}), checked against the plant (names, types,
+        array sizes); its structural parameters size its arrays.
 
     Raises
     ------
@@ -101,8 +110,10 @@ def own_plant_scenario(description: Path, plant_fmu: Path, nominal_fmu: Optional
     if chosen not in offers:
         raise ValueError(f"--interface {chosen}: {name} offers {', '.join(offers) or 'no interface'}, expected "
                          f"one of them")
-    binding = resolve_binding(system.state_names, system.input_names,
-                              {v.name: v for v in md.modelVariables}, connect, plant=f"plant FMU {name}")
+    settings = plant_settings(plant_parameters, md, name) if plant_parameters else {}
+    structural = {k: v for k, v in settings.items() if k in structural_parameters(md)}
+    binding = resolve_binding(system.state_names, system.input_names, flat_variables(md, structural), connect,
+                              plant=f"plant FMU {name}")
     if system.nominal is None and nominal_fmu is None:
         raise CouplingError(f"--system {description.name}: the description has no built-in nominal law, expected "
                             f"--nominal FMU (an FMU whose outputs u_nom[1..{system.m}] are the nominal input, "

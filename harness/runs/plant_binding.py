@@ -12,6 +12,12 @@ file (:func:`read_connect_map`)::
     v1 = "command_vx"
     "d_true[1]" = "wind_x"
 
+FMI 3 arrays (:mod:`harness.fmi.arrays`) bind element by element: ``x1 = "y[1]"`` (1-based,
+flattened row-major), by name too (a plant with an array output ``d_true`` of n elements
+has the ground truth ``d_true[1]`` .. ``d_true[n]``). When the states (the inputs, the
+ground truth) are all elements of one array, that array must have exactly n (m, n)
+elements: ``got 3, expected 2``.
+
 Every mismatch is found before anything runs and reported at once, naming the variable,
 what it must be, and the plant's closest candidates.
 """
@@ -22,6 +28,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Optional, Sequence, Tuple
+
+from harness.fmi.arrays import ELEMENT, Element
 
 
 class CouplingError(ValueError):
@@ -65,6 +73,10 @@ class PlantBinding:
 
 
 def _candidates(name: str, pool: Sequence[str]) -> str:
+    element = ELEMENT.match(name)
+    siblings = [p for p in pool if element and p.startswith(element["base"] + "[")]
+    if siblings:  # an element beyond an array: the array's elements, in order
+        return ", ".join(siblings[:8]) + ("" if len(siblings) <= 8 else f", ... ({len(siblings)} in all)")
     close = difflib.get_close_matches(name, list(pool), n=3, cutoff=0.4)
     listed = close or list(pool)[:8]
     more = "" if close or len(pool) <= 8 else f", ... ({len(pool)} in all)"
@@ -80,7 +92,8 @@ def resolve_binding(state_names: Sequence[str], input_names: Sequence[str], plan
     state_names, input_names : sequence of str
         The description's (the controller FMU's inputs and outputs).
     plant_variables : mapping
-        ``{name: variable}`` of the plant FMU (fmpy ModelVariables: ``.causality``).
+        ``{name: variable}`` of the plant FMU (fmpy ModelVariables: ``.causality``; FMI 3
+        arrays as their elements, :func:`harness.fmi.arrays.flat_variables`).
     connect : mapping, optional
         ``{description name: plant variable}`` for the names that differ.
     plant : str
@@ -125,9 +138,27 @@ def resolve_binding(state_names: Sequence[str], input_names: Sequence[str], plan
     given = [name for name in truth_names if connect.get(name, name) in plant_variables]
     if given or any(name in connect for name in truth_names):  # the plant has ground truth: all of it
         truth = tuple(bind(name, "output", outputs, "ground truth") for name in truth_names)
+    for what, names, bound in (("states", state_names, states), ("inputs", input_names, controls),
+                               ("ground truth", truth_names, truth or ())):
+        problems += _vector_problem(what, names, bound, plant_variables)
     if problems:
         raise CouplingError(f"{plant} does not fit the description: " + "; ".join(problems))
     return PlantBinding(states, controls, truth)
+
+
+def _vector_problem(what: str, names: Sequence[str], bound: Sequence[Optional[str]], plant_variables: Mapping) -> list:
+    """[the problem] when the description's ``names`` are all bound to elements of one array
+    whose size is not their number, else []."""
+    elements = [plant_variables.get(b) for b in bound if b is not None]
+    if not elements or len(elements) != len(names) or not all(isinstance(e, Element) for e in elements):
+        return []
+    arrays = {e.array.name for e in elements}
+    if len(arrays) != 1 or elements[0].size == len(names):
+        return []
+    array = arrays.pop()
+    return [f"{what}: the plant's array '{array}' got {elements[0].size} elements, expected {len(names)} "
+            f"(the description's {', '.join(names)}; its size comes from the plant's dimensions and "
+            f"structural parameters: --plant-set)"]
 
 
 def read_connect_map(path: Path) -> dict:

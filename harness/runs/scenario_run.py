@@ -14,7 +14,7 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Callable, Optional
+from typing import Callable, Mapping, Optional
 
 import numpy as np
 
@@ -33,8 +33,9 @@ from harness.build.native_plants import build_native_plant, build_native_tracker
 from harness.build.paper_fmus import FMU_SOURCES
 from harness.engines.dispatch import run_spec
 from harness.engines.tools import TOOLS, resolve_coupling
-from harness.runs.loop_settings import LoopSettings, controller_parameters, fmu_parameters, monitor_summary, settings_summary, \
-    true_barrier, typed_settings
+from harness.fmi.arrays import flat_variables, structural_parameters
+from harness.runs.loop_settings import LoopSettings, controller_parameters, fmu_parameters, monitor_summary, \
+    plant_settings, settings_summary, true_barrier
 from harness.engines.master import Record
 from harness.runs.plant_binding import CouplingError, PlantBinding, ground_truth_names, resolve_binding
 from harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
@@ -307,12 +308,16 @@ def fmu_variables(path: Path, name: str) -> SimpleNamespace:
     return SimpleNamespace(name=name, variables={v.name: v for v in md.modelVariables})
 
 
-def scenario_binding(scenario: Scenario, system, plant_fmu: Path) -> PlantBinding:
+def scenario_binding(scenario: Scenario, system, plant_fmu: Path,
+                     plant_parameters: Optional[Mapping] = None) -> PlantBinding:
     """How the scenario's plant FMU stands for the description (by name, or by
-    ``scenario.connect``); CouplingError naming each mismatch and its candidates."""
-    plant = fmu_variables(plant_fmu, Path(plant_fmu).name)
-    return resolve_binding(system.state_names, system.input_names, plant.variables, scenario.connect,
-                           plant=f"plant FMU {Path(plant_fmu).name}")
+    ``scenario.connect``; FMI 3 array elements at the sizes ``plant_parameters``, the
+    ``--plant-set`` values, give them); CouplingError naming each mismatch and its candidates."""
+    md = read_model_description(str(plant_fmu), validate=False)
+    settings = plant_settings(plant_parameters, md, Path(plant_fmu).name) if plant_parameters else {}
+    structural = {k: v for k, v in settings.items() if k in structural_parameters(md)}
+    return resolve_binding(system.state_names, system.input_names, flat_variables(md, structural),
+                           scenario.connect, plant=f"plant FMU {Path(plant_fmu).name}")
 
 
 def nominal_connections(system, binding: PlantBinding, nominal_fmu: Path) -> list:
@@ -350,7 +355,8 @@ def coupled_system(scenario: Scenario, fmus: dict, options: RunOptions, system=N
                          "one that offers it (the library's FMI 2 plants are co-simulation only: --fmi 3)")
     system = load_description(scenario.description) if system is None else system
     preset = scenario_preset(scenario, options.preset)
-    binding = scenario_binding(scenario, system, fmus["plant"]) if binding is None else binding
+    binding = (scenario_binding(scenario, system, fmus["plant"], options.plant_parameters) if binding is None
+               else binding)
     types, starts = fmu_parameters(fmus["controller"])
     base = dict(scenario.controller_parameters)
     base.update(preset.controller_parameters if preset is not None else {})
@@ -367,9 +373,9 @@ def coupled_system(scenario: Scenario, fmus: dict, options: RunOptions, system=N
     if options.interface == "cs":
         plant_params.update(preset.plant_parameters if preset is not None else {})
     if options.plant_parameters:
-        plant_types, _ = fmu_parameters(fmus["plant"])
-        plant_params.update(typed_settings(options.plant_parameters, plant_types, Path(fmus["plant"]).name,
-                                           option="--plant-set"))
+        plant_params.update(plant_settings(options.plant_parameters,
+                                           read_model_description(str(fmus["plant"]), validate=False),
+                                           Path(fmus["plant"]).name))
     check_controller(fmu_variables(fmus["controller"], "controller"), system.state_names, system.input_names)
     components = [
         ComponentSpec("controller", Path(fmus["controller"]), ctl_params),
@@ -401,7 +407,8 @@ def run_scenario(scenario: Scenario, fmus: dict, options: RunOptions,
     summary dict). ``system``, ``binding``: as for :func:`coupled_system`."""
     system = load_description(scenario.description) if system is None else system
     preset = scenario_preset(scenario, options.preset)
-    binding = scenario_binding(scenario, system, fmus["plant"]) if binding is None else binding
+    binding = (scenario_binding(scenario, system, fmus["plant"], options.plant_parameters) if binding is None
+               else binding)
     spec = coupled_system(scenario, fmus, options, system=system, binding=binding)
     record, loaded = run_spec(spec, options.tool, options.coupling, progress, ssp_path, pool,
                               noise=options.loop.noise())

@@ -98,7 +98,7 @@ def find_controller_loop(loaded: SspSystem) -> Optional[ControllerLoop]:
                             "component")
     plant = plants[0]
     sinks = {(k.src_var): k.dst_var for k in loaded.spec.connections if k.src == name and k.dst == plant}
-    outputs = {v.name for v in loaded.descriptions[plant].modelVariables if v.causality == "output"}
+    outputs = {k for k, v in loaded.variables_of(plant).items() if v.causality == "output"}  # FMI 3 arrays by element
     truth = ground_truth_names(system.n)
     binding = PlantBinding(tuple(sources[v][1] for v in system.state_names),
                            tuple(sinks.get(u, u) for u in system.input_names),

@@ -28,7 +28,7 @@ import shutil
 import tempfile
 import zipfile
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Optional
 
@@ -36,7 +36,9 @@ from fmpy import read_model_description
 
 from harness.fmi.archive import UnsafeArchiveError, safe_extract
 from harness.fmi.output_timing import fmu_outputs_are_sampled
-from harness.ssp.writer import HARNESS_ANNOTATION, NS, OSP_ANNOTATION, SSD_NAME, SSP_TYPES
+from harness.fmi.arrays import ELEMENT, STRUCTURAL
+from harness.ssp.writer import HARNESS_ANNOTATION, NS, OSP_ANNOTATION, SSD_NAME, SSP_TYPES, STRUCTURAL_TYPES, \
+    component_variables
 from harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
 
 
@@ -58,12 +60,23 @@ class SspSystem:
         The .ssp archive or folder that was read.
     descriptions : dict
         Component name -> fmpy ModelDescription.
+    variables : dict
+        Component name -> {name: variable}: FMI 3 arrays as their elements, at the sizes the
+        bound structural parameters give them (:func:`harness.ssp.writer.component_variables`).
     """
 
     spec: CoupledSystem
     folder: Path
     source: Path
     descriptions: dict
+    variables: dict = field(default_factory=dict)
+
+    def variables_of(self, component: str) -> dict:
+        """{name: variable} of a component's FMU, FMI 3 arrays as their elements (``variables``)."""
+        if component not in self.variables:
+            self.variables[component] = component_variables(self.descriptions[component],
+                                                            self.spec.component(component).parameters)
+        return self.variables[component]
 
     def fmi_version(self, component: str) -> str:
         return self.descriptions[component].fmiVersion
@@ -72,14 +85,13 @@ class SspSystem:
         """Every parameter's value as the run sees it: the FMU's start values, then the bindings."""
         md = self.descriptions[component]
         values = {v.name: _typed(v.type, v.start) for v in md.modelVariables
-                  if v.causality == "parameter" and v.start is not None}
+                  if v.causality == "parameter" and v.start is not None and not getattr(v, "dimensions", None)}
         values.update(self.spec.component(component).parameters)
         return values
 
     def outputs(self, component: str, kinds=("Real", "Float64")) -> list:
         """Names of the component's outputs of the given FMI types, in model-description order."""
-        return [v.name for v in self.descriptions[component].modelVariables
-                if v.causality == "output" and v.type in kinds]
+        return [name for name, v in self.variables_of(component).items() if v.causality == "output" and v.type in kinds]
 
 
 def _typed(fmi_type: str, text):
@@ -158,7 +170,11 @@ def _read_component(el, folder: Path):
         md = read_model_description(str(fmu), validate=False)
     except Exception as err:  # fmpy raises several types for a broken FMU
         raise SspError(f"{where}: source '{source}' is not a readable FMU: {err}") from None
-    variables = {v.name: v for v in md.modelVariables}
+    parameters = _read_parameters(el, where, fmu, md)
+    try:
+        variables = component_variables(md, parameters)
+    except ValueError as err:  # a structural size that is not a whole number
+        raise SspError(f"{where}: {err}") from None
     declared = {}
     for c in el.iterfind(f"{_q('ssd:Connectors')}/{_q('ssd:Connector')}"):
         cname = _attr(c, "name", f"{where} connector")
@@ -166,39 +182,17 @@ def _read_component(el, folder: Path):
         kind = _connector_type(c, cwhere)
         if cname not in variables:
             raise SspError(f"{cwhere}: not a variable of {fmu.name}, expected one of its inputs/outputs: "
-                           + ", ".join(v.name for v in md.modelVariables if v.causality in ("input", "output")))
+                           + ", ".join(k for k, v in variables.items() if v.causality in ("input", "output")))
         fmi_kind = SSP_TYPES.get(variables[cname].type, variables[cname].type)
         if kind != fmi_kind:
             raise SspError(f"{cwhere}: declared {kind}, but {fmu.name} has it as {fmi_kind}")
         declared[cname] = (c.get("kind"), kind)
-    parameters = {}
-    for p in el.iterfind(f"{_q('ssd:ParameterBindings')}/{_q('ssd:ParameterBinding')}"):
-        if p.get("source"):
-            raise SspError(f"{where}: parameter binding from a file ('{p.get('source')}') is not supported, "
-                           "expected inline ssd:ParameterValues")
-        for par in p.iterfind(f"{_q('ssd:ParameterValues')}/{_q('ssv:ParameterSet')}/{_q('ssv:Parameters')}/"
-                              f"{_q('ssv:Parameter')}"):
-            pname = _attr(par, "name", f"{where} parameter")
-            pwhere = f"{where} parameter '{pname}'"
-            kind, value = _parameter(par, pwhere)
-            var = variables.get(pname)
-            if var is None:
-                raise SspError(f"{pwhere}: not a variable of {fmu.name}, expected one of its parameters: "
-                               + ", ".join(v.name for v in md.modelVariables if v.causality == "parameter"))
-            if var.causality not in ("parameter", "input"):
-                raise SspError(f"{pwhere}: {fmu.name} has it as {var.causality}, expected a parameter or input")
-            fmi_kind = SSP_TYPES.get(var.type, var.type)
-            if kind != fmi_kind and not (kind == "Integer" and fmi_kind == "Real"):
-                raise SspError(f"{pwhere}: bound as {kind}, but {fmu.name} has it as {fmi_kind}")
-            parameters[pname] = float(value) if fmi_kind == "Real" else value
-    options = {}
-    for ann in el.iterfind(f"{_q('ssd:Annotations')}/{_q('ssc:Annotation')}"):
-        if ann.get("type") == HARNESS_ANNOTATION:
-            rc = ann.find(_q("rc:Component"))
-            if rc is not None:
-                options = dict(integrating=rc.get("integrating", "true") == "true",
-                               interface=rc.get("interface", "cs"), me_solver=rc.get("meSolver", "rk4"),
-                               substeps=int(rc.get("substeps", "4")))
+    for pname in parameters:
+        if pname not in variables:
+            raise SspError(f"{where} parameter '{pname}': not a variable of {fmu.name}, expected one of its "
+                           "parameters: " + ", ".join(k for k, v in variables.items()
+                                                      if v.causality in ("parameter", STRUCTURAL)))
+    options = _harness_options(el)
     # without our annotation, what the FMU declares: outputs sampled at the start of the
     # step (our controllers and trackers, harness.fmi.output_timing), else FMI's own rule
     # (outputs after doStep(t, h) are at t + h); model exchange when the FMU has no co-simulation
@@ -209,17 +203,59 @@ def _read_component(el, folder: Path):
         spec = ComponentSpec(name, fmu, parameters, **options)
     except ValueError as err:
         raise SspError(f"{where}: {err}") from None
-    return spec, md, declared
+    return spec, md, declared, variables
 
 
-def _check_connection(k: ConnectionSpec, descriptions: dict, declared: dict) -> None:
+def _read_parameters(el, where: str, fmu: Path, md) -> dict:
+    """The component's inline parameter bindings, checked against its FMU (array elements by
+    name, ``A[1]`` ...; their range is checked once the sizes are known)."""
+    by_name = {v.name: v for v in md.modelVariables}
+    parameters = {}
+    for p in el.iterfind(f"{_q('ssd:ParameterBindings')}/{_q('ssd:ParameterBinding')}"):
+        if p.get("source"):
+            raise SspError(f"{where}: parameter binding from a file ('{p.get('source')}') is not supported, "
+                           "expected inline ssd:ParameterValues")
+        for par in p.iterfind(f"{_q('ssd:ParameterValues')}/{_q('ssv:ParameterSet')}/{_q('ssv:Parameters')}/"
+                              f"{_q('ssv:Parameter')}"):
+            pname = _attr(par, "name", f"{where} parameter")
+            pwhere = f"{where} parameter '{pname}'"
+            kind, value = _parameter(par, pwhere)
+            var = by_name.get(pname)
+            element = ELEMENT.match(pname)
+            if var is None and element and getattr(by_name.get(element["base"]), "dimensions", None):
+                var = by_name[element["base"]]  # an element of an array (checked against its size later)
+            if var is None:
+                raise SspError(f"{pwhere}: not a variable of {fmu.name}, expected one of its parameters: "
+                               + ", ".join(v.name for v in md.modelVariables if v.causality == "parameter"))
+            if var.causality not in ("parameter", "input", STRUCTURAL):
+                raise SspError(f"{pwhere}: {fmu.name} has it as {var.causality}, expected a parameter or input")
+            fmi_kind = (STRUCTURAL_TYPES if var.causality == STRUCTURAL else SSP_TYPES).get(var.type, var.type)
+            if kind != fmi_kind and not (kind == "Integer" and fmi_kind == "Real"):
+                raise SspError(f"{pwhere}: bound as {kind}, but {fmu.name} has it as {fmi_kind}")
+            parameters[pname] = float(value) if fmi_kind == "Real" else value
+    return parameters
+
+
+def _harness_options(el) -> dict:
+    """Our ``org.rise-cbf-fmu.harness`` annotation of a component, as ComponentSpec options."""
+    options = {}
+    for ann in el.iterfind(f"{_q('ssd:Annotations')}/{_q('ssc:Annotation')}"):
+        if ann.get("type") == HARNESS_ANNOTATION:
+            rc = ann.find(_q("rc:Component"))
+            if rc is not None:
+                options = dict(integrating=rc.get("integrating", "true") == "true",
+                               interface=rc.get("interface", "cs"), me_solver=rc.get("meSolver", "rk4"),
+                               substeps=int(rc.get("substeps", "4")))
+    return options
+
+
+def _check_connection(k: ConnectionSpec, variables: dict, declared: dict) -> None:
     where = f"connection {k}"
     ends = []
     for comp, var, role in ((k.src, k.src_var, "output"), (k.dst, k.dst_var, "input")):
-        if comp not in descriptions:
-            raise SspError(f"{where}: unknown element '{comp}', expected one of {', '.join(descriptions)}")
-        md = descriptions[comp]
-        v = next((x for x in md.modelVariables if x.name == var), None)
+        if comp not in variables:
+            raise SspError(f"{where}: unknown element '{comp}', expected one of {', '.join(variables)}")
+        v = variables[comp].get(var)
         if v is None or (declared[comp] and var not in declared[comp]):
             raise SspError(f"{where}: element '{comp}' has no connector '{var}'")
         if v.causality != role:
@@ -275,17 +311,18 @@ def read_ssp(path: Path, folder: Optional[Path] = None, stop_time: Optional[floa
     system = root.find(_q("ssd:System"))
     if system is None:
         raise SspError(f"{path}: no ssd:System element")
-    components, descriptions, declared = [], {}, {}
+    components, descriptions, declared, flat = [], {}, {}, {}
     for el in system.iterfind(f"{_q('ssd:Elements')}/*"):
         if el.tag != _q("ssd:Component"):
             raise SspError(f"{path}: element {el.tag.split('}')[-1]} '{el.get('name')}' is not supported, "
                            "expected ssd:Component (no nested systems)")
-        spec, md, decl = _read_component(el, folder)
+        spec, md, decl, variables = _read_component(el, folder)
         if spec.name in descriptions:
             raise SspError(f"component '{spec.name}' appears more than once, expected unique names")
         components.append(spec)
         descriptions[spec.name] = md
         declared[spec.name] = decl
+        flat[spec.name] = variables
     if not components:
         raise SspError(f"{path}: the system has no components")
     connections, fed = [], {}
@@ -295,7 +332,7 @@ def read_ssp(path: Path, folder: Optional[Path] = None, stop_time: Optional[floa
                            _attr(c, "endElement", where), _attr(c, "endConnector", where))
         if c.find(_q("ssc:LinearTransformation")) is not None:
             raise SspError(f"connection {k}: linear transformations are not supported, expected plain connections")
-        _check_connection(k, descriptions, declared)
+        _check_connection(k, flat, declared)
         if (k.dst, k.dst_var) in fed:
             raise SspError(f"connection {k}: input '{k.dst}.{k.dst_var}' is already fed by {fed[(k.dst, k.dst_var)]}")
         fed[(k.dst, k.dst_var)] = f"{k.src}.{k.src_var}"
@@ -322,7 +359,7 @@ def read_ssp(path: Path, folder: Optional[Path] = None, stop_time: Optional[floa
                           description=system.get("description", ""))
     except ValueError as err:
         raise SspError(str(err)) from None
-    return SspSystem(spec, folder, path, descriptions)
+    return SspSystem(spec, folder, path, descriptions, flat)
 
 
 def remove_unpacked(system: SspSystem) -> None:

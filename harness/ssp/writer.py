@@ -9,6 +9,11 @@ other SSP tools read the same file. Harness-only settings (which components inte
 the model-exchange solver) go in an annotation of type :data:`HARNESS_ANNOTATION`, which
 other tools ignore.
 
+FMI 3 arrays (:mod:`harness.fmi.arrays`) are written element by element: an array input or
+output is one connector per element (``y[1]``, ``y[2]`` ...), an array parameter one
+binding per element (``A[1]`` ...), sized by the structural parameters bound with them
+(written as ssv:Integer); SSP 1.0 has no array values.
+
 libcosim matches element names with their prefixes literally (boost property_tree), so
 the prefixes below are the SSP standard's own and must not change.
 """
@@ -20,6 +25,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
+from harness.fmi.arrays import STRUCTURAL, flat_variables
 from harness.ssp.system_structure import CoupledSystem
 
 NS = {
@@ -36,6 +42,18 @@ SSD_NAME = "SystemStructure.ssd"
 #: FMI variable types -> SSP connector / parameter types.
 SSP_TYPES = {"Real": "Real", "Float64": "Real", "Integer": "Integer", "Int32": "Integer", "Boolean": "Boolean",
              "String": "String"}
+#: The FMI 3 integer types of structural parameters, bound as ssv:Integer.
+STRUCTURAL_TYPES = {kind: "Integer" for kind in ("UInt64", "Int64", "UInt32", "Int32", "UInt16", "Int16", "UInt8",
+                                                 "Int8")}
+
+
+def component_variables(md, parameters) -> dict:
+    """{name: variable} of a component's FMU, arrays as their elements at the sizes its bound
+    structural parameters give them (:func:`harness.fmi.arrays.flat_variables`)."""
+    by_name = {v.name: v for v in md.modelVariables}
+    structural = {k: v for k, v in (parameters or {}).items()
+                  if getattr(by_name.get(k), "causality", None) == STRUCTURAL}
+    return flat_variables(md, structural)
 
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
@@ -67,12 +85,13 @@ def _component_element(parent, comp, archive_name: str, md) -> None:
     el = ET.SubElement(parent, _q("ssd:Component"), name=comp.name, source=archive_name,
                        type="application/x-fmu-sharedlibrary")
     connectors = ET.SubElement(el, _q("ssd:Connectors"))
-    for v in md.modelVariables:
+    variables = component_variables(md, comp.parameters)
+    for name, v in variables.items():
         if v.causality in ("input", "output") and v.type in SSP_TYPES:
-            c = ET.SubElement(connectors, _q("ssd:Connector"), name=v.name, kind=v.causality)
+            c = ET.SubElement(connectors, _q("ssd:Connector"), name=name, kind=v.causality)
             ET.SubElement(c, _q(f"ssc:{SSP_TYPES[v.type]}"))
     if comp.parameters:
-        types = {v.name: v.type for v in md.modelVariables}
+        types = {name: v.type for name, v in variables.items()}
         binding = ET.SubElement(ET.SubElement(el, _q("ssd:ParameterBindings")), _q("ssd:ParameterBinding"))
         pset = ET.SubElement(ET.SubElement(binding, _q("ssd:ParameterValues")), _q("ssv:ParameterSet"),
                              version="1.0", name=f"{comp.name}-parameters")
