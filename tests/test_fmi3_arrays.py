@@ -29,6 +29,8 @@ from harness.runs.loop_settings import SettingError, parse_settings
 from harness.runs.own_plant import own_plant_scenario
 from harness.runs.plant_binding import CouplingError, read_connect_map
 from harness.runs.scenario_run import RunOptions, run_scenario
+from harness.runs.ssp_verdicts import find_controller_loop
+from harness.ssp.reader import read_ssp, remove_unpacked
 from rise_cbf_filter.system import load_description
 from scenarios.library import SCENARIOS
 
@@ -115,6 +117,15 @@ def test_the_ssp_carries_array_elements_as_connectors_and_parameters(runs):
         assert name in ssd, name
     assert 'Connector name="y"' not in ssd
     assert {"plant.y[1]", "plant.y[2]", "plant.d_true[1]", "plant.d_true[2]"} <= set(runs["columns"])
+    # read back as any SSP: the structural parameter sizes the arrays, the ground truth is found by element
+    loaded = read_ssp(runs["ssp"])
+    try:
+        assert loaded.outputs("plant") == ["y[1]", "y[2]", "d_true[1]", "d_true[2]"]
+        assert loaded.spec.component("plant").parameters["n"] == 2
+        loop = find_controller_loop(loaded)
+        assert loop.binding.states == ("y[1]", "y[2]") and loop.binding.ground_truth == ("d_true[1]", "d_true[2]")
+    finally:
+        remove_unpacked(loaded)
 
 
 def test_negative_controls_a_wrong_dimension_or_a_missing_element_is_refused_before_anything_runs(plants, tmp_path,
