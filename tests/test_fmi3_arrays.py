@@ -79,6 +79,7 @@ def runs(plants):
             RunOptions(fmi=3, interface=interface, plant_parameters=settings),
             ssp_path=out["ssp"] if interface == "cs" else None, system=system, binding=own.binding)
         out.setdefault("columns", record.columns)
+        out.setdefault("record", record)
     twin = own_plant_scenario(DESCRIPTION, plants["scalars"], stop_time=STOP)
     _, out["scalars"] = run_scenario(twin.scenario, {"controller": controller, "plant": plants["scalars"]},
                                      RunOptions(fmi=3, plant_parameters=TWIN_SETTINGS), system=system,
@@ -101,6 +102,10 @@ def test_a_two_state_description_runs_against_an_fmi3_array_plant_as_against_its
     assert [read[f"A[{i}]"] for i in range(1, 5)] == [0.0, 1.0, -1.2, -0.5]
     assert [read[f"C[{i}]"] for i in range(1, 5)] == [1.0, 0.0, 0.0, 1.0] and read["D[2]"] == 0.0
     assert scalars["plant_parameters_read_back"] == {"a21": -1.2}
+    # the plant ran with the A set: its ground truth is (A - A0) x = (0, -0.2 x1), which is not zero
+    record = runs["record"]
+    x1, d1, d2 = (record.column(f"plant.{v}") for v in ("y[1]", "d_true[1]", "d_true[2]"))
+    assert np.all(d1 == 0.0) and np.allclose(d2, -0.2 * x1, rtol=0, atol=1e-15) and np.abs(d2).max() > 0.1
 
 
 def test_the_model_exchange_interface_of_the_array_plant_gives_the_same_verdicts(runs):
