@@ -381,20 +381,20 @@ fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[],
     return fmi3OK;
 }
 
-fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) {
-    Plant *s = (Plant *) instance;
-    if (check_states(s, x, nx) != fmi3OK) return fmi3Error;
+/* the states (derivatives = 0) or their derivatives (1) into out */
+static fmi3Status copy_out(Plant *s, fmi3Float64 out[], size_t nx, int derivatives) {
+    if (check_states(s, out, nx) != fmi3OK) return fmi3Error;
     update(s);
-    memcpy(x, s->x, nx * sizeof(double));
+    memcpy(out, derivatives ? s->dx : s->x, nx * sizeof(double));
     return fmi3OK;
 }
 
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) {
+    return copy_out((Plant *) instance, x, nx, 0);
+}
+
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 dx[], size_t nx) {
-    Plant *s = (Plant *) instance;
-    if (check_states(s, dx, nx) != fmi3OK) return fmi3Error;
-    update(s);
-    memcpy(dx, s->dx, nx * sizeof(double));
-    return fmi3OK;
+    return copy_out((Plant *) instance, dx, nx, 1);
 }
 
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nx) {
