@@ -20,8 +20,8 @@ import sys
 import uuid
 from pathlib import Path
 
-from harness.build.cache import cached_build
-from harness.build.native_toolchain import c_compiler
+from rise_cbf.harness.build.cache import cached_build
+from rise_cbf.harness.build.native_toolchain import c_compiler
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 from c_robot_plant import compile_fmu, refusing_functions  # noqa: E402

@@ -20,19 +20,19 @@ import numpy as np
 import pytest
 
 from c_test_models import STATE_SPACE_C, build_state_space
-from harness.build.controller import build_controller_fmu
-from harness.cli import main
-from harness.engines.model_exchange3 import ModelExchangePlant
-from harness.fmi.errors import FmuCallError
-from harness.fmi.fmi3_instance import Fmu3Instance
-from harness.runs.loop_settings import SettingError, parse_settings
-from harness.runs.own_plant import own_plant_scenario
-from harness.runs.plant_binding import CouplingError, read_connect_map
-from harness.runs.scenario_run import RunOptions, run_scenario
-from harness.runs.ssp_verdicts import find_controller_loop
-from harness.ssp.reader import read_ssp, remove_unpacked
-from rise_cbf_filter.system import load_description
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.harness.cli import main
+from rise_cbf.harness.engines.model_exchange3 import ModelExchangePlant
+from rise_cbf.harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
+from rise_cbf.harness.runs.loop_settings import SettingError, parse_settings
+from rise_cbf.harness.runs.own_plant import own_plant_scenario
+from rise_cbf.harness.runs.plant_binding import CouplingError, read_connect_map
+from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario
+from rise_cbf.harness.runs.ssp_verdicts import find_controller_loop
+from rise_cbf.harness.ssp.reader import read_ssp, remove_unpacked
+from rise_cbf.rise_cbf_filter.system import load_description
+from rise_cbf.scenarios.library import SCENARIOS
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 

@@ -1,7 +1,7 @@
 """State events in the harness's model-exchange engine, FMI 2 and FMI 3 alike: a bouncing ball
 written in C (tests/fmi_models/bouncing_ball.c), driven 3 s at h = 1e-2 by
-:class:`harness.engines.model_exchange2.ModelExchangePlant2` and
-:class:`harness.engines.model_exchange3.ModelExchangePlant` as a co-simulation plant.
+:class:`rise_cbf.harness.engines.model_exchange2.ModelExchangePlant2` and
+:class:`rise_cbf.harness.engines.model_exchange3.ModelExchangePlant` as a co-simulation plant.
 
 The ball falls from h0 = 1 m (g = 9.81, e = 0.7); its event indicator is h. The engine sees
 the sign change at the end of the step and runs the event iteration, where the FMU bounces
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from c_test_models import BOUNCING_BALL_C, build_bouncing_ball
-from harness.engines.model_exchange2 import ModelExchangePlant2
-from harness.engines.model_exchange3 import ModelExchangePlant
+from rise_cbf.harness.engines.model_exchange2 import ModelExchangePlant2
+from rise_cbf.harness.engines.model_exchange3 import ModelExchangePlant
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 

@@ -2,21 +2,21 @@
 component: one implementation for FMI 2 and FMI 3.
 
 :class:`ModelExchangeEngine` loads a model-exchange FMU and exposes the interface of
-:class:`harness.fmi.fmi2_instance.FmuInstance` (``name``, ``variable``, ``set_start``,
+:class:`rise_cbf.harness.fmi.fmi2_instance.FmuInstance` (``name``, ``variable``, ``set_start``,
 ``get_value``, ``do_step``, ``real_port``, ``integer_port``, ``log``, ``close``), so
-:class:`harness.engines.master.CoSimulation` can step it as an ``integrating=True``
+:class:`rise_cbf.harness.engines.master.CoSimulation` can step it as an ``integrating=True``
 component: ``do_step(t, h)`` integrates the FMU's states from t to t + h with the inputs
 held (zero-order hold, as a co-simulation plant FMU does), and the outputs read afterwards
 are those of the state at t + h. The inputs are written by the master
 (``real_port(...).set``) before ``do_step``, as for any co-simulation component.
 
-The FMI version's adapter (:class:`harness.engines.model_exchange2.ModelExchangePlant2`,
-:class:`harness.engines.model_exchange3.ModelExchangePlant`) adds the instance adapter
-(:class:`harness.fmi.fmi2_instance.Fmu2Access` / :class:`harness.fmi.fmi3_instance.Fmu3Access`:
+The FMI version's adapter (:class:`rise_cbf.harness.engines.model_exchange2.ModelExchangePlant2`,
+:class:`rise_cbf.harness.engines.model_exchange3.ModelExchangePlant`) adds the instance adapter
+(:class:`rise_cbf.harness.fmi.fmi2_instance.Fmu2Access` / :class:`rise_cbf.harness.fmi.fmi3_instance.Fmu3Access`:
 loading, logger, start values, ports, freeing), the names of its C functions
 (:class:`ModelExchangeCalls`) and how the number of states is known (``_count_states``).
 
-Solvers (:class:`harness.engines.integration.HarnessIntegrator`):
+Solvers (:class:`rise_cbf.harness.engines.integration.HarnessIntegrator`):
 
 * ``"rk4"``: ``substeps`` classical RK4 steps of h / substeps per communication step,
   the same arithmetic as the plant FMUs' own ``integrator = "rk4"``.
@@ -51,10 +51,10 @@ Events, the same in both versions:
 Every event is an ``EnterEventMode``, event iteration, ``EnterContinuousTimeMode``, after
 which the states and the event indicators are read again (``GetContinuousStates``); the
 FMU may have changed them. An FMU that asks to terminate stops the step with
-:class:`harness.fmi.errors.FmuCallError`.
+:class:`rise_cbf.harness.fmi.errors.FmuCallError`.
 
 Non-finite derivatives (from a non-finite input or diverging dynamics) stop the step
-with :class:`harness.fmi.errors.FmuCallError` naming the derivative call; the FMU's log
+with :class:`rise_cbf.harness.fmi.errors.FmuCallError` naming the derivative call; the FMU's log
 lines in it name the input when the FMU checked it.
 """
 from __future__ import annotations
@@ -67,10 +67,10 @@ from typing import Mapping, Optional
 
 import numpy as np
 
-from harness.engines.integration import MAX_EVENT_ITERATIONS, HarnessIntegrator, HeldInputs, cvode_set_stop_time, \
+from rise_cbf.harness.engines.integration import MAX_EVENT_ITERATIONS, HarnessIntegrator, HeldInputs, cvode_set_stop_time, \
     cvode_solver_class
-from harness.fmi.arrays import count_elements
-from harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.arrays import count_elements
+from rise_cbf.harness.fmi.errors import FmuCallError
 
 
 @dataclass(frozen=True)

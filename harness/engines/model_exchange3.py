@@ -1,11 +1,11 @@
-"""The FMI 3 adapter of the harness's model-exchange engine (:mod:`harness.engines.model_exchange`).
+"""The FMI 3 adapter of the harness's model-exchange engine (:mod:`rise_cbf.harness.engines.model_exchange`).
 
 :class:`ModelExchangePlant` integrates an FMI 3 model-exchange FMU between communication
 points, with time, state and step events, as
-:class:`harness.engines.model_exchange2.ModelExchangePlant2` does for FMI 2 (same constructor,
+:class:`rise_cbf.harness.engines.model_exchange2.ModelExchangePlant2` does for FMI 2 (same constructor,
 same component interface). Loading, the log callback, start values, ports and freeing
 (an instance whose Python code failed is never freed) are those of every FMI 3 instance
-(:class:`harness.fmi.fmi3_instance.Fmu3Access`); the number of states is asked from the
+(:class:`rise_cbf.harness.fmi.fmi3_instance.Fmu3Access`); the number of states is asked from the
 FMU and checked against the model description (array derivatives counted at the sizes
 the structural parameters give them).
 """
@@ -13,10 +13,10 @@ from __future__ import annotations
 
 from fmpy.fmi3 import fmi3Boolean
 
-from harness.engines.model_exchange import ModelExchangeCalls, ModelExchangeEngine
-from harness.fmi.arrays import count_elements
-from harness.fmi.errors import FmuCallError
-from harness.fmi.fmi3_instance import Fmu3Access
+from rise_cbf.harness.engines.model_exchange import ModelExchangeCalls, ModelExchangeEngine
+from rise_cbf.harness.fmi.arrays import count_elements
+from rise_cbf.harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Access
 
 #: FMI 3's model-exchange calls (the derivatives are fmi3GetContinuousStateDerivatives, the
 #: event iteration fmi3UpdateDiscreteStates).
@@ -26,7 +26,7 @@ FMI3_CALLS = ModelExchangeCalls.of_version("fmi3", "GetContinuousStateDerivative
 
 class ModelExchangePlant(ModelExchangeEngine, Fmu3Access):
     """Integrate an FMI 3 model-exchange FMU between communication points (parameters:
-    :class:`harness.engines.model_exchange.ModelExchangeEngine`)."""
+    :class:`rise_cbf.harness.engines.model_exchange.ModelExchangeEngine`)."""
 
     CALLS = FMI3_CALLS
 

@@ -3,31 +3,31 @@ status checks, ports, initialization and freeing.
 
 The two FMI versions differ in a few calls; each version's adapter gives them (as fmpy's
 ``_FMU2`` / ``_FMU3`` base classes do for its own classes):
-:class:`harness.fmi.fmi2_instance.Fmu2Access` and :class:`harness.fmi.fmi3_instance.Fmu3Access`.
+:class:`rise_cbf.harness.fmi.fmi2_instance.Fmu2Access` and :class:`rise_cbf.harness.fmi.fmi3_instance.Fmu3Access`.
 An adapter sets
 
 * ``FMI`` ('fmi2' / 'fmi3', the prefix of the C functions named in errors) and fmpy's
-  method names for the FMU state (``STATE_METHODS``, :mod:`harness.fmi.lifecycle`);
+  method names for the FMU state (``STATE_METHODS``, :mod:`rise_cbf.harness.fmi.lifecycle`);
 * ``FMU_CLASSES`` and ``INSTANTIATE``: fmpy's class and the C instantiation function for
   each interface of the model description ('coSimulation', 'modelExchange');
 * ``VALUE_TYPES``: how a variable of each FMI type is set and read
   (``{type: (fmpy's set/get suffix, conversion of a Python value)}``);
-* ``REAL_PORT`` and ``INTEGER_PORT``: its :class:`harness.fmi.ports.RawPort` classes;
+* ``REAL_PORT`` and ``INTEGER_PORT``: its :class:`rise_cbf.harness.fmi.ports.RawPort` classes;
 
 and defines ``_instantiate()`` (fmpy's ``instantiate`` with the version's logger),
 ``_keep_failed_instantiation()`` (what must outlive an instantiation that returned NULL),
 ``_enter_initialization(start, stop)``, ``_free()`` (after ``terminate``) and
 ``_release_failed()`` (after a failed initialization).
 
-FMI 3 arrays (:mod:`harness.fmi.arrays`): ``variable('y[2]')`` is an element of the array
+FMI 3 arrays (:mod:`rise_cbf.harness.fmi.arrays`): ``variable('y[2]')`` is an element of the array
 ``y``; ``set_start``, ``get_value`` and the ports take element names (a single element is
 written by reading the array, changing it and writing it whole). Structural parameters
 among the parameters are set first, in configuration mode (``fmi3EnterConfigurationMode`` /
 ``fmi3ExitConfigurationMode``), and the array sizes are taken from them.
 
-The co-simulation instances (:class:`harness.fmi.fmi2_instance.FmuInstance`,
-:class:`harness.fmi.fmi3_instance.Fmu3Instance`) and the model-exchange plants the harness
-integrates (:mod:`harness.engines.model_exchange`) are built on these adapters.
+The co-simulation instances (:class:`rise_cbf.harness.fmi.fmi2_instance.FmuInstance`,
+:class:`rise_cbf.harness.fmi.fmi3_instance.Fmu3Instance`) and the model-exchange plants the harness
+integrates (:mod:`rise_cbf.harness.engines.model_exchange`) are built on these adapters.
 """
 from __future__ import annotations
 
@@ -38,11 +38,11 @@ import numpy as np
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
-from harness.fmi.archive import extract_fmu, remove_extraction
-from harness.fmi.arrays import STRUCTURAL, Element, flat_variables
-from harness.fmi.diagnosis import guid_mismatch
-from harness.fmi.errors import STATUS_NAMES, FmuCallError, FmuLog, instantiation_error
-from harness.fmi.lifecycle import InstanceLifecycle
+from rise_cbf.harness.fmi.archive import extract_fmu, remove_extraction
+from rise_cbf.harness.fmi.arrays import STRUCTURAL, Element, flat_variables
+from rise_cbf.harness.fmi.diagnosis import guid_mismatch
+from rise_cbf.harness.fmi.errors import STATUS_NAMES, FmuCallError, FmuLog, instantiation_error
+from rise_cbf.harness.fmi.lifecycle import InstanceLifecycle
 
 #: The words for each interface of a model description, in errors.
 INTERFACE_WORDS = {"coSimulation": "co-simulation", "modelExchange": "model exchange"}
@@ -235,7 +235,7 @@ class FmuAccess(InstanceLifecycle):
 
     def close(self) -> None:
         """Terminate and free the instance and remove its extracted files (unless a
-        package was imported from them: see :func:`harness.fmi.archive.remove_extraction`)."""
+        package was imported from them: see :func:`rise_cbf.harness.fmi.archive.remove_extraction`)."""
         if self._instantiated:
             try:
                 self.fmu.terminate()

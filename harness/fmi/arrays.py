@@ -9,7 +9,7 @@ connectors and parameter bindings, and the record's columns.
 
 A dimension is either fixed (``<Dimension start="3"/>``) or the value of a structural
 parameter (``<Dimension valueReference="2"/>``, causality ``structuralParameter``), which a
-host sets in configuration mode (:meth:`harness.fmi.access.FmuAccess._configure`). Sizes are
+host sets in configuration mode (:meth:`rise_cbf.harness.fmi.access.FmuAccess._configure`). Sizes are
 computed here from the structural parameters' start values and the values to be set
 (:func:`array_shapes`), so every element name is checked before anything is instantiated.
 

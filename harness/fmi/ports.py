@@ -3,12 +3,12 @@
 fmpy's ``getReal``/``setReal`` build ctypes arrays on every call; the master loop calls
 them 10^6 times per run, so a port binds the FMU's C function to preallocated buffers
 once. ``values`` is a numpy array sharing memory with the ctypes buffer the FMU reads
-from and writes to. The FMI 2 and FMI 3 ports (:mod:`harness.fmi.fmi2_instance`,
-:mod:`harness.fmi.fmi3_instance`) differ only in their types and in the call's arity (FMI 3
+from and writes to. The FMI 2 and FMI 3 ports (:mod:`rise_cbf.harness.fmi.fmi2_instance`,
+:mod:`rise_cbf.harness.fmi.fmi3_instance`) differ only in their types and in the call's arity (FMI 3
 passes the number of values again, ``COUNTED``); a status worse than warning raises
-:class:`harness.fmi.errors.FmuCallError` through the instance's ``check_status``.
+:class:`rise_cbf.harness.fmi.errors.FmuCallError` through the instance's ``check_status``.
 
-Elements of FMI 3 arrays (``y[2]``: :mod:`harness.fmi.arrays`) cannot be read or written
+Elements of FMI 3 arrays (``y[2]``: :mod:`rise_cbf.harness.fmi.arrays`) cannot be read or written
 alone: a port with any of them reads and writes its variables whole (one value reference
 per array, ``nValues`` their total size) through a buffer of its own, and gathers the
 elements into ``values`` after a read (scatters them before a write; the elements it does
@@ -21,7 +21,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from harness.fmi.arrays import Element, start_values
+from rise_cbf.harness.fmi.arrays import Element, start_values
 
 
 class RawPort:

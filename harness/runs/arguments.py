@@ -1,6 +1,6 @@
 """The command-line options that ``paper``, ``run``, ``matrix`` and ``sweep`` share: the
-loop's bound form, sensor noise and ``--set`` (read by :func:`harness.runs.loop_settings.loop_from_args`),
-and your own description and plant (:mod:`harness.runs.own_plant`).
+loop's bound form, sensor noise and ``--set`` (read by :func:`rise_cbf.harness.runs.loop_settings.loop_from_args`),
+and your own description and plant (:mod:`rise_cbf.harness.runs.own_plant`).
 
 Standard library only: the command line's parser imports this module, so that
 ``rise-cbf --help`` loads no engine, no FMI library and no solver.

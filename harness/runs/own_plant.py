@@ -3,7 +3,7 @@
 Everything is checked on the files before anything is built or run: the description
 loads, the plant FMU is FMI 2 or 3 with an interface the harness drives (co-simulation,
 or model exchange integrated by the harness), its variables fit the description
-(by name or through ``--connect``: :mod:`harness.runs.plant_binding`), a description without
+(by name or through ``--connect``: :mod:`rise_cbf.harness.runs.plant_binding`), a description without
 a built-in nominal law has a nominal FMU, and the experiment (stop time and step) is
 known: given, or the plant's ``DefaultExperiment``. With the ``--plant-set`` values, the
 plant parameters are typed and, for an FMI 3 plant, its array sizes computed from its
@@ -18,13 +18,13 @@ from typing import Mapping, Optional
 
 from fmpy import read_model_description
 
-from scenarios.scenario import Scenario
-from rise_cbf_filter.system import load_description
+from rise_cbf.scenarios.scenario import Scenario
+from rise_cbf.rise_cbf_filter.system import load_description
 
-from harness.fmi.arrays import flat_variables, structural_parameters
-from harness.runs.loop_settings import plant_settings
-from harness.runs.plant_binding import CouplingError, PlantBinding, resolve_binding
-from harness.runs.scenario_run import nominal_connections
+from rise_cbf.harness.fmi.arrays import flat_variables, structural_parameters
+from rise_cbf.harness.runs.loop_settings import plant_settings
+from rise_cbf.harness.runs.plant_binding import CouplingError, PlantBinding, resolve_binding
+from rise_cbf.harness.runs.scenario_run import nominal_connections
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,7 @@ def own_plant_scenario(description: Path, plant_fmu: Path, nominal_fmu: Optional
                        connect: Optional[Mapping[str, str]] = None, stop_time: Optional[float] = None,
                        step: Optional[float] = None, interface: Optional[str] = None,
                        plant_parameters: Optional[Mapping] = None) -> OwnPlant:
-    """A :class:`~scenarios.scenario.Scenario` for a user's description and plant FMU.
+    """A :class:`~rise_cbf.scenarios.scenario.Scenario` for a user's description and plant FMU.
 
     Parameters
     ----------
@@ -76,7 +76,7 @@ def own_plant_scenario(description: Path, plant_fmu: Path, nominal_fmu: Optional
         Computes ``u_nom[i]`` from the state; needed when the description has no
         built-in nominal law.
     connect : mapping, optional
-        ``{description name: plant variable}`` (:func:`harness.runs.plant_binding.read_connect_map`).
+        ``{description name: plant variable}`` (:func:`rise_cbf.harness.runs.plant_binding.read_connect_map`).
     stop_time, step : float, optional
         The experiment; the plant's DefaultExperiment when None.
     interface : str, optional
@@ -90,7 +90,7 @@ def own_plant_scenario(description: Path, plant_fmu: Path, nominal_fmu: Optional
     ValueError
         A missing file, an FMU that is not FMI 2/3 or offers no usable interface, an
         unknown experiment; :class:`CouplingError` (a ValueError) for variables that do
-        not fit; :class:`rise_cbf_filter.system.DescriptionError` for the description.
+        not fit; :class:`rise_cbf.rise_cbf_filter.system.DescriptionError` for the description.
     """
     description, plant_fmu = Path(description), Path(plant_fmu)
     for option, path in (("--system", description), ("--plant", plant_fmu), ("--nominal", nominal_fmu)):

@@ -12,7 +12,7 @@ file (:func:`read_connect_map`)::
     v1 = "command_vx"
     "d_true[1]" = "wind_x"
 
-FMI 3 arrays (:mod:`harness.fmi.arrays`) bind element by element: ``x1 = "y[1]"`` (1-based,
+FMI 3 arrays (:mod:`rise_cbf.harness.fmi.arrays`) bind element by element: ``x1 = "y[1]"`` (1-based,
 flattened row-major), by name too (a plant with an array output ``d_true`` of n elements
 has the ground truth ``d_true[1]`` .. ``d_true[n]``). When the states (the inputs, the
 ground truth) are all elements of one array, that array must have exactly n (m, n)
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Optional, Sequence, Tuple
 
-from harness.fmi.arrays import ELEMENT, Element
+from rise_cbf.harness.fmi.arrays import ELEMENT, Element
 
 
 class CouplingError(ValueError):
@@ -93,7 +93,7 @@ def resolve_binding(state_names: Sequence[str], input_names: Sequence[str], plan
         The description's (the controller FMU's inputs and outputs).
     plant_variables : mapping
         ``{name: variable}`` of the plant FMU (fmpy ModelVariables: ``.causality``; FMI 3
-        arrays as their elements, :func:`harness.fmi.arrays.flat_variables`).
+        arrays as their elements, :func:`rise_cbf.harness.fmi.arrays.flat_variables`).
     connect : mapping, optional
         ``{description name: plant variable}`` for the names that differ.
     plant : str

@@ -6,7 +6,7 @@ controller's outputs (``d_hat[i]``, ``qp_status``). Its description is loaded fr
 FMU itself, so the verdicts use the barrier, drift and gains the FMU runs with. The
 plant is the component the controller's state inputs are connected from; its
 ``d_true[i]`` outputs, when it has them, are the ground truth, else the verdicts use
-what is measurable (:func:`harness.runs.scenario_run.evaluate_scenario`).
+what is measurable (:func:`rise_cbf.harness.runs.scenario_run.evaluate_scenario`).
 """
 from __future__ import annotations
 
@@ -17,13 +17,13 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Optional
 
-from rise_cbf_fmu.controller_core import DESCRIPTION_FILE
-from rise_cbf_filter.system import load_description
+from rise_cbf.rise_cbf_fmu.controller_core import DESCRIPTION_FILE
+from rise_cbf.rise_cbf_filter.system import load_description
 
-from harness.engines.master import Record
-from harness.runs.plant_binding import CouplingError, PlantBinding, ground_truth_names
-from harness.runs.scenario_run import GAIN_NAMES, evaluate_scenario, scenario_signals
-from harness.ssp.reader import SspSystem
+from rise_cbf.harness.engines.master import Record
+from rise_cbf.harness.runs.plant_binding import CouplingError, PlantBinding, ground_truth_names
+from rise_cbf.harness.runs.scenario_run import GAIN_NAMES, evaluate_scenario, scenario_signals
+from rise_cbf.harness.ssp.reader import SspSystem
 
 #: Outputs every controller FMU of this project has.
 CONTROLLER_MARKS = ("qp_status", "d_hat[1]", "x_tilde_norm")
@@ -37,7 +37,7 @@ class ControllerLoop:
     ----------
     controller, plant : str
         Component names.
-    system : rise_cbf_filter.system.SystemDescription
+    system : rise_cbf.rise_cbf_filter.system.SystemDescription
         Loaded from the controller FMU.
     binding : PlantBinding
         The plant outputs feeding the controller's states, the plant inputs it feeds,
@@ -120,7 +120,7 @@ def ssp_verdicts(record: Record, loaded: SspSystem, coupling: str, tolerance: fl
     """(summary, signals, loop record, loop) of an SSP run, or None when the system holds
     no controller FMU of ours.
 
-    The summary has the keys of ``rise-cbf run``'s (:func:`harness.runs.scenario_run.evaluate_scenario`),
+    The summary has the keys of ``rise-cbf run``'s (:func:`rise_cbf.harness.runs.scenario_run.evaluate_scenario`),
     with the gains and description parameters the controller ran with (its bindings,
     read back)."""
     loop = find_controller_loop(loaded)

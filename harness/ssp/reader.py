@@ -1,5 +1,5 @@
 """Read an SSP archive (or an unpacked SSP folder) into a validated
-:class:`~harness.ssp.system_structure.CoupledSystem`.
+:class:`~rise_cbf.harness.ssp.system_structure.CoupledSystem`.
 
 Everything a run needs is checked against the FMUs' model descriptions before any FMU
 is loaded, and each problem is reported as :class:`SspError` naming the element: a
@@ -11,7 +11,7 @@ engines go through this check.
 
 Semantics of a file without annotations (``docs/ssp.md``): components step in the order
 of ``ssd:Elements``; each FMU's output timing is what its model description declares
-(:mod:`harness.fmi.output_timing`: our controllers and trackers are sampled, every other FMU
+(:mod:`rise_cbf.harness.fmi.output_timing`: our controllers and trackers are sampled, every other FMU
 follows FMI's rule, outputs after ``doStep(t, h)`` at t + h); an FMU without
 co-simulation is driven as model exchange; the step comes from the OSP
 ``FixedStepAlgorithm`` annotation or from the caller (``read_ssp(..., step=h)``, ``--step``).
@@ -34,12 +34,12 @@ from typing import Optional
 
 from fmpy import read_model_description
 
-from harness.fmi.archive import UnsafeArchiveError, safe_extract
-from harness.fmi.output_timing import fmu_outputs_are_sampled
-from harness.fmi.arrays import ELEMENT, STRUCTURAL
-from harness.ssp.writer import HARNESS_ANNOTATION, NS, OSP_ANNOTATION, SSD_NAME, SSP_TYPES, STRUCTURAL_TYPES, \
+from rise_cbf.harness.fmi.archive import UnsafeArchiveError, safe_extract
+from rise_cbf.harness.fmi.output_timing import fmu_outputs_are_sampled
+from rise_cbf.harness.fmi.arrays import ELEMENT, STRUCTURAL
+from rise_cbf.harness.ssp.writer import HARNESS_ANNOTATION, NS, OSP_ANNOTATION, SSD_NAME, SSP_TYPES, STRUCTURAL_TYPES, \
     component_variables
-from harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
+from rise_cbf.harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
 
 
 class SspError(ValueError):
@@ -62,7 +62,7 @@ class SspSystem:
         Component name -> fmpy ModelDescription.
     variables : dict
         Component name -> {name: variable}: FMI 3 arrays as their elements, at the sizes the
-        bound structural parameters give them (:func:`harness.ssp.writer.component_variables`).
+        bound structural parameters give them (:func:`rise_cbf.harness.ssp.writer.component_variables`).
     """
 
     spec: CoupledSystem
@@ -194,7 +194,7 @@ def _read_component(el, folder: Path):
                                                       if v.causality in ("parameter", STRUCTURAL)))
     options = _harness_options(el)
     # without our annotation, what the FMU declares: outputs sampled at the start of the
-    # step (our controllers and trackers, harness.fmi.output_timing), else FMI's own rule
+    # step (our controllers and trackers, rise_cbf.harness.fmi.output_timing), else FMI's own rule
     # (outputs after doStep(t, h) are at t + h); model exchange when the FMU has no co-simulation
     options.setdefault("integrating", not fmu_outputs_are_sampled(fmu))
     if "interface" not in options and md.coSimulation is None and md.modelExchange is not None:

@@ -1,4 +1,4 @@
-"""Write a :class:`~harness.ssp.system_structure.CoupledSystem` as an SSP 1.0 archive.
+"""Write a :class:`~rise_cbf.harness.ssp.system_structure.CoupledSystem` as an SSP 1.0 archive.
 
 The archive holds ``SystemStructure.ssd`` and the FMUs under ``resources/``. The SSD
 declares every input and output of each FMU as a connector (typed from its model
@@ -9,7 +9,7 @@ other SSP tools read the same file. Harness-only settings (which components inte
 the model-exchange solver) go in an annotation of type :data:`HARNESS_ANNOTATION`, which
 other tools ignore.
 
-FMI 3 arrays (:mod:`harness.fmi.arrays`) are written element by element: an array input or
+FMI 3 arrays (:mod:`rise_cbf.harness.fmi.arrays`) are written element by element: an array input or
 output is one connector per element (``y[1]``, ``y[2]`` ...), an array parameter one
 binding per element (``A[1]`` ...), sized by the structural parameters bound with them
 (written as ssv:Integer); SSP 1.0 has no array values.
@@ -25,8 +25,8 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from harness.fmi.arrays import STRUCTURAL, flat_variables
-from harness.ssp.system_structure import CoupledSystem
+from rise_cbf.harness.fmi.arrays import STRUCTURAL, flat_variables
+from rise_cbf.harness.ssp.system_structure import CoupledSystem
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -49,7 +49,7 @@ STRUCTURAL_TYPES = {kind: "Integer" for kind in ("UInt64", "Int64", "UInt32", "I
 
 def component_variables(md, parameters) -> dict:
     """{name: variable} of a component's FMU, arrays as their elements at the sizes its bound
-    structural parameters give them (:func:`harness.fmi.arrays.flat_variables`)."""
+    structural parameters give them (:func:`rise_cbf.harness.fmi.arrays.flat_variables`)."""
     by_name = {v.name: v for v in md.modelVariables}
     structural = {k: v for k, v in (parameters or {}).items()
                   if getattr(by_name.get(k), "causality", None) == STRUCTURAL}
