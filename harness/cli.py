@@ -68,15 +68,17 @@ def _positive_float(text: str) -> float:
 
 def _add_engine_arguments(parser, matrix: bool = False) -> None:
     if matrix:
-        parser.add_argument("--tools", default="fmpy", help="comma-separated engines: fmpy, libcosim (default fmpy); "
-                                                           "libcosim runs the fmi2-cs variant only")
+        parser.add_argument("--tools", default="fmpy", help="comma-separated engines: fmpy, libcosim, ecos (default "
+                                                           "fmpy); libcosim runs the fmi2-cs variant only, ecos the "
+                                                           "fmi2-cs and fmi3-cs variants")
     else:
         parser.add_argument("--tool", choices=TOOLS, default="fmpy",
-                            help="co-simulation engine: fmpy (our master; default) or libcosim (OSP; FMI 2 "
-                                 "co-simulation only)")
+                            help="co-simulation engine: fmpy (our master; default), libcosim (OSP; FMI 2 "
+                                 "co-simulation only) or ecos (FMI 2 and 3 co-simulation)")
     parser.add_argument("--coupling", choices=COUPLINGS, default=None,
                         help="how values pass between FMUs within a step, for fmpy: gauss-seidel (default: the paper's "
-                             "loop) or jacobi (libcosim's semantics, one-step delay); libcosim is always jacobi")
+                             "loop) or jacobi (libcosim's and ecos' semantics, one-step delay); libcosim and ecos are "
+                             "always jacobi")
 
 
 def _add_backend_argument(parser) -> None:
@@ -181,7 +183,7 @@ def make_parser() -> argparse.ArgumentParser:
     _add_backend_argument(mx)
     add_loop_arguments(mx)
 
-    sp = sub.add_parser("ssp", help="run any SSP system (.ssp archive or folder) with fmpy or libcosim; writes every "
+    sp = sub.add_parser("ssp", help="run any SSP system (.ssp archive or folder) with fmpy, libcosim or ecos; writes every "
                                     "output to OUT/<system>.csv, and the verdicts, plots and summary.json when it "
                                     "holds one of our controller FMUs")
     sp.add_argument("file", help="the .ssp archive, or a folder holding SystemStructure.ssd")

@@ -15,7 +15,7 @@ What counts as a reference
   name listed in :data:`EXTERNAL` (stdlib modules are external by rule). Outside inline code,
   in prose and code blocks: dotted names that start with one of our top-level packages, and
   paths that start with a folder of the repository (or of the page's own folder), except the
-  value of an output option (``--out results``). Links ``[text](engines.md#the-two-engines)``
+  value of an output option (``--out results``). Links ``[text](engines.md#the-three-engines)``
   must name an existing file and, for a Markdown target, a heading.
 * **In Python** (our packages, ``tests/``, ``bench/``, ``examples/``, ``docs/``): docstrings as Markdown
   (``double backticks`` and ``:role:`target``` are inline code; a role's bare name must be defined
@@ -60,6 +60,7 @@ EXTERNAL = {
     "pythonfmu": "the FMI 2 exporter",
     "pythonfmu3": "the FMI 3 exporter",
     "libcosimpy": "libcosim's Python binding",
+    "ecospy": "ecos' Python binding",
     "casadi": "the tracer of the native controller",
     "ca": "casadi, imported as ca",
     "torch": "the trainer of the secondary model",

@@ -106,6 +106,17 @@ def test_plant_failing_mid_run_is_reported_and_the_record_kept(faulty_ssp, tool)
         assert "plant: Step not complete" in record.error and "last FMU log lines" in record.error
 
 
+def test_ecos_cannot_see_the_failure_of_an_fmu_that_logs_only_when_asked(faulty_ssp):
+    """A known limit, pinned (docs/engines.md): ecos 0.7.2 ignores every FMI status and
+    instantiates FMUs with loggingOn = false, and a plain pythonfmu FMU then drops its
+    messages, errors included. The failing plant's run looks complete under ecos; our own
+    FMUs log errors whatever loggingOn says (fmi_guard), so their failures are seen
+    (tests/test_ecos_engine.py)."""
+    _, spec = faulty_ssp
+    record, _ = run_spec(spec, "ecos")
+    assert record.completed and len(record.t) == 100 and record.logs["plant"] == []
+
+
 def test_cli_writes_the_partial_record_and_exits_nonzero(faulty_ssp, tmp_path, capsys):
     path, spec = faulty_ssp
     assert main(["ssp", str(path), "--out", str(tmp_path)]) == 1

@@ -25,7 +25,7 @@ SOURCE_ROOTS = {"harness": ROOT, "plants": ROOT, "scenarios": ROOT,
                 "native_controller": ROOT / "fmu_src", "native_plant": ROOT / "fmu_src",
                 "fmi_units": ROOT / "fmu_src", "fmi_guard": ROOT / "fmu_src", "fmi_namespace": ROOT / "fmu_src",
                 "fmi_glue": ROOT / "fmu_src", "casadi_trace": ROOT / "fmu_src"}
-FMI_LIBRARIES = {"fmpy", "pythonfmu", "pythonfmu3", "libcosimpy"}
+FMI_LIBRARIES = {"fmpy", "pythonfmu", "pythonfmu3", "libcosimpy", "ecospy"}
 
 #: The rooms, top to bottom: a room may import its own modules and any room on a lower floor.
 FLOORS = [
@@ -229,7 +229,7 @@ OPTIONAL_DEPENDENCIES = {
     "torch": "the [train] extra: only training the secondary model needs it",
     "casadi": "the [native] extra: only the native builds trace descriptions with it",
     "libcosimpy": "only the libcosim engine loads it",
-    "ecospy": "the ecos host's, not a dependency of ours",
+    "ecospy": "only the ecos engine loads it (its library needs Debian's libtbb12)",
     "daqp": "a dependency, but optional in an FMU's host (whose documented requirements are numpy, scipy, osqp)",
     "pandas": "not a dependency: the sweep writes its Parquet file when pandas and pyarrow are there",
     "pyarrow": "not a dependency (pandas' Parquet engine, see pandas)",

@@ -65,7 +65,7 @@ PLANTED = [
     ("`c_loop.no_such_function`", "c_loop.no_such_function", "`c_loop.supports`"),
     ("[the engines](no_such_page.md)", "no_such_page.md", "[the engines](engines.md)"),
     ("[the engines](engines.md#no-such-heading)", "engines.md#no-such-heading",
-     "[the engines](engines.md#the-two-engines)"),
+     "[the engines](engines.md#the-three-engines)"),
     ("```sh\npython bench/no_such_script.py\n```", "bench/no_such_script.py",
      "```sh\npython bench/bench_step.py --out bench/written_by_it.json\n```"),
 ]

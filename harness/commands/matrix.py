@@ -11,7 +11,7 @@ from harness.commands.checks import check_multiple, check_out, check_settings, s
 from harness.commands.results import print_backend, run_jobs_and_report
 from harness.commands.run import scenario_of
 from harness.commands.user_errors import description_failure
-from harness.engines.tools import TOOLS
+from harness.engines.tools import FMI_VERSIONS, LOADS, TOOLS, loads, variants_of
 from harness.runs.jobs import Job
 from harness.runs.loop_settings import loop_from_args, parse_settings
 from harness.runs.scenario_run import RunOptions, check_backend
@@ -25,30 +25,34 @@ def main(args) -> int:
     try:
         overrides = parse_settings(args.set)
         loop = loop_from_args(args)
-        if loop.noisy and "libcosim" in scenario_names(args.tools, TOOLS):
-            loop.check_tool("libcosim")
+        for tool in scenario_names(args.tools, TOOLS):
+            loop.check_tool(tool)
         scenarios = scenario_names(args.scenarios, allowed) if args.scenarios else allowed
         modes = scenario_names(args.modes, ("rise", "robust", "model"))
         variants = scenario_names(args.variants, ("fmi2-cs", "fmi3-cs", "fmi3-me"))
         tools = scenario_names(args.tools, TOOLS)
-        if "libcosim" in tools and "fmi2-cs" not in variants:
-            raise ValueError(f"--tools libcosim: got --variants {args.variants}, expected fmi2-cs among them "
-                             "(libcosim loads FMI 1/2 co-simulation FMUs only)")
+        for tool in tools:
+            if not variants_of(tool, variants):
+                raise ValueError(f"--tools {tool}: got --variants {args.variants}, expected "
+                                 f"{' or '.join(variants_of(tool, ('fmi2-cs', 'fmi3-cs', 'fmi3-me')))} among them "
+                                 f"({tool} loads {LOADS[tool]})")
         for name in scenarios:
             stop = args.paper_stop_time if name == "paper" else SCENARIOS[name].stop_time
             check_multiple(stop, args.step or SCENARIOS[name].step, f"scenario {name}: ")
             check_settings(SCENARIOS[name], RunOptions(controller_parameters=overrides, bound=loop.bound,
                                                        sensor_noise=loop.sensor_noise,
                                                        coupling=args.coupling if "fmpy" in tools else None,
-                                                       tool="fmpy" if "fmpy" in tools else "libcosim"))
+                                                       tool="fmpy" if "fmpy" in tools else tools[0]))
         check_out(Path(args.out), args.force)
         check_backend(args.backend)
     except ValueError as err:
         print(f"rise-cbf matrix: {err}", file=sys.stderr)
         return 2
-    if "libcosim" in tools and len(variants) > 1:
-        print("rise-cbf matrix: libcosim runs the fmi2-cs variant only (it loads FMI 1/2 co-simulation FMUs); "
-              "fmpy runs every variant")
+    for tool in tools:
+        if tool in LOADS and variants_of(tool, variants) != variants:
+            print(f"rise-cbf matrix: {tool} runs the {', '.join(variants_of(tool, variants))} variant"
+                  f"{'s' if len(variants_of(tool, variants)) > 1 else ''} only (it loads {LOADS[tool]}); "
+                  "fmpy runs every variant")
     jobs = []
     for name in scenarios:
         for mode in modes:
@@ -56,7 +60,7 @@ def main(args) -> int:
                 fmi, interface = int(variant[3]), variant[5:]
                 stop = args.paper_stop_time if name == "paper" else None
                 for tool in tools:
-                    if tool == "libcosim" and variant != "fmi2-cs":
+                    if variant not in variants_of(tool, [variant]):
                         continue
                     jobs.append(Job(name, RunOptions(fmi=fmi, interface=interface, mode=mode, stop_time=stop,
                                                      step=args.step, tool=tool,
@@ -78,11 +82,12 @@ def _own_plant_matrix(args) -> int:
         loop = loop_from_args(args)
         modes = scenario_names(args.modes, ("rise", "robust", "model"))
         tools = scenario_names(args.tools, TOOLS)
-        if "libcosim" in tools and (fmi, interface) != (2, "cs"):
-            raise ValueError(f"--tools libcosim: the plant is FMI {fmi} {interface}, expected FMI 2 co-simulation "
-                             "(libcosim loads FMI 1/2 co-simulation FMUs only)")
-        if loop.noisy and "libcosim" in tools:
-            loop.check_tool("libcosim")
+        for tool in tools:
+            if not loads(tool, fmi, interface):
+                raise ValueError(f"--tools {tool}: the plant is FMI {fmi} {interface}, expected FMI "
+                                 f"{' or '.join(str(v) for v in FMI_VERSIONS[tool])} co-simulation ({tool} loads "
+                                 f"{LOADS[tool]})")
+            loop.check_tool(tool)
         jobs = [Job(scenario, RunOptions(fmi=fmi, interface=interface, mode=mode, stop_time=args.stop_time,
                                          step=args.step, tool=tool, coupling=args.coupling if tool == "fmpy" else None,
                                          me_solver=args.me_solver, controller_parameters=overrides, bound=loop.bound,

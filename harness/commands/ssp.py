@@ -1,4 +1,4 @@
-"""``rise-cbf ssp``: run any SSP system with fmpy or libcosim, and the verdicts when it
+"""``rise-cbf ssp``: run any SSP system with fmpy, libcosim or ecos, and the verdicts when it
 holds one of our controller FMUs."""
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from pathlib import Path
 
 from harness.commands.checks import check_out
 from harness.engines.dispatch import run_system
+from harness.engines.ecos_engine import EcosError
 from harness.engines.libcosim_engine import LibcosimError
 from harness.engines.tools import resolve_coupling
 from harness.fmi.parameters import ParameterMismatch
@@ -41,7 +42,7 @@ def main(args) -> int:
         except CouplingError as err:
             print(f"rise-cbf ssp: no verdicts: {err}", file=sys.stderr)
             found = None
-    except (SspError, LibcosimError, ParameterMismatch, ValueError) as err:
+    except (SspError, LibcosimError, EcosError, ParameterMismatch, ValueError) as err:
         print(f"rise-cbf ssp: {_naming(args.file, err)}", file=sys.stderr)
         return 2
     finally:

@@ -24,6 +24,7 @@ USER_ERRORS = (
     ("harness.fmi.errors", "FmuCallError", 1),
     ("harness.fmi.parameters", "ParameterMismatch", 1),
     ("harness.engines.libcosim_engine", "LibcosimError", 1),
+    ("harness.engines.ecos_engine", "EcosError", 1),
     ("harness.sweep.run", "ClusterError", 1),
 )
 

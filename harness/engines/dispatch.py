@@ -1,10 +1,11 @@
-"""One entry point for both co-simulation engines: read an SSP, run it with a tool.
+"""One entry point for the co-simulation engines: read an SSP, run it with a tool.
 
 =========  ============================================  ================================
 tool       loads the SSP with                            coupling within a step
 =========  ============================================  ================================
 fmpy       :mod:`harness.ssp.reader` (ours)              'gauss-seidel' (default) or 'jacobi'
 libcosim   libcosim's SSP loader (after our validation)  'jacobi' only
+ecos       ecos' SSP loader (after our validation)       'jacobi' only
 =========  ============================================  ================================
 """
 from __future__ import annotations
@@ -13,6 +14,7 @@ import tempfile
 from pathlib import Path
 from typing import Callable, Optional
 
+from harness.engines.ecos_engine import run_ecos
 from harness.engines.fmpy_engine import run_fmpy
 from harness.engines.libcosim_engine import run_libcosim
 from harness.engines.master import Record
@@ -26,15 +28,17 @@ def run_system(system: SspSystem, tool: str = "fmpy", coupling: Optional[str] = 
                stop_time: Optional[float] = None, progress: Optional[Callable[[int, int], None]] = None,
                pool=None, noise=None) -> Record:
     """Run a system read from SSP with ``tool`` (fmpy reuses the instances of ``pool``,
-    an :class:`harness.fmi.instance_pool.InstancePool`, when given; libcosim makes its own).
-    ``noise`` (a :class:`harness.engines.master.SensorNoise`) needs fmpy: libcosim couples the FMUs
-    itself."""
+    an :class:`harness.fmi.instance_pool.InstancePool`, when given; libcosim and ecos make their own).
+    ``noise`` (a :class:`harness.engines.master.SensorNoise`) needs fmpy: libcosim and ecos couple the
+    FMUs themselves."""
     coupling = resolve_coupling(tool, coupling)
     if noise is not None and tool != "fmpy":
         raise ValueError(f"sensor noise: got tool {tool!r}, expected 'fmpy' (only our master can add noise to the "
                          "values passed between the FMUs)")
     if tool == "libcosim":
         return run_libcosim(system, stop_time=stop_time, progress=progress)
+    if tool == "ecos":
+        return run_ecos(system, stop_time=stop_time, progress=progress)
     return run_fmpy(system, coupling=coupling, stop_time=stop_time, progress=progress, pool=pool, noise=noise)
 
 

@@ -26,15 +26,13 @@ last-value observer would read every variable of every FMU at every step.)
 """
 from __future__ import annotations
 
-import os
-import sys
-import tempfile
 import time
 from typing import Callable, Optional
 
 import numpy as np
 
-from harness.engines.master import Record, time_grid
+from harness.engines.master import Record, step_count, time_grid
+from harness.engines.log_capture import StreamCapture
 from harness.fmi.archive import uri_safe_tmpdir
 from harness.fmi.parameters import check_parameters
 from harness.ssp.reader import SspSystem, SspError
@@ -113,10 +111,7 @@ def run_libcosim(system: SspSystem, stop_time: Optional[float] = None,
     spec = system.spec
     stop = spec.stop_time if stop_time is None else stop_time
     step_ns = to_ns(spec.step, "step")
-    n = int(round((stop - spec.start_time) / spec.step))
-    if n < 1 or abs(n * spec.step - (stop - spec.start_time)) > 1e-9 * max(1.0, stop):
-        raise ValueError(f"stop_time - start_time = {stop - spec.start_time!r} is not a positive multiple of "
-                         f"step = {spec.step!r}")
+    n = step_count(spec.start_time, stop, spec.step)
     log_output_level(CosimLogLevel.WARNING)
     try:
         with uri_safe_tmpdir():  # libcosim extracts the FMUs there: pythonfmu 0.7 crashes under non-ASCII paths
@@ -245,35 +240,15 @@ def _read_samples(observer, reads, samples: np.ndarray, first: int, last: int, v
     return last_read
 
 
-class FmuLogCapture:
+class FmuLogCapture(StreamCapture):
     """Collect what libcosim prints (FMU log messages come through its logger, to
-    stdout, with no instance name) while a run lasts, and pass it on unchanged.
-
-    libcosim writes from C++, so the file descriptors 1 and 2 themselves are redirected
-    to temporary files; the FMU lines (``[FMI status=...]``) are kept in ``lines``.
+    stdout, with no instance name) while a run lasts, and pass it on unchanged
+    (:class:`harness.engines.log_capture.StreamCapture`); the FMU lines
+    (``[FMI status=...]``) are kept in ``lines``.
     """
 
-    def __enter__(self):
-        self.lines = []
-        self._saved = []
-        for fd, stream in ((1, sys.stdout), (2, sys.stderr)):
-            stream.flush()
-            tmp = tempfile.TemporaryFile(mode="w+b")
-            self._saved.append((fd, stream, os.dup(fd), tmp))
-            os.dup2(tmp.fileno(), fd)
-        return self
-
     def __exit__(self, *exc):
-        for fd, stream, saved, tmp in self._saved:
-            stream.flush()
-            os.dup2(saved, fd)
-            os.close(saved)
-            tmp.seek(0)
-            text = tmp.read().decode("utf-8", "replace")
-            tmp.close()
-            if text:
-                stream.write(text)
-                stream.flush()
-            self.lines += ["[FMI status=" + line.split("[FMI status=", 1)[1] for line in text.splitlines()
-                           if "[FMI status=" in line]
+        super().__exit__(*exc)
+        self.lines = ["[FMI status=" + line.split("[FMI status=", 1)[1] for line in self.captured
+                      if "[FMI status=" in line]
         return False

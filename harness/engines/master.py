@@ -170,6 +170,16 @@ def time_grid(start_time: float, step: float, n: int) -> np.ndarray:
     return start_time + step * np.arange(n + 1)
 
 
+def step_count(start_time: float, stop_time: float, step: float) -> int:
+    """The number of communication steps from start to stop; ValueError unless stop - start
+    is a positive whole multiple of the step (what the engines that count steps need)."""
+    n = int(round((stop_time - start_time) / step))
+    if n < 1 or abs(n * step - (stop_time - start_time)) > 1e-9 * max(1.0, stop_time):
+        raise ValueError(f"stop_time - start_time = {stop_time - start_time!r} is not a positive multiple of "
+                         f"step = {step!r}")
+    return n
+
+
 class CoSimulation:
     """Couple components with connections and step them at a fixed step.
 

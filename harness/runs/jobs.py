@@ -13,7 +13,7 @@ from rise_cbf_filter.system import load_description
 from scenarios.library import SCENARIOS
 from scenarios.scenario import Scenario
 
-from harness.engines.tools import resolve_coupling
+from harness.engines.tools import EXTERNAL, resolve_coupling
 from harness.runs.plant_binding import CouplingError
 from harness.runs.processes import RunNotStarted, error_text, progress_callback, run_in_processes
 from harness.runs.report import write_run_reports
@@ -192,17 +192,17 @@ def _csv_columns(path: Path) -> tuple:
 
 
 def compare_engines(summaries: list, out_dir: Path) -> None:
-    """For every libcosim row, the fmpy row of the same scenario, mode and fmi2-cs: add
-    ``engine_reference`` (its label and coupling), ``engine_gap`` (largest difference of
-    any plant output or barrier over the CSV rows, written with 10 significant digits)
-    and ``verdicts_agree``."""
-    fmpy_rows = {(s.get("scenario"), s.get("mode"), s.get("coupling")): s for s in summaries
-                 if s.get("tool") == "fmpy" and s.get("fmi") == 2 and s.get("interface") == "cs"}
+    """For every libcosim or ecos row, the fmpy row of the same scenario, mode, FMI version
+    and co-simulation (Jacobi if there is one, else Gauss-Seidel): add ``engine_reference``
+    (its label and coupling), ``engine_gap`` (largest difference of any plant output or
+    barrier over the CSV rows, written with 10 significant digits) and ``verdicts_agree``."""
+    fmpy_rows = {(s.get("scenario"), s.get("mode"), s.get("fmi"), s.get("coupling")): s for s in summaries
+                 if s.get("tool") == "fmpy" and s.get("interface") == "cs"}
     for s in summaries:
-        if s.get("tool") != "libcosim":
+        if s.get("tool") not in EXTERNAL:
             continue
-        ref = fmpy_rows.get((s.get("scenario"), s.get("mode"), "jacobi")) or \
-            fmpy_rows.get((s.get("scenario"), s.get("mode"), "gauss-seidel"))
+        key = (s.get("scenario"), s.get("mode"), s.get("fmi"))
+        ref = fmpy_rows.get(key + ("jacobi",)) or fmpy_rows.get(key + ("gauss-seidel",))
         if ref is None:
             continue
         s["engine_reference"] = {"label": ref["label"], "coupling": ref["coupling"]}

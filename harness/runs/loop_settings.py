@@ -8,7 +8,7 @@ Bound and input delay
 interval's disturbance from the state increment and must know which input was applied
 over it: ``input_delay`` = 0 under Gauss-Seidel coupling (the plant applies u_k over
 [t_k, t_k+1)), 1 under Jacobi coupling (our master with ``coupling="jacobi"``, and
-libcosim always: the plant applies u_{k-1}). The harness sets it from the coupling when
+libcosim and ecos always: the plant applies u_{k-1}). The harness sets it from the coupling when
 the bound in use is 'sampled' and the user did not ``--set input_delay``; the paper's
 forms keep the FMU's value (0), so their results stay as they were.
 
@@ -98,11 +98,11 @@ class LoopSettings:
         return self.sensor_noise > 0.0
 
     def check_tool(self, tool: str) -> None:
-        """Refuse noise with libcosim: it couples the FMUs itself, our master cannot add noise there."""
-        if self.noisy and tool == "libcosim":
-            raise SettingError(f"--sensor-noise {self.sensor_noise:g} with --tool libcosim: libcosim passes the "
+        """Refuse noise with libcosim or ecos: they couple the FMUs themselves, our master cannot add noise there."""
+        if self.noisy and tool in ("libcosim", "ecos"):
+            raise SettingError(f"--sensor-noise {self.sensor_noise:g} with --tool {tool}: {tool} passes the "
                                "values between the FMUs itself, so the harness cannot add noise to them; use --tool "
-                               "fmpy (with --coupling jacobi for libcosim's semantics)")
+                               f"fmpy (with --coupling jacobi for {tool}'s semantics)")
 
     def noise(self, source: str = "plant"):
         """The master's :class:`harness.engines.master.SensorNoise`, or None without noise (sigma = 0

@@ -32,7 +32,7 @@ from harness.build.native_controller import NativeBuildError, build_native_contr
 from harness.build.native_plants import build_native_plant, build_native_tracker
 from harness.build.paper_fmus import FMU_SOURCES
 from harness.engines.dispatch import run_spec
-from harness.engines.tools import TOOLS, resolve_coupling
+from harness.engines.tools import EXTERNAL, TOOLS, resolve_coupling, variant_refusal
 from harness.runs.loop_settings import LoopSettings, controller_parameters, fmu_parameters, monitor_summary, settings_summary, \
     true_barrier, typed_settings
 from harness.engines.master import Record
@@ -72,7 +72,7 @@ class RunOptions:
         Further controller overrides (e.g. {"beta": 0.0}, or ``--set`` texts {"beta": "2"}),
         typed by the controller FMU's model description.
     tool : str
-        'fmpy' or 'libcosim' (FMI 2 co-simulation only).
+        'fmpy', 'libcosim' (FMI 2 co-simulation only) or 'ecos' (FMI 2 or 3 co-simulation).
     coupling : str, optional
         'gauss-seidel' or 'jacobi'; each tool's default when None (see :mod:`harness.engines.dispatch`).
     bound : str, optional
@@ -125,9 +125,9 @@ class RunOptions:
             raise ValueError(f"tool: got {self.tool!r}, expected one of {', '.join(TOOLS)}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend: got {self.backend!r}, expected one of {', '.join(BACKENDS)}")
-        if self.tool == "libcosim" and (self.fmi != 2 or self.interface != "cs"):
-            raise ValueError(f"tool libcosim: got fmi {self.fmi} interface {self.interface!r}, expected fmi 2 "
-                             "interface 'cs' (libcosim loads FMI 1/2 co-simulation FMUs only)")
+        refusal = variant_refusal(self.tool, self.fmi, self.interface)
+        if refusal is not None:
+            raise ValueError(refusal)
         resolve_coupling(self.tool, self.coupling)
         if self.fmi not in FMI_VERSIONS:
             raise ValueError(f"fmi: got {self.fmi!r}, expected 2 or 3")
@@ -424,7 +424,7 @@ def run_scenario(scenario: Scenario, fmus: dict, options: RunOptions,
     summary.update(scenario=scenario.name, fmi=options.fmi, interface=options.interface,
                    me_solver=options.me_solver if options.interface == "me" else None, tool=options.tool,
                    coupling=coupling, backend=options.backend, components=component_kinds(fmus, scenario),
-                   stepping_loop="libcosim" if options.tool == "libcosim" else record.stepping_loop)
+                   stepping_loop=options.tool if options.tool in EXTERNAL else record.stepping_loop)
     if summary["stepping_loop"] == "python" and record.stepping_loop_reason:
         summary["stepping_loop_reason"] = record.stepping_loop_reason
     if scenario.plant_fmu is not None:

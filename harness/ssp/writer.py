@@ -4,8 +4,8 @@ The archive holds ``SystemStructure.ssd`` and the FMUs under ``resources/``. The
 declares every input and output of each FMU as a connector (typed from its model
 description), binds the parameters inline (``ssd:ParameterBinding`` /
 ``ssv:ParameterSet``), and gives the experiment as ``ssd:DefaultExperiment`` with the
-Open Simulation Platform's fixed-step annotation, so libcosim, our fmpy engine and
-other SSP tools read the same file. Harness-only settings (which components integrate,
+Open Simulation Platform's fixed-step annotation, so libcosim, ecos, our fmpy engine
+and other SSP tools read the same file. Harness-only settings (which components integrate,
 the model-exchange solver) go in an annotation of type :data:`HARNESS_ANNOTATION`, which
 other tools ignore.
 
@@ -32,6 +32,9 @@ NS = {
 OSP_ANNOTATION = "com.opensimulationplatform"
 HARNESS_ANNOTATION = "org.rise-cbf-fmu.harness"
 SSD_NAME = "SystemStructure.ssd"
+#: The one ``ssv:ParameterSet`` name of every component's bindings: ecos applies one named set
+#: per run (:mod:`harness.engines.ecos_engine`), so all of them share it.
+PARAMETER_SET = "parameters"
 
 #: FMI variable types -> SSP connector / parameter types.
 SSP_TYPES = {"Real": "Real", "Float64": "Real", "Integer": "Integer", "Int32": "Integer", "Boolean": "Boolean",
@@ -75,7 +78,7 @@ def _component_element(parent, comp, archive_name: str, md) -> None:
         types = {v.name: v.type for v in md.modelVariables}
         binding = ET.SubElement(ET.SubElement(el, _q("ssd:ParameterBindings")), _q("ssd:ParameterBinding"))
         pset = ET.SubElement(ET.SubElement(binding, _q("ssd:ParameterValues")), _q("ssv:ParameterSet"),
-                             version="1.0", name=f"{comp.name}-parameters")
+                             version="1.0", name=PARAMETER_SET)
         params = ET.SubElement(pset, _q("ssv:Parameters"))
         for key, value in comp.parameters.items():
             kind, text = format_value(value, types.get(key))
