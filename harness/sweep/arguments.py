@@ -25,8 +25,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--scenarios", default=None, help="comma-separated scenarios (paper, acc, robot, timevarying, "
                                                      "linear, pendulum)")
     p.add_argument("--modes", default=None, help="comma-separated controller modes: rise, robust, model (default rise)")
-    p.add_argument("--tools", default=None, help="comma-separated engines: fmpy, libcosim (default fmpy; libcosim "
-                                                 "runs FMI 2 co-simulation only, other combinations are skipped)")
+    p.add_argument("--tools", default=None, help="comma-separated engines: fmpy, libcosim, ecos (default fmpy; "
+                                                 "libcosim runs FMI 2 co-simulation only, ecos FMI 2 and 3 "
+                                                 "co-simulation, other combinations are skipped)")
     p.add_argument("--fmi", default=None, help="comma-separated FMI versions: 2, 3 (default 2)")
     p.add_argument("--interfaces", default=None, help="comma-separated plant interfaces: cs, me (me: FMI 3 only; "
                                                       "default cs)")

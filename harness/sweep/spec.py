@@ -370,7 +370,7 @@ class SweepSpec:
     modes : tuple of str
         Controller modes ('rise', 'robust', 'model').
     tools : tuple of str
-        'fmpy', 'libcosim' (libcosim: FMI 2 co-simulation only).
+        'fmpy', 'libcosim' (FMI 2 co-simulation only), 'ecos' (FMI 2 and 3 co-simulation).
     fmi : tuple of int
         FMI versions of the FMUs (2, 3).
     interfaces : tuple of str
