@@ -170,3 +170,27 @@ def test_a_refused_step_stops_the_run_where_ecos_would_step_on(scenario_fmus):
     assert "p1" in record.error or "x[1]" in record.error or "non-finite" in record.error, record.error
     good, _ = run_spec(system(0.5), "ecos")
     assert good.completed and len(good.t) == 10 and good.error is None
+
+
+def test_the_matrix_pairs_each_ecos_row_with_fmpy_of_its_fmi_version(tmp_path):
+    """matrix.json: an ecos row gets the fmpy row of the same scenario, mode and FMI version
+    (Jacobi when there is one) as its reference, with the gap of its CSV."""
+    from harness.runs.jobs import compare_engines
+
+    def csv(name, b):
+        (tmp_path / name).write_text("time,plant.x[1],controller.B[1]\n0,1.0,%r\n0.001,1.5,%r\n" % (b, b))
+        return name
+
+    base = dict(scenario="robot", mode="rise", interface="cs", completed=True, safe=True, identified=True,
+                gain_condition_met=True, qp_failures=0)
+    rows = [dict(base, label="gs3", tool="fmpy", fmi=3, coupling="gauss-seidel", csv=csv("gs3.csv", -0.5)),
+            dict(base, label="j3", tool="fmpy", fmi=3, coupling="jacobi", csv=csv("j3.csv", -0.25)),
+            dict(base, label="j2", tool="fmpy", fmi=2, coupling="jacobi", csv=csv("j2.csv", -2.0)),
+            dict(base, label="ecos3", tool="ecos", fmi=3, coupling="jacobi", csv=csv("e3.csv", -0.125)),
+            dict(base, label="ecos2", tool="ecos", fmi=2, coupling="jacobi", safe=False, csv=csv("e2.csv", -2.0))]
+    compare_engines(rows, tmp_path)
+    e3, e2 = rows[3], rows[4]
+    assert e3["engine_reference"] == {"label": "j3", "coupling": "jacobi"} and e3["verdicts_agree"]
+    assert e3["engine_gap"] == 0.125
+    # negative control: a verdict that differs is reported
+    assert e2["engine_reference"]["label"] == "j2" and not e2["verdicts_agree"] and e2["engine_gap"] == 0.0
