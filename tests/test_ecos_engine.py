@@ -16,10 +16,13 @@ import zipfile
 import numpy as np
 import pytest
 
-from harness.cli import main
+from harness.commands.user_errors import user_error
 from harness.engines import ecos_engine
+from harness.engines.ecos_engine import EcosError
 from harness.engines.dispatch import run_spec, run_ssp
+from harness.engines.tools import resolve_coupling
 from harness.fmi.parameters import ParameterMismatch
+from harness.runs.loop_settings import input_delay_for
 from harness.runs.scenario_run import RunOptions, run_scenario
 from harness.ssp.writer import SSD_NAME, write_ssp
 from harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
@@ -97,6 +100,9 @@ def test_ecos_couples_jacobi_and_applies_every_binding(probe, tmp_path):
     np.testing.assert_allclose(ec.data, fj.data, rtol=0, atol=1e-9)
     # negative control: Gauss-Seidel (a steps first) hands b the y of the same step, h later in value
     assert np.abs(gs.column("b.seen") - ec.column("b.seen")).min() == pytest.approx(H, abs=1e-9)
+    # so the sampled bound is told the input acts one step late under ecos, as under fmpy's Jacobi
+    assert input_delay_for(resolve_coupling("ecos", None)) == input_delay_for("jacobi") == 1
+    assert input_delay_for(resolve_coupling("fmpy", None)) == 0
     # a file with one set per component (another tool's style): ecos applies one named set, the
     # engine sets the other's values itself; both arrive
     renamed = _renamed_sets(path, tmp_path, ["a-parameters", "b-parameters"])
@@ -141,16 +147,16 @@ def test_robot_gives_the_fmpy_jacobi_verdicts(scenario_fmus, tmp_path):
     assert np.abs(run_ssp(euler, "ecos")[0].data - fj.data).max() > 1e-6
 
 
-def test_refused_initialization_fails_with_the_fmus_message(scenario_fmus, tmp_path, capsys):
+def test_refused_initialization_fails_with_the_fmus_message(scenario_fmus):
     """ecos steps on past a refused initialization: the harness stops at once, with the
-    FMU's message; negative control: a valid value runs."""
-    assert main(["run", "robot", "--tool", "ecos", "--stop-time", "0.02", "--set", "beta=-1", "--out",
-                 str(tmp_path)]) == 1
-    err = capsys.readouterr().err
-    assert "FMU 'controller' refused its initialization under ecos (error): invalid parameter 'beta': got -1.0, " \
-           "expected beta >= 0" in err
-    _, summary = run_scenario(SCENARIOS["robot"], scenario_fmus["robot", 2],
-                              RunOptions(tool="ecos", stop_time=0.02, controller_parameters={"beta": 1.0}))
+    FMU's message (``rise-cbf run robot --tool ecos --set beta=-1`` prints it, exit code 1);
+    negative control: a valid value runs."""
+    sc, fmus = SCENARIOS["robot"], scenario_fmus["robot", 2]
+    with pytest.raises(EcosError, match=r"^FMU 'controller' refused its initialization under ecos \(error\): invalid "
+                                        r"parameter 'beta': got -1.0, expected beta >= 0"):
+        run_scenario(sc, fmus, RunOptions(tool="ecos", stop_time=0.02, controller_parameters={"beta": -1.0}))
+    assert user_error(EcosError("x")) == ("x", 1)  # the command line: one line, exit code 1
+    _, summary = run_scenario(sc, fmus, RunOptions(tool="ecos", stop_time=0.02, controller_parameters={"beta": 1.0}))
     assert summary["completed"] and summary["tool"] == "ecos"
 
 
@@ -194,3 +200,15 @@ def test_the_matrix_pairs_each_ecos_row_with_fmpy_of_its_fmi_version(tmp_path):
     assert e3["engine_gap"] == 0.125
     # negative control: a verdict that differs is reported
     assert e2["engine_reference"]["label"] == "j2" and not e2["verdicts_agree"] and e2["engine_gap"] == 0.0
+
+
+def test_what_ecos_cannot_do_is_refused_before_anything_runs():
+    from harness.runs.loop_settings import LoopSettings, SettingError
+
+    with pytest.raises(ValueError, match="with tool ecos, expected 'jacobi'"):
+        RunOptions(tool="ecos", coupling="gauss-seidel")
+    with pytest.raises(ValueError, match="tool ecos: got fmi 3 interface 'me', expected fmi 2 or 3 interface 'cs'"):
+        RunOptions(tool="ecos", fmi=3, interface="me")
+    with pytest.raises(SettingError, match="--sensor-noise 1e-05 with --tool ecos"):
+        LoopSettings(None, 1e-5).check_tool("ecos")
+    assert RunOptions(tool="ecos", fmi=3).fmi == 3  # negative control: FMI 3 co-simulation runs
