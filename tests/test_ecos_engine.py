@@ -16,17 +16,17 @@ import zipfile
 import numpy as np
 import pytest
 
-from harness.commands.user_errors import user_error
-from harness.engines import ecos_engine
-from harness.engines.ecos_engine import EcosError
-from harness.engines.dispatch import run_spec, run_ssp
-from harness.engines.tools import resolve_coupling
-from harness.fmi.parameters import ParameterMismatch
-from harness.runs.loop_settings import input_delay_for
-from harness.runs.scenario_run import RunOptions, run_scenario
-from harness.ssp.writer import SSD_NAME, write_ssp
-from harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.commands.user_errors import user_error
+from rise_cbf.harness.engines import ecos_engine
+from rise_cbf.harness.engines.ecos_engine import EcosError
+from rise_cbf.harness.engines.dispatch import run_spec, run_ssp
+from rise_cbf.harness.engines.tools import resolve_coupling
+from rise_cbf.harness.fmi.parameters import ParameterMismatch
+from rise_cbf.harness.runs.loop_settings import input_delay_for
+from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario
+from rise_cbf.harness.ssp.writer import SSD_NAME, write_ssp
+from rise_cbf.harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
+from rise_cbf.scenarios.library import SCENARIOS
 
 PROBE = '''
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
@@ -181,7 +181,7 @@ def test_a_refused_step_stops_the_run_where_ecos_would_step_on(scenario_fmus):
 def test_the_matrix_pairs_each_ecos_row_with_fmpy_of_its_fmi_version(tmp_path):
     """matrix.json: an ecos row gets the fmpy row of the same scenario, mode and FMI version
     (Jacobi when there is one) as its reference, with the gap of its CSV."""
-    from harness.runs.jobs import compare_engines
+    from rise_cbf.harness.runs.jobs import compare_engines
 
     def csv(name, b):
         (tmp_path / name).write_text("time,plant.x[1],controller.B[1]\n0,1.0,%r\n0.001,1.5,%r\n" % (b, b))
@@ -203,7 +203,7 @@ def test_the_matrix_pairs_each_ecos_row_with_fmpy_of_its_fmi_version(tmp_path):
 
 
 def test_what_ecos_cannot_do_is_refused_before_anything_runs():
-    from harness.runs.loop_settings import LoopSettings, SettingError
+    from rise_cbf.harness.runs.loop_settings import LoopSettings, SettingError
 
     with pytest.raises(ValueError, match="with tool ecos, expected 'jacobi'"):
         RunOptions(tool="ecos", coupling="gauss-seidel")

@@ -9,13 +9,13 @@ import textwrap
 
 import pytest
 
-from harness.cli import main
-from harness.engines.dispatch import run_spec
-from harness.fmi.errors import FmuCallError
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.runs.scenario_run import RunOptions, coupled_system
-from harness.ssp.writer import write_ssp
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.cli import main
+from rise_cbf.harness.engines.dispatch import run_spec
+from rise_cbf.harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.runs.scenario_run import RunOptions, coupled_system
+from rise_cbf.harness.ssp.writer import write_ssp
+from rise_cbf.scenarios.library import SCENARIOS
 
 FAULTY_PLANT = '''
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
@@ -72,7 +72,7 @@ def _build(tmp_path, name, source, build_path=None):
     """Build in a child process: ``pythonfmu build`` imports and instantiates the class,
     and a pythonfmu slave module imported into the test process would then be the one
     the FMU finds (pythonfmu 0.7 loses references to it: a crash, see
-    rise_cbf_fmu.pythonfmu_guard)."""
+    rise_cbf.rise_cbf_fmu.pythonfmu_guard)."""
     script = tmp_path / f"{name}.py"
     script.write_text(textwrap.dedent(source))
     env = dict(os.environ)
@@ -143,7 +143,7 @@ def test_missing_dependency_shows_the_python_traceback(tmp_path):
 def test_fmu_with_a_member_outside_its_folder_is_refused(fmus, tmp_path):
     import zipfile
 
-    from harness.fmi.archive import UnsafeArchiveError
+    from rise_cbf.harness.fmi.archive import UnsafeArchiveError
 
     bad = tmp_path / "Escaping.fmu"
     with zipfile.ZipFile(fmus["plant"]) as src, zipfile.ZipFile(bad, "w") as dst:

@@ -29,25 +29,25 @@ FMI_LIBRARIES = {"fmpy", "pythonfmu", "pythonfmu3", "libcosimpy", "ecospy"}
 
 #: The rooms, top to bottom: a room may import its own modules and any room on a lower floor.
 FLOORS = [
-    ["harness.cli"],
-    ["harness.commands", "harness.cross_check", "harness.sweep"],
-    ["harness.runs"],
-    ["harness.engines"],
-    ["harness.build", "harness.ssp"],
-    ["harness.fmi", "harness.training"],
+    ["rise_cbf.harness.cli"],
+    ["rise_cbf.harness.commands", "rise_cbf.harness.cross_check", "rise_cbf.harness.sweep"],
+    ["rise_cbf.harness.runs"],
+    ["rise_cbf.harness.engines"],
+    ["rise_cbf.harness.build", "harness.ssp"],
+    ["rise_cbf.harness.fmi", "rise_cbf.harness.training"],
     ["scenarios", "native_controller"],
     ["rise_cbf_fmu"],
     ["plants.fmu", "native_plant"],
-    ["plants.models"],
-    ["plants.plant_model"],
-    ["plants.numeric_perturbation"],
+    ["rise_cbf.plants.models"],
+    ["rise_cbf.plants.plant_model"],
+    ["rise_cbf.plants.numeric_perturbation"],
     ["rise_cbf_filter", "fmi_namespace", "fmi_guard", "fmi_glue", "casadi_trace"],
     ["fmi_units"],
 ]
 #: Packages that are only a name over their rooms: they import nothing.
 UMBRELLAS = ("harness", "plants")
 #: module -> the name of its dict of project modules it imports by name (``importlib``), one per command.
-DISPATCH_TABLES = {"harness.cli": "COMMANDS"}
+DISPATCH_TABLES = {"rise_cbf.harness.cli": "COMMANDS"}
 
 
 def _modules() -> dict[str, Path]:
@@ -163,10 +163,10 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_the_graph_is_read():
     assert len(MODULES) > 80
-    assert "harness.runs.scenario_run" in GRAPH["harness.commands.run"][0]
+    assert "rise_cbf.harness.runs.scenario_run" in GRAPH["rise_cbf.harness.commands.run"][0]
     # the commands the CLI imports by name, at dispatch, are edges of the graph too
-    commands = {"harness.commands.run", "harness.sweep.command", "harness.training.secondary_model"}
-    assert commands <= GRAPH["harness.cli"][0]
+    commands = {"rise_cbf.harness.commands.run", "rise_cbf.harness.sweep.command", "rise_cbf.harness.training.secondary_model"}
+    assert commands <= GRAPH["rise_cbf.harness.cli"][0]
 
 
 def test_no_import_circles():
@@ -193,7 +193,7 @@ def test_imports_only_go_down():
     assert upward == [], "imports up or sideways:\n" + "\n".join(sorted(upward))
 
 
-@pytest.mark.parametrize("package", ["rise_cbf_filter", "plants.models", "plants.plant_model", "scenarios"])
+@pytest.mark.parametrize("package", ["rise_cbf_filter", "rise_cbf.plants.models", "rise_cbf.plants.plant_model", "scenarios"])
 def test_no_fmi_library_below_the_facades(package):
     users = sorted(m for m, (_, other) in GRAPH.items()
                    if (m == package or m.startswith(package + ".")) and other & FMI_LIBRARIES)
@@ -250,7 +250,7 @@ LOCAL_IMPORTS = {
     ("harness/fmi/fmi2_instance.py", "fmpy.logging"):
         "platform: loads fmpy's logger binary, which ships for darwin64, linux64, win32 and win64 only",
     ("harness/sweep/run.py", "resource"): "platform: POSIX only",
-    ("harness/sweep/command.py", "harness.sweep.run"):
+    ("harness/sweep/command.py", "rise_cbf.harness.sweep.run"):
         "start-up: dask.distributed costs about 0.5 s, loaded once the sweep's specification is accepted",
     ("harness/sweep/security.py", "distributed"): "start-up (see harness/sweep/command.py): a tls:// scheduler only",
 }
@@ -395,4 +395,4 @@ def test_every_package_is_installed():
                 for top, base in SOURCE_ROOTS.items() if (base / top).is_dir()
                 for init in (base / top).rglob("__init__.py")}
     assert packages - listed == set()
-    assert "harness.commands" in packages  # the check sees the packages (negative control of an empty set)
+    assert "rise_cbf.harness.commands" in packages  # the check sees the packages (negative control of an empty set)

@@ -53,15 +53,15 @@ BUNDLE = ROOT / "harness" / "build" / "bundle.py"
 
 #: (text, a stale reference in it, the same text with the reference as it is in the tree)
 PLANTED = [
-    ("the scan (`harness.build.no_such_module`)", "harness.build.no_such_module", "`harness.build.bundle`"),
+    ("the scan (`rise_cbf.harness.build.no_such_module`)", "rise_cbf.harness.build.no_such_module", "`rise_cbf.harness.build.bundle`"),
     ("the step (`SafetyFilter.step_lists`)", "SafetyFilter.step_lists", "`SafetyFilter.step_values`"),
     ("`plants/fmu/deleted_plant.py`", "plants/fmu/deleted_plant.py", "`plants/fmu/core.py`"),
     ("see plants/fmu/deleted_plant.py for it", "plants/fmu/deleted_plant.py", "see plants/fmu/core.py for it"),
     ("`tests/test_bundle_requirements.py::test_gone`", "tests/test_bundle_requirements.py::test_gone",
      "`tests/test_bundle_requirements.py::test_an_entry_module_that_is_not_bundled_is_refused`"),
-    ("`plants.models.paper:NO_PLANT`", "plants.models.paper:NO_PLANT", "`plants.models.paper:PAPER_PLANT`"),
+    ("`rise_cbf.plants.models.paper:NO_PLANT`", "rise_cbf.plants.models.paper:NO_PLANT", "`rise_cbf.plants.models.paper:PAPER_PLANT`"),
     ("`deleted_module.py`", "deleted_module.py", "`bundle.py`"),
-    ("`rise_cbf.filter`", "rise_cbf.filter", "`rise_cbf_filter.config`"),
+    ("`rise_cbf.filter`", "rise_cbf.filter", "`rise_cbf.rise_cbf_filter.config`"),
     ("`c_loop.no_such_function`", "c_loop.no_such_function", "`c_loop.supports`"),
     ("[the engines](no_such_page.md)", "no_such_page.md", "[the engines](engines.md)"),
     ("[the engines](engines.md#no-such-heading)", "engines.md#no-such-heading",
@@ -80,21 +80,21 @@ def test_a_planted_stale_reference_in_markdown_is_caught(checker, text, stale, f
 
 def test_a_planted_stale_reference_in_a_docstring_is_caught(checker):
     stale = checker.check_markup("Written by :func:`stage` and :func:`no_such_function`, see "
-                                 ":mod:`harness.fmu_manifest` and ``harness.build.bundle.read_manifest``.",
-                                 BUNDLE, "harness.build.bundle")
-    assert [f.reference for f in stale] == ["no_such_function", "harness.fmu_manifest"]
+                                 ":mod:`rise_cbf.harness.fmu_manifest` and ``rise_cbf.harness.build.bundle.read_manifest``.",
+                                 BUNDLE, "rise_cbf.harness.build.bundle")
+    assert [f.reference for f in stale] == ["no_such_function", "rise_cbf.harness.fmu_manifest"]
 
 
 def test_a_planted_stale_reference_in_a_comment_and_in_c_is_caught(checker, tmp_path):
     source = tmp_path / "module.py"
-    source.write_text('"""Uses :class:`~plants.plant_model.PlantModel`."""\n'
-                      "# written by harness.fmu_manifest (see `plants/fmu/core.py`)\nx = 1\n")
-    assert [(f.line, f.reference) for f in checker.check_python_file(source)] == [(2, "harness.fmu_manifest")]
+    source.write_text('"""Uses :class:`~rise_cbf.plants.plant_model.PlantModel`."""\n'
+                      "# written by rise_cbf.harness.fmu_manifest (see `plants/fmu/core.py`)\nx = 1\n")
+    assert [(f.line, f.reference) for f in checker.check_python_file(source)] == [(2, "rise_cbf.harness.fmu_manifest")]
     c_file = tmp_path / "filter.c"
-    c_file.write_text("/* Mirrors rise_cbf_filter.safety_filter.SafetyFilter.step_lists */\n"
-                      "// and rise_cbf_filter.safety_filter.SafetyFilter.step_values\nint x;\n")
+    c_file.write_text("/* Mirrors rise_cbf.rise_cbf_filter.safety_filter.SafetyFilter.step_lists */\n"
+                      "// and rise_cbf.rise_cbf_filter.safety_filter.SafetyFilter.step_values\nint x;\n")
     assert [(f.line, f.reference) for f in checker.check_c_file(c_file)] == \
-        [(1, "rise_cbf_filter.safety_filter.SafetyFilter.step_lists")]
+        [(1, "rise_cbf.rise_cbf_filter.safety_filter.SafetyFilter.step_lists")]
 
 
 def test_a_module_moved_in_a_copy_of_the_tree_is_caught(tmp_path):
@@ -111,7 +111,7 @@ def test_a_module_moved_in_a_copy_of_the_tree_is_caught(tmp_path):
     (tmp_path / "plants" / "fmu" / "core.py").rename(tmp_path / "plants" / "fmu" / "plant_core.py")
     after, _ = split_known(Checker(Tree(tmp_path)).check_tree())
     moved = [f for f in after if not f.reference.endswith(".png")]
-    assert moved and all("plants/fmu/core.py" in f.reference or "plants.fmu.core" in f.reference
+    assert moved and all("plants/fmu/core.py" in f.reference or "rise_cbf.plants.fmu.core" in f.reference
                          or f.reference.startswith("core.") for f in moved), moved
     files = {f.file for f in moved}
     assert {"docs/developers.md", "harness/build/plants.py"} <= files, files

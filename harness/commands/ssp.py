@@ -6,16 +6,16 @@ import json
 import sys
 from pathlib import Path
 
-from harness.commands.checks import check_out
-from harness.engines.dispatch import run_system
-from harness.engines.ecos_engine import EcosError
-from harness.engines.libcosim_engine import LibcosimError
-from harness.engines.tools import resolve_coupling
-from harness.fmi.parameters import ParameterMismatch
-from harness.runs.plant_binding import CouplingError
-from harness.runs.report import verdict_table, write_record_csv, write_run_reports
-from harness.runs.ssp_verdicts import ssp_verdicts
-from harness.ssp.reader import SspError, read_ssp, remove_unpacked
+from rise_cbf.harness.commands.checks import check_out
+from rise_cbf.harness.engines.dispatch import run_system
+from rise_cbf.harness.engines.ecos_engine import EcosError
+from rise_cbf.harness.engines.libcosim_engine import LibcosimError
+from rise_cbf.harness.engines.tools import resolve_coupling
+from rise_cbf.harness.fmi.parameters import ParameterMismatch
+from rise_cbf.harness.runs.plant_binding import CouplingError
+from rise_cbf.harness.runs.report import verdict_table, write_record_csv, write_run_reports
+from rise_cbf.harness.runs.ssp_verdicts import ssp_verdicts
+from rise_cbf.harness.ssp.reader import SspError, read_ssp, remove_unpacked
 
 
 def _naming(file, err) -> str:
@@ -26,7 +26,7 @@ def _naming(file, err) -> str:
 
 def main(args) -> int:
     """Run any SSP; when it holds one of our controller FMUs, the verdicts, plots and
-    summary.json of ``rise-cbf run`` too (:mod:`harness.runs.ssp_verdicts`)."""
+    summary.json of ``rise-cbf run`` too (:mod:`rise_cbf.harness.runs.ssp_verdicts`)."""
     out = Path(args.out)
     try:
         check_out(out, args.force)

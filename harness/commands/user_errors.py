@@ -9,26 +9,26 @@ import traceback
 #: (module, class, exit code); 2 for bad input (as argparse), 1 for a run that failed.
 #: Looked up in ``sys.modules`` only: a class whose module was never imported was not raised.
 USER_ERRORS = (
-    ("rise_cbf_filter.system", "DescriptionError", 2),
-    ("rise_cbf_filter.config", "ConfigError", 2),
+    ("rise_cbf.rise_cbf_filter.system", "DescriptionError", 2),
+    ("rise_cbf.rise_cbf_filter.config", "ConfigError", 2),
     ("fmi_units", "UnitError", 2),
     ("casadi_trace", "TraceError", 2),
-    ("harness.build.native_toolchain", "NativeBuildError", 2),
-    ("harness.runs.loop_settings", "SettingError", 2),
-    ("harness.runs.plant_binding", "CouplingError", 2),
-    ("harness.ssp.reader", "SspError", 2),
-    ("harness.fmi.archive", "UnsafeArchiveError", 2),
-    ("harness.sweep.spec", "SpecError", 2),
-    ("harness.sweep.security", "SchedulerSecurityError", 2),
-    ("harness.cross_check.references", "CrossCheckError", 2),
-    ("harness.fmi.errors", "FmuCallError", 1),
-    ("harness.fmi.parameters", "ParameterMismatch", 1),
-    ("harness.engines.libcosim_engine", "LibcosimError", 1),
-    ("harness.engines.ecos_engine", "EcosError", 1),
-    ("harness.sweep.run", "ClusterError", 1),
+    ("rise_cbf.harness.build.native_toolchain", "NativeBuildError", 2),
+    ("rise_cbf.harness.runs.loop_settings", "SettingError", 2),
+    ("rise_cbf.harness.runs.plant_binding", "CouplingError", 2),
+    ("rise_cbf.harness.ssp.reader", "SspError", 2),
+    ("rise_cbf.harness.fmi.archive", "UnsafeArchiveError", 2),
+    ("rise_cbf.harness.sweep.spec", "SpecError", 2),
+    ("rise_cbf.harness.sweep.security", "SchedulerSecurityError", 2),
+    ("rise_cbf.harness.cross_check.references", "CrossCheckError", 2),
+    ("rise_cbf.harness.fmi.errors", "FmuCallError", 1),
+    ("rise_cbf.harness.fmi.parameters", "ParameterMismatch", 1),
+    ("rise_cbf.harness.engines.libcosim_engine", "LibcosimError", 1),
+    ("rise_cbf.harness.engines.ecos_engine", "EcosError", 1),
+    ("rise_cbf.harness.sweep.run", "ClusterError", 1),
 )
 
-#: Module names ``rise_cbf_filter.system.load_description`` gives the description files it imports.
+#: Module names ``rise_cbf.rise_cbf_filter.system.load_description`` gives the description files it imports.
 DESCRIPTION_MODULE_PREFIX = "rise_cbf_description_"
 
 

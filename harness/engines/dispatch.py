@@ -3,7 +3,7 @@
 =========  ============================================  ================================
 tool       loads the SSP with                            coupling within a step
 =========  ============================================  ================================
-fmpy       :mod:`harness.ssp.reader` (ours)              'gauss-seidel' (default) or 'jacobi'
+fmpy       :mod:`rise_cbf.harness.ssp.reader` (ours)              'gauss-seidel' (default) or 'jacobi'
 libcosim   libcosim's SSP loader (after our validation)  'jacobi' only
 ecos       ecos' SSP loader (after our validation)       'jacobi' only
 =========  ============================================  ================================
@@ -14,22 +14,22 @@ import tempfile
 from pathlib import Path
 from typing import Callable, Optional
 
-from harness.engines.ecos_engine import run_ecos
-from harness.engines.fmpy_engine import run_fmpy
-from harness.engines.libcosim_engine import run_libcosim
-from harness.engines.master import Record
-from harness.engines.tools import resolve_coupling
-from harness.ssp.reader import SspSystem, read_ssp, remove_unpacked
-from harness.ssp.writer import write_ssp
-from harness.ssp.system_structure import CoupledSystem
+from rise_cbf.harness.engines.ecos_engine import run_ecos
+from rise_cbf.harness.engines.fmpy_engine import run_fmpy
+from rise_cbf.harness.engines.libcosim_engine import run_libcosim
+from rise_cbf.harness.engines.master import Record
+from rise_cbf.harness.engines.tools import resolve_coupling
+from rise_cbf.harness.ssp.reader import SspSystem, read_ssp, remove_unpacked
+from rise_cbf.harness.ssp.writer import write_ssp
+from rise_cbf.harness.ssp.system_structure import CoupledSystem
 
 
 def run_system(system: SspSystem, tool: str = "fmpy", coupling: Optional[str] = None,
                stop_time: Optional[float] = None, progress: Optional[Callable[[int, int], None]] = None,
                pool=None, noise=None) -> Record:
     """Run a system read from SSP with ``tool`` (fmpy reuses the instances of ``pool``,
-    an :class:`harness.fmi.instance_pool.InstancePool`, when given; libcosim and ecos make their own).
-    ``noise`` (a :class:`harness.engines.master.SensorNoise`) needs fmpy: libcosim and ecos couple the
+    an :class:`rise_cbf.harness.fmi.instance_pool.InstancePool`, when given; libcosim and ecos make their own).
+    ``noise`` (a :class:`rise_cbf.harness.engines.master.SensorNoise`) needs fmpy: libcosim and ecos couple the
     FMUs themselves."""
     coupling = resolve_coupling(tool, coupling)
     if noise is not None and tool != "fmpy":
@@ -46,7 +46,7 @@ def run_ssp(path: Path, tool: str = "fmpy", coupling: Optional[str] = None, stop
             progress: Optional[Callable[[int, int], None]] = None, pool=None, noise=None,
             step: Optional[float] = None) -> tuple:
     """Read, validate and run an ``.ssp`` archive (or SSP folder); ``stop_time`` and
-    ``step`` override the file's experiment (:func:`harness.ssp.reader.read_ssp`).
+    ``step`` override the file's experiment (:func:`rise_cbf.harness.ssp.reader.read_ssp`).
 
     Returns
     -------

@@ -8,11 +8,11 @@ Coupling
     Jacobi, as libcosim: every component steps from the values transferred after the
     previous step (the components of one step run in parallel threads), and after
     initialization every output is transferred once. Our master's ``coupling="jacobi"``
-    is the same loop; ``input_delay`` is 1 under ecos (:mod:`harness.runs.loop_settings`).
+    is the same loop; ``input_delay`` is 1 under ecos (:mod:`rise_cbf.harness.runs.loop_settings`).
 Times
     ecos adds the step to the time in floating point, t_{k+1} = t_k + h, and passes
     ``doStep(t_k, h)``; our master passes t_k = k h computed from integer nanoseconds
-    (:func:`harness.engines.master.time_grid`). The FMUs therefore see times that differ
+    (:func:`rise_cbf.harness.engines.master.time_grid`). The FMUs therefore see times that differ
     in the last bits (t_10 = 0.010000000000000002 at h = 1e-3), and records agree with
     the fmpy Jacobi run to a small gap, not bit for bit.
 Parameter bindings
@@ -22,7 +22,7 @@ Parameter bindings
     which is passed to ecos; a file with several names (another tool's) has the bindings of
     the sets not chosen set through ecos' variable setters before initialization. After
     initialization every bound parameter is read back through ecos and compared with its
-    binding (:func:`harness.fmi.parameters.check_parameters`), except the String ones of
+    binding (:func:`rise_cbf.harness.fmi.parameters.check_parameters`), except the String ones of
     FMI 3 FMUs: ecos 0.7.2 reads every FMI 3 String variable as '' (the robot's FMI 3 plant's
     ``integrator`` = 'rk4' arrives: its record matches the fmpy run's to round-off).
 Statuses
@@ -31,7 +31,7 @@ Statuses
     file it cannot load, an FMU it cannot instantiate). The FMUs' messages reach its logger
     (at level 'debug', on stdout, with the status and the FMU's path or instance name).
     So this engine, after initialization and after every step, reads those messages
-    (:class:`harness.engines.log_capture.StreamCapture`) and every Integer output named
+    (:class:`rise_cbf.harness.engines.log_capture.StreamCapture`) and every Integer output named
     ``fault`` (our controllers' reason for a refused or failed step). A message of status
     discard, error or fatal, or a ``fault`` other than 0, stops the run: at
     initialization with :class:`EcosError` carrying the FMU's message, during the run with
@@ -56,12 +56,12 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from harness.engines.log_capture import StreamCapture
-from harness.engines.master import Record, step_count, time_grid
-from harness.fmi.archive import uri_safe_tmpdir
-from harness.fmi.parameters import check_parameters
-from harness.ssp.reader import SspError, SspSystem
-from harness.ssp.writer import NS, SSD_NAME
+from rise_cbf.harness.engines.log_capture import StreamCapture
+from rise_cbf.harness.engines.master import Record, step_count, time_grid
+from rise_cbf.harness.fmi.archive import uri_safe_tmpdir
+from rise_cbf.harness.fmi.parameters import check_parameters
+from rise_cbf.harness.ssp.reader import SspError, SspSystem
+from rise_cbf.harness.ssp.writer import NS, SSD_NAME
 
 REAL_TYPES = ("Real", "Float64", "Float32")
 INTEGER_TYPES = ("Integer", "Enumeration", "Int32", "Int16", "Int8", "UInt32", "UInt16", "UInt8")
@@ -187,7 +187,7 @@ def run_ecos(system: SspSystem, stop_time: Optional[float] = None,
     Parameters
     ----------
     system : SspSystem
-        Read (and validated) by :func:`harness.ssp.reader.read_ssp`; ecos loads
+        Read (and validated) by :func:`rise_cbf.harness.ssp.reader.read_ssp`; ecos loads
         ``system.folder`` itself.
     stop_time : float, optional
         Override of the SSD's stop time.
@@ -246,7 +246,7 @@ class _EcosRun:
 
     def _messages(self, flush: bool = True) -> Optional[tuple]:
         """Read the FMU messages printed since the last call; the first failed one, if any
-        (``flush``: :meth:`harness.engines.log_capture.StreamCapture.poll`)."""
+        (``flush``: :meth:`rise_cbf.harness.engines.log_capture.StreamCapture.poll`)."""
         messages = _fmu_messages(self.capture.poll(flush), self.system)
         for component, status, text in messages:
             self.logs.setdefault(component, []).append(f"[{status}] {text}")

@@ -1,13 +1,13 @@
 """The co-simulation engines by name, the coupling each one runs with, and what each loads.
 
 No engine is imported here: the command line's parser and the run options read these
-names without loading fmpy, libcosim or ecos (:mod:`harness.engines.dispatch` runs them).
+names without loading fmpy, libcosim or ecos (:mod:`rise_cbf.harness.engines.dispatch` runs them).
 """
 from __future__ import annotations
 
 from typing import Optional
 
-from harness.ssp.system_structure import COUPLINGS
+from rise_cbf.harness.ssp.system_structure import COUPLINGS
 
 TOOLS = ("fmpy", "libcosim", "ecos")
 DEFAULT_COUPLING = {"fmpy": "gauss-seidel", "libcosim": "jacobi", "ecos": "jacobi"}

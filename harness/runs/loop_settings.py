@@ -17,7 +17,7 @@ Sensor noise
 ``--sensor-noise SIGMA`` (with ``--noise-seed``) adds N(0, SIGMA^2) to every value the
 plant sends to another component, independently per state component and per step, drawn
 once per step and per plant output, so the tracker and the controller read the same
-noisy measurement (one sensor). See :class:`harness.engines.master.SensorNoise`. The plant's own
+noisy measurement (one sensor). See :class:`rise_cbf.harness.engines.master.SensorNoise`. The plant's own
 state is untouched, and the safety verdict is B evaluated on it (:func:`true_barrier`),
 not the controller's ``B[i]`` outputs, which are at the state the controller used (the
 measured one, or its one-step prediction when the input is delayed).
@@ -39,7 +39,7 @@ Values are typed by the FMU's model description (:func:`typed_settings`): a Real
 variable gets a float even for ``beta=2`` (libcosim drops an Integer binding for a Real
 variable), an Integer an int, a Boolean true/false, a String the text. After
 initialization every bound parameter is read back from the FMU and compared
-(:func:`harness.fmi.parameters.check_parameters`).
+(:func:`rise_cbf.harness.fmi.parameters.check_parameters`).
 """
 from __future__ import annotations
 
@@ -50,8 +50,8 @@ from typing import Mapping, Optional, Sequence
 import numpy as np
 from fmpy import read_model_description
 
-from harness.engines.master import SensorNoise
-from harness.runs.arguments import BOUNDS
+from rise_cbf.harness.engines.master import SensorNoise
+from rise_cbf.harness.runs.arguments import BOUNDS
 
 #: noise_bound = NOISE_SIGMAS * sigma * sqrt(n) (module docstring).
 NOISE_SIGMAS = 4.0
@@ -105,7 +105,7 @@ class LoopSettings:
                                f"fmpy (with --coupling jacobi for {tool}'s semantics)")
 
     def noise(self, source: str = "plant"):
-        """The master's :class:`harness.engines.master.SensorNoise`, or None without noise (sigma = 0
+        """The master's :class:`rise_cbf.harness.engines.master.SensorNoise`, or None without noise (sigma = 0
         runs exactly as no noise)."""
         if not self.noisy:
             return None
@@ -309,6 +309,6 @@ def settings_summary(settings: LoopSettings, parameters: Mapping, step: float) -
 
 
 def loop_from_args(args) -> LoopSettings:
-    """The :class:`LoopSettings` of parsed arguments (see :func:`harness.runs.arguments.add_loop_arguments`)."""
+    """The :class:`LoopSettings` of parsed arguments (see :func:`rise_cbf.harness.runs.arguments.add_loop_arguments`)."""
     return LoopSettings(getattr(args, "bound", None), float(getattr(args, "sensor_noise", 0.0) or 0.0),
                         int(getattr(args, "noise_seed", 0) or 0))

@@ -1,4 +1,4 @@
-"""Write a :class:`~harness.ssp.system_structure.CoupledSystem` as an SSP 1.0 archive.
+"""Write a :class:`~rise_cbf.harness.ssp.system_structure.CoupledSystem` as an SSP 1.0 archive.
 
 The archive holds ``SystemStructure.ssd`` and the FMUs under ``resources/``. The SSD
 declares every input and output of each FMU as a connector (typed from its model
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from harness.ssp.system_structure import CoupledSystem
+from rise_cbf.harness.ssp.system_structure import CoupledSystem
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -33,7 +33,7 @@ OSP_ANNOTATION = "com.opensimulationplatform"
 HARNESS_ANNOTATION = "org.rise-cbf-fmu.harness"
 SSD_NAME = "SystemStructure.ssd"
 #: The one ``ssv:ParameterSet`` name of every component's bindings: ecos applies one named set
-#: per run (:mod:`harness.engines.ecos_engine`), so all of them share it.
+#: per run (:mod:`rise_cbf.harness.engines.ecos_engine`), so all of them share it.
 PARAMETER_SET = "parameters"
 
 #: FMI variable types -> SSP connector / parameter types.

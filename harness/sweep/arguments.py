@@ -1,4 +1,4 @@
-"""The arguments of ``rise-cbf sweep`` (:func:`harness.sweep.command.main` runs it).
+"""The arguments of ``rise-cbf sweep`` (:func:`rise_cbf.harness.sweep.command.main` runs it).
 
 Standard library only (and the run options' own argument helpers): the command line's
 parser imports this module, and dask is imported only when a sweep runs.
@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import argparse
 
-from harness.runs.arguments import add_loop_arguments, add_own_plant_arguments
+from rise_cbf.harness.runs.arguments import add_loop_arguments, add_own_plant_arguments
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``rise-cbf sweep`` on the CLI's subparsers (it runs :func:`harness.sweep.command.main`)."""
+    """Register ``rise-cbf sweep`` on the CLI's subparsers (it runs :func:`rise_cbf.harness.sweep.command.main`)."""
     p = subparsers.add_parser(
         "sweep", help="run a grid or random sample over gains, initial states, scenarios, engines and the step on "
                       "dask.distributed (a LocalCluster, or --scheduler ADDRESS); sweep.csv, sweep.json, plots",

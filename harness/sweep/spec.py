@@ -15,7 +15,7 @@ Axis names
     The communication step and the horizon, s (run options).
 ``sensor_noise``
     The standard deviation of the sensor noise (a run option, >= 0; fmpy only: see
-    :mod:`harness.runs.loop_settings`). The bound form is the controller parameter
+    :mod:`rise_cbf.harness.runs.loop_settings`). The bound form is the controller parameter
     ``bound_form`` (``--vary bound_form=floored,sampled``), or ``--bound`` for every point.
 ``x0``
     The whole initial state: ``x0=0.2,0.1`` is one vector, ``x0=0.2,0.1;0.3,0.1`` (or
@@ -67,12 +67,12 @@ from typing import Any, Iterable, Mapping, Optional, Sequence
 import numpy as np
 from fmpy import read_model_description
 
-from plants.plant_model import resolve_model
-from scenarios.library import SCENARIOS
+from rise_cbf.plants.plant_model import resolve_model
+from rise_cbf.scenarios.library import SCENARIOS
 
-from harness.engines.tools import TOOLS
-from harness.runs.loop_settings import LoopSettings, SettingError
-from harness.runs.scenario_run import BACKENDS, FMI_VERSIONS, INTERFACES, RunOptions
+from rise_cbf.harness.engines.tools import TOOLS
+from rise_cbf.harness.runs.loop_settings import LoopSettings, SettingError
+from rise_cbf.harness.runs.scenario_run import BACKENDS, FMI_VERSIONS, INTERFACES, RunOptions
 
 try:
     import tomllib
@@ -364,7 +364,7 @@ class SweepSpec:
     Attributes
     ----------
     scenarios : tuple of str
-        Names from :data:`scenarios.library.SCENARIOS`.
+        Names from :data:`rise_cbf.scenarios.library.SCENARIOS`.
     kind : str
         'grid' or 'random'.
     modes : tuple of str
@@ -385,15 +385,15 @@ class SweepSpec:
     bound : str, optional
         The controller's ``bound_form`` for every point (each scenario's own when None).
     sensor_noise : float
-        Sensor noise of every point (an axis overrides it; see :mod:`harness.runs.loop_settings`).
+        Sensor noise of every point (an axis overrides it; see :mod:`rise_cbf.harness.runs.loop_settings`).
     noise_seed : int
     backend : str
         'python' or 'native': which FMUs are built on the client
-        (:func:`harness.runs.scenario_run.build_scenario_fmus`); a native sweep's points carry
+        (:func:`rise_cbf.harness.runs.scenario_run.build_scenario_fmus`); a native sweep's points carry
         ``backend`` and their rows ``stepping_loop``.
     own : Scenario, optional
         The user's own description and plant FMU (``sweep --system D --plant P``,
-        :func:`harness.runs.own_plant.own_plant_scenario`): then the only scenario, named after
+        :func:`rise_cbf.harness.runs.own_plant.own_plant_scenario`): then the only scenario, named after
         its system, with the plant's FMI version and interface.
     """
 
@@ -415,7 +415,7 @@ class SweepSpec:
     backend: str = "python"
 
     def scenario(self, name: str):
-        """The :class:`scenarios.scenario.Scenario` called ``name`` (the user's own, or the library's)."""
+        """The :class:`rise_cbf.scenarios.scenario.Scenario` called ``name`` (the user's own, or the library's)."""
         if self.own is not None and name == self.own.name:
             return self.own
         return SCENARIOS[name]
