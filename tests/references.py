@@ -15,7 +15,7 @@ What counts as a reference
   name listed in :data:`EXTERNAL` (stdlib modules are external by rule). Outside inline code,
   in prose and code blocks: dotted names that start with one of our top-level packages, and
   paths that start with a folder of the repository (or of the page's own folder), except the
-  value of an output option (``--out results``). Links ``[text](engines.md#the-two-engines)``
+  value of an output option (``--out results``). Links ``[text](engines.md#the-three-engines)``
   must name an existing file and, for a Markdown target, a heading.
 * **In Python** (our packages, ``tests/``, ``bench/``, ``examples/``, ``docs/``): docstrings as Markdown
   (``double backticks`` and ``:role:`target``` are inline code; a role's bare name must be defined
@@ -63,6 +63,7 @@ EXTERNAL = {
     "pythonfmu": "the FMI 2 exporter",
     "pythonfmu3": "the FMI 3 exporter",
     "libcosimpy": "libcosim's Python binding",
+    "ecospy": "ecos' Python binding",
     "casadi": "the tracer of the native controller",
     "ca": "casadi, imported as ca",
     "torch": "the trainer of the secondary model",
@@ -130,7 +131,7 @@ HYPOTHETICAL = {
 KNOWN = {
     ("tests/test_paper_pipeline.py", "rise_cbf.harness.evaluate"):
         "the paper's former evaluator, named as what the stored reference was recorded with",
-    ("bench/bench_step_instructions.py", "plants.paper_system"):
+    ("bench/bench_step_instructions.py", "rise_cbf.plants.paper_system"):
         "the module of before issue 13, which the script still accepts",
     ("docs/developers.md",
      "test_paper_pipeline.py::test_negative_control_another_coupling_changes_the_record"):

@@ -25,7 +25,7 @@ PACKAGE_FOLDERS = {"rise_cbf": ROOT / "fmu_src", "rise_cbf.harness": ROOT / "har
 #: What the parts were called when each was a top-level package: none of them may be imported.
 OLD_TOP_LEVEL_NAMES = {"harness", "plants", "scenarios", "rise_cbf_filter", "rise_cbf_fmu", "native_controller",
                        "native_plant", "fmi_glue", "fmi_units", "fmi_guard", "fmi_namespace", "casadi_trace"}
-FMI_LIBRARIES = {"fmpy", "pythonfmu", "pythonfmu3", "libcosimpy"}
+FMI_LIBRARIES = {"fmpy", "pythonfmu", "pythonfmu3", "libcosimpy", "ecospy"}
 
 #: The rooms, top to bottom: a room may import its own modules and any room on a lower floor.
 FLOORS = [
@@ -260,7 +260,7 @@ OPTIONAL_DEPENDENCIES = {
     "torch": "the [train] extra: only training the secondary model needs it",
     "casadi": "the [native] extra: only the native builds trace descriptions with it",
     "libcosimpy": "only the libcosim engine loads it",
-    "ecospy": "the ecos host's, not a dependency of ours",
+    "ecospy": "only the ecos engine loads it (its library needs Debian's libtbb12)",
     "daqp": "a dependency, but optional in an FMU's host (whose documented requirements are numpy, scipy, osqp)",
     "pandas": "not a dependency: the sweep writes its Parquet file when pandas and pyarrow are there",
     "pyarrow": "not a dependency (pandas' Parquet engine, see pandas)",

@@ -24,6 +24,7 @@ USER_ERRORS = (
     ("rise_cbf.harness.fmi.errors", "FmuCallError", 1),
     ("rise_cbf.harness.fmi.parameters", "ParameterMismatch", 1),
     ("rise_cbf.harness.engines.libcosim_engine", "LibcosimError", 1),
+    ("rise_cbf.harness.engines.ecos_engine", "EcosError", 1),
     ("rise_cbf.harness.sweep.run", "ClusterError", 1),
 )
 
