@@ -105,6 +105,10 @@ def make_parser() -> argparse.ArgumentParser:
     b.add_argument("--backend", choices=("python", "native"), default="python",
                    help="python (pythonfmu, default) or native: the controller in C, no Python at run time, FMI 2 "
                         "and 3 (needs gcc and casadi at build time: pip install '.[native]'; docs/native_controller.md)")
+    b.add_argument("--platforms", default=None, metavar="LIST",
+                   help="with --backend native: the platforms to carry a binary for, comma-separated, of linux64, "
+                        "win64, aarch64-linux (default: this machine's alone); the others need their cross compilers "
+                        "(FMI 2 has no ARM64 name: the FMI 3 FMU carries it; docs/native_controller.md#platforms)")
 
     p = sub.add_parser("paper", help="co-simulate the four cases of Sec. V and write verdicts, CSVs and plots")
     p.add_argument("--out", default="results", help="output folder (default: ./results)")

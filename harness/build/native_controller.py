@@ -23,7 +23,7 @@ from pathlib import Path
 from harness.build.cache import cached_build
 # the toolchain's names that the harness reaches through this module too
 from harness.build.native_toolchain import (COMPILER_HINT, NativeBuildError, c_compiler, compile_and_pack, copy_glue,
-                                            fmi_headers, platform_folder)
+                                            cross_platforms, fmi_headers, platform_folder, with_platforms)
 from harness.build.controller import build_controller_fmu
 from native_controller.generate import native_model_description, read_variables, write_sources
 from rise_cbf_filter.system import load_description
@@ -40,7 +40,7 @@ def python_model_description(description: Path, fmi_version: int = 2) -> str:
 
 
 @cached_build(toolchain=c_compiler)
-def build_native_controller(description: Path, out_dir: Path, fmi_version: int = 2) -> Path:
+def build_native_controller(description: Path, out_dir: Path, fmi_version: int = 2, platforms=None) -> Path:
     """Build ``<out_dir>/<name>Controller_native.fmu`` (FMI 2) or ``<name>Controller_native_fmi3.fmu``
     (FMI 3), co-simulation, C, and return its path.
 
@@ -52,11 +52,17 @@ def build_native_controller(description: Path, out_dir: Path, fmi_version: int =
     fmi_version : int
         2 or 3 (the variables of the Python FMU of that version: FMI 3 adds the independent
         ``time`` and numbers the value references from it).
+    platforms : str or sequence of str, optional
+        The platforms to carry a binary for (``"linux64,win64,aarch64-linux"``, names of
+        :data:`harness.build.native_platforms.PLATFORMS`; FMI 2 leaves out ``aarch64-linux``, which
+        has no FMI 2 name); default: the host's alone. The others are compiled by their cross
+        compilers from the FMU's ``sources/`` (:func:`harness.build.native_toolchain.with_platforms`).
 
     Raises
     ------
     NativeBuildError
-        No compiler, a compile error (with gcc's output), another platform.
+        No compiler, a compile error (with gcc's output), another platform, an unknown platform
+        or a missing cross compiler (naming its package).
     native_controller.generate.TraceError
         A callback of the description that CasADi cannot trace (naming it and the construct).
     """
@@ -64,6 +70,9 @@ def build_native_controller(description: Path, out_dir: Path, fmi_version: int =
         raise NativeBuildError(f"fmi_version: got {fmi_version!r}, expected 2 or 3")
 
     description = Path(description).resolve()
+    cross = cross_platforms(platforms, fmi_version)
+    if cross is not None:  # the host's build (cached), then the other binaries from its sources/
+        return with_platforms(build_native_controller(description, out_dir, fmi_version), cross)
     platform_folder(fmi_version)  # another platform, no compiler, no headers: NativeBuildError before tracing
     c_compiler()
     fmi_headers()

@@ -47,7 +47,8 @@ from native_controller.generate import native_model_description, read_variables
 from native_plant import C_DIR
 
 from harness.build.cache import cached_build
-from harness.build.native_toolchain import NativeBuildError, c_compiler, compile_and_pack, copy_glue
+from harness.build.native_toolchain import (NativeBuildError, c_compiler, compile_and_pack, copy_glue, cross_platforms,
+                                            with_platforms)
 from harness.build.plants import build_plant_fmu
 from harness.build.paper_fmus import FMU_SOURCES
 from plants.plant_model import resolve_model
@@ -295,13 +296,14 @@ def _copy_sources(src: Path, names, fmi_version: int) -> None:
 
 
 @cached_build(toolchain=c_compiler)
-def build_native_plant(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
+def build_native_plant(model_ref: str, out_dir, fmi_version: int = 2, platforms=None) -> Path:
     """Build ``<out_dir>/<identifier>_native.fmu``, the C co-simulation FMU of the PlantModel
     ``model_ref``, with the Python plant FMU's variables of that FMI version; return its path.
 
     ``fmi_version`` 2: the identifier is the model's name (``PaperPlant_native.fmu``); 3: the
     Python FMI 3 plant's ``<name>Fmi3`` (``PaperPlantFmi3_native.fmu``), co-simulation only
-    (the Python FMI 3 plant also offers model exchange).
+    (the Python FMI 3 plant also offers model exchange). ``platforms``: as for
+    :func:`harness.build.native_controller.build_native_controller` (default: the host's alone).
 
     Raises
     ------
@@ -314,6 +316,9 @@ def build_native_plant(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
         raise NativeBuildError(f"fmi_version: got {fmi_version!r}, expected 2 or 3 (the native plant is "
                                "co-simulation only)")
     c_compiler()  # before any tracing or building: NativeBuildError saying what to install
+    cross = cross_platforms(platforms, fmi_version)
+    if cross is not None:  # the host's build (cached), then the other binaries from its sources/
+        return with_platforms(build_native_plant(model_ref, out_dir, fmi_version), cross)
 
     ca = import_casadi()
     model = resolve_model(model_ref)
@@ -370,11 +375,16 @@ def tracker_header(xml_text: str) -> str:
 
 
 @cached_build(toolchain=c_compiler)
-def build_native_tracker(out_dir) -> Path:
+def build_native_tracker(out_dir, platforms=None) -> Path:
     """Build ``<out_dir>/SpiralTracker_native.fmu``, the C spiral tracker (FMI 2 co-simulation)
-    with the Python tracker FMU's variables and its sampled-output declaration; return its path."""
+    with the Python tracker FMU's variables and its sampled-output declaration; return its path.
+    ``platforms``: as for :func:`harness.build.native_controller.build_native_controller` (FMI 2:
+    ``linux64``, ``win64``)."""
 
     c_compiler()  # before building anything: NativeBuildError saying what to install
+    cross = cross_platforms(platforms, 2)
+    if cross is not None:  # the host's build (cached), then the other binaries from its sources/
+        return with_platforms(build_native_tracker(out_dir), cross)
     xml_python = _python_tracker_description()
     identifier = ET.fromstring(xml_python).find("CoSimulation").get("modelIdentifier")
     guid = "{" + str(uuid.uuid4()) + "}"

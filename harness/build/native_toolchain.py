@@ -5,29 +5,28 @@ is one model's C (``sources/``: its hand-written files and what its generator wr
 FMI glue of its FMI version (:mod:`fmi_glue`, copied in by :func:`copy_glue`), compiled by
 :func:`compile_and_pack` with the system's gcc against the FMI headers shipped in fmpy
 (``fmpy/c-code``) into ``binaries/<platform>/<identifier>.so`` and zipped with its model
-description (:func:`harness.build.native_archive.pack_fmu`).
+description (:func:`harness.build.native_archive.pack_fmu`). Binaries for other platforms
+(Windows x64, ARM64 Linux) come from cross compilers: :mod:`harness.build.native_platforms`.
 """
 from __future__ import annotations
 
 import os
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 from fmi_glue import glue_files
 
 from harness.build.native_archive import pack_fmu
+from harness.build.native_platforms import (NativeBuildError, add_platforms, compile_binary, cross_compiler,
+                                            host_platform, parse_platforms, platforms_of, source_description,
+                                            write_identity)
 import fmpy
 
 #: gcc flags: no fused multiply-add contraction, so the C rounds as the Python filter does.
 CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off", "-fno-fast-math", "-fvisibility=hidden",
           "-Wall", "-Werror=implicit-function-declaration", "-Wno-unused-function", "-Wno-unused-variable",
           "-Wno-unused-but-set-variable")
-
-
-class NativeBuildError(RuntimeError):
-    """The native FMU could not be built (no compiler, compile error, unsupported platform)."""
 
 
 #: What a missing compiler's message tells the user to do.
@@ -74,11 +73,14 @@ def copy_glue(src: Path, fmi_version: int) -> None:
 
 
 def compile_and_pack(root: Path, identifier: str, guid: str, xml: str, out_path: Path, fmi_version: int) -> Path:
-    """Compile every ``root/sources/*.c`` into the FMU's binary, write ``xml`` as its model
-    description and zip ``root`` into ``out_path``; return ``out_path``.
+    """Compile every ``root/sources/*.c`` into the FMU's binary for this platform, write ``xml``
+    (with the sources described for importers that compile them:
+    :func:`harness.build.native_platforms.source_description`) as its model description and zip
+    ``root`` into ``out_path``; return ``out_path``.
 
-    The GUID (FMI 3: instantiation token) is compiled in as ``FG_GUID``: the glue refuses
-    another one at instantiation.
+    The GUID (FMI 3: instantiation token) is written into the sources as ``FG_GUID``
+    (``sources/fg_identity.h``): the glue refuses another one at instantiation, in every binary
+    compiled from these sources.
 
     Raises
     ------
@@ -87,18 +89,38 @@ def compile_and_pack(root: Path, identifier: str, guid: str, xml: str, out_path:
     """
     cc = c_compiler()
     headers = fmi_headers()
-    binary = Path(root) / "binaries" / platform_folder(fmi_version) / f"{identifier}.so"
-    binary.parent.mkdir(parents=True, exist_ok=True)
-    src = Path(root) / "sources"
-    sources = sorted(str(p) for p in src.glob("*.c"))
-    cmd = [cc, *CFLAGS, f"-I{src}", f"-I{headers}", "-DCASADI_SYMBOL_EXPORT=", f'-DFG_GUID="{guid}"',
-           "-o", str(binary), *sources, "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise NativeBuildError(f"gcc failed ({proc.returncode}) building {identifier}:\n{proc.stderr[-6000:]}")
-    (Path(root) / "modelDescription.xml").write_text(xml, encoding="utf-8")
+    platform_folder(fmi_version)
+    write_identity(Path(root) / "sources", guid)
+    compile_binary(root, identifier, host_platform().name, fmi_version, cc, headers, CFLAGS)
+    (Path(root) / "modelDescription.xml").write_text(source_description(root, xml, fmi_version), encoding="utf-8")
     return pack_fmu(root, out_path)
 
 
+def cross_platforms(platforms, fmi_version: int):
+    """None when ``platforms`` (a comma-separated string, a sequence of names or None) is the host's
+    platform alone, else the names an FMU of ``fmi_version`` carries (FMI 2: no ``aarch64-linux``),
+    each compiler checked: NativeBuildError naming the package to install before anything is built."""
+    names = parse_platforms(platforms)
+    if names == (host_platform().name,):
+        return None
+    kept = platforms_of(names, fmi_version)
+    for name in kept:
+        cross_compiler(name, c_compiler)
+    return kept
+
+
+def with_platforms(fmu: Path, platforms) -> Path:
+    """The native FMU ``fmu`` with a binary for every platform of ``platforms`` (a comma-separated
+    string or a sequence of :data:`harness.build.native_platforms.PLATFORMS` names; FMI 2 leaves out
+    ``aarch64-linux``), compiled from its own ``sources/`` and written over it; return ``fmu``.
+
+    Raises
+    ------
+    NativeBuildError
+        An unknown platform, or a cross compiler missing (naming the package to install).
+    """
+    return add_platforms(fmu, parse_platforms(platforms), fmu, c_compiler, fmi_headers(), CFLAGS)
+
+
 __all__ = ["CFLAGS", "COMPILER_HINT", "NativeBuildError", "c_compiler", "copy_glue", "compile_and_pack",
-           "fmi_headers", "platform_folder"]
+           "cross_platforms", "fmi_headers", "platform_folder", "with_platforms"]

@@ -11,6 +11,7 @@ from scenarios.library import SCENARIOS
 
 from harness.build.controller import build_controller_fmu
 from harness.build.native_controller import NativeBuildError, build_native_controller
+from harness.build.native_platforms import PLATFORMS, parse_platforms
 from harness.build.paper_fmus import PAPER_DESCRIPTION, build_all
 from harness.runs.scenario_run import build_scenario_fmus
 
@@ -22,9 +23,14 @@ def _build_native(args) -> int:
               "backend builds a controller FMU)", file=sys.stderr)
         return 2
     description = Path(args.system) if args.system else PAPER_DESCRIPTION
+    platforms = getattr(args, "platforms", None)
     try:
+        names = parse_platforms(platforms)
         for fmi in (2, 3):
-            print(f"controller fmi{fmi} {build_native_controller(description, Path(args.out), fmi_version=fmi)}")
+            path = build_native_controller(description, Path(args.out), fmi_version=fmi, platforms=platforms)
+            left_out = [n for n in names if not PLATFORMS[n].folder(fmi)]
+            note = f" (no FMI {fmi} name for {', '.join(left_out)}: the FMI 3 FMU carries it)" if left_out else ""
+            print(f"controller fmi{fmi} {path}: {', '.join(n for n in names if n not in left_out)}{note}")
     except (DescriptionError, NativeBuildError) as err:
         print(f"rise-cbf build: {description}: {err}", file=sys.stderr)
         return 2
@@ -39,9 +45,14 @@ def _build_native(args) -> int:
 
 def main(args) -> int:
     """``rise-cbf build``: the paper's FMUs and the library's (or only the paper's), a controller
-    FMU from ``--system``, or with ``--backend native`` the controller in C."""
+    FMU from ``--system``, or with ``--backend native`` the controller in C (``--platforms``: the
+    platforms it carries a binary for)."""
     if args.backend == "native":
         return _build_native(args)
+    if getattr(args, "platforms", None):
+        print(f"rise-cbf build: --platforms {args.platforms}: got --backend python, expected --backend native (a "
+              "Python FMU runs wherever its Python does)", file=sys.stderr)
+        return 2
     if args.system:
         reports = []
         try:
