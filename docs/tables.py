@@ -460,6 +460,8 @@ UNGENERATED = {
     ("docs/failure_policy.md", "build"): "no results file: bench/bench_instantiate.py prints its figures",
     ("docs/native_controller.md", "case"): "no results file: the deviations tests/test_native_controller.py "
                                            "measured, copied by hand",
+    ("docs/native_controller.md", "platform"): "no results file: the deviations tests/test_native_platforms.py "
+                                               "prints, copied by hand",
     ("docs/native_plants.md", "plant"): "no results file: the deviations tests/test_native_plants.py measured",
     ("docs/paper_results.md", "case"): "not results: the four cases' settings",
     ("docs/qp_scaling.md", "value"): "not results: the solver settings",

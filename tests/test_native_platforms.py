@@ -22,7 +22,6 @@ records them). Negative control: the Linux loop with beta 1 % higher is outside 
 """
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import zipfile
@@ -69,28 +68,29 @@ def _missing():
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    """Every platform's controller (FMI 2 and 3), paper plant (FMI 2 and 3) and tracker (FMI 2)."""
+def wine(tmp_path_factory):
+    """(prefix, the process making it): one wine prefix for the session, made in the background
+    while the FMUs build (its first start: seconds, ~700 MB), its server kept running, all removed after."""
     missing = _missing()
     if missing:
         pytest.skip(f"cross tools missing (.ci/run installs them): {missing}")
+    prefix = tmp_path_factory.mktemp("wine")
+    making = platform_host.start_wine(prefix)
+    yield prefix, making
+    making.wait(timeout=120)
+    platform_host.stop_wine(prefix)
+    shutil.rmtree(prefix, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def fmus(wine, tmp_path_factory):
+    """Every platform's controller (FMI 2 and 3), paper plant (FMI 2 and 3) and tracker (FMI 2)."""
     out = tmp_path_factory.mktemp("platform_fmus")
     plant = SCENARIOS["paper"].plant_ref
     return {"controller2": build_native_controller(PAPER_DESCRIPTION, out, 2, ALL),
             "controller3": build_native_controller(PAPER_DESCRIPTION, out, 3, ALL),
             "plant2": build_native_plant(plant, out, 2, ALL), "plant3": build_native_plant(plant, out, 3, ALL),
             "tracker2": build_native_tracker(out, ALL)}
-
-
-@pytest.fixture(scope="module")
-def wine_prefix(tmp_path_factory):
-    """One wine prefix for the session (its first start makes it: seconds, ~700 MB), removed after."""
-    prefix = tmp_path_factory.mktemp("wine")
-    yield prefix
-    server = shutil.which("wineserver") or "/usr/lib/wine/wineserver"
-    if os.access(server, os.X_OK):
-        subprocess.run([server, "-k"], env={**os.environ, "WINEPREFIX": str(prefix)}, capture_output=True, timeout=60)
-    shutil.rmtree(prefix, ignore_errors=True)
 
 
 def _loop(fmus, platform, fmi, params, folder):
@@ -135,7 +135,7 @@ def _trace(fmus, platform, fmi, params, trace, folder):
 
 
 @pytest.fixture(scope="module")
-def runs(fmus, wine_prefix, tmp_path_factory):
+def runs(fmus, wine, tmp_path_factory):
     """{platform: {(kind, fmi, setting): HostRecord}}, with Linux x86-64's ``reference`` loops and
     the negative control (beta 1 % higher)."""
     work = tmp_path_factory.mktemp("platform_runs")
@@ -156,7 +156,9 @@ def runs(fmus, wine_prefix, tmp_path_factory):
         for s in SETTINGS:
             keys.append(("loop", loop_fmi, s))
             jobs.append(_loop(fmus, platform, loop_fmi, SETTINGS[s], work / platform))
-        records, stdout = run_jobs(platform, jobs, work / platform, wine_prefix=wine_prefix)
+        if platform == "win64":
+            assert wine[1].wait(timeout=300) == 0   # the prefix is made
+        records, stdout = run_jobs(platform, jobs, work / platform, wine_prefix=wine[0])
         assert stdout.count("another token refused") == len(jobs)
         out[platform] = dict(zip(keys, records))
     return out
@@ -342,7 +344,8 @@ def test_the_all_native_paper_loop_gives_the_same_verdicts_on_every_platform(run
     assert any("deviation" in p for p in problems), problems
 
 
-def test_fmpy_compiles_the_source_fmu_into_a_binary_that_behaves_like_the_shipped_one(fmus, runs, tmp_path):
+def test_fmpy_compiles_the_source_fmu_into_a_binary_that_behaves_like_the_shipped_one(fmus, runs, tmp_path,
+                                                                                       monkeypatch):
     """fmpy.build.build_platform_binary (cmake and gcc) on the FMI 3 FMU's sources/ and
     buildDescription.xml, with its binaries removed: along the trace, the same bits as ours."""
     from fmpy.build import build_platform_binary
@@ -353,6 +356,7 @@ def test_fmpy_compiles_the_source_fmu_into_a_binary_that_behaves_like_the_shippe
         z.extractall(unzipped)
     shutil.rmtree(unzipped / "binaries")
     (tmp_path / "build").mkdir()
+    monkeypatch.setenv("CMAKE_BUILD_PARALLEL_LEVEL", "2")   # cmake --build compiles the seven files two at a time
     build_platform_binary(unzipped.resolve(), build_dir=tmp_path / "build")
     built = unzipped / "binaries" / "x86_64-linux" / f"{fmu_facts(fmu)[1]}.so"
     assert built.is_file()

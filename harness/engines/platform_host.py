@@ -52,6 +52,37 @@ def default_wine_prefix() -> Path:
     return Path(tempfile.gettempdir()) / f"rise_cbf_wine_{os.getuid()}"
 
 
+def wine_environment(prefix: Optional[Path] = None) -> dict:
+    """The environment wine runs in: headless, quiet, the prefix ``prefix`` (or
+    :func:`default_wine_prefix`), no Mono or Gecko installer."""
+    return {**os.environ, "WINEPREFIX": str(prefix or default_wine_prefix()), "WINEDEBUG": "-all",
+            "WINEDLLOVERRIDES": "mscoree,mshtml=", "DISPLAY": ""}
+
+
+def _wineserver() -> str:
+    wine = runner("win64")[0]
+    beside = Path(wine).resolve().parent / "wineserver"
+    return str(beside) if beside.is_file() else (shutil.which("wineserver") or "wineserver")
+
+
+def start_wine(prefix: Path) -> subprocess.Popen:
+    """Start wine's server for ``prefix`` and keep it running (``wineserver -p``), and make the
+    prefix in the background (``wineboot --init``: seconds on the first start); returns that
+    process, to wait for before :func:`run_jobs`. Later starts then take a fraction of a second.
+    :func:`stop_wine` stops the server."""
+    env = wine_environment(prefix)
+    # the server goes to the background at once; a pipe to it would stay open as long as it runs
+    subprocess.run([_wineserver(), "-p"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=60)
+    return subprocess.Popen([runner("win64")[0], "wineboot", "--init"], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+
+
+def stop_wine(prefix: Path) -> None:
+    """Stop wine's server of ``prefix`` (and the programs it runs), so that the prefix can be removed."""
+    subprocess.run([_wineserver(), "-k"], env=wine_environment(prefix), stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL, timeout=60)
+
+
 def runner(name: str) -> list:
     """The command prefix that runs a program of platform ``name`` here; NativeBuildError naming
     the package to install when it is missing."""
@@ -142,7 +173,7 @@ def _compile_outside(folder: Path, identifier: str, name: str, fmi: int, binary:
     with tempfile.TemporaryDirectory(prefix="rise_cbf_outside_") as tmp:
         root = Path(tmp)
         shutil.copytree(folder / "sources", root / "sources")
-        built = compile_binary(root, identifier, "aarch64-linux", 3, cross_compiler(name, c_compiler), fmi_headers(),
+        built = compile_binary(root, identifier, name, 3, cross_compiler(name, c_compiler), fmi_headers(),
                                CFLAGS)
         binary.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(built, binary)
@@ -280,10 +311,7 @@ def run_jobs(name: str, jobs: Sequence[HostJob], folder: Path, wine_prefix: Opti
         job_file.write_text(job.text(name))
         args += [host_path(job_file, name), host_path(out_file, name)]
         outs.append(out_file)
-    env = dict(os.environ)
-    if name == "win64":
-        env.update(WINEPREFIX=str(wine_prefix or default_wine_prefix()), WINEDEBUG="-all",
-                   WINEDLLOVERRIDES="mscoree,mshtml=", DISPLAY="")
+    env = wine_environment(wine_prefix) if name == "win64" else dict(os.environ)
     proc = subprocess.run([*prefix, str(host), *args], capture_output=True, text=True, env=env, timeout=timeout,
                           cwd=folder)
     if proc.returncode != 0:
@@ -293,4 +321,4 @@ def run_jobs(name: str, jobs: Sequence[HostJob], folder: Path, wine_prefix: Opti
 
 
 __all__ = ["HOST_SOURCE", "RUNNERS", "HostJob", "HostRecord", "build_host", "default_wine_prefix", "host_path",
-           "platform_binary", "problem", "run_jobs", "runner"]
+           "platform_binary", "problem", "run_jobs", "runner", "start_wine", "stop_wine", "wine_environment"]
