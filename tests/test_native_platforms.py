@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import uuid
 import zipfile
 from pathlib import Path
 
@@ -35,12 +36,17 @@ if shutil.which("gcc") is None and shutil.which("cc") is None:
     pytest.skip("no C compiler", allow_module_level=True)
 
 from contract import tolerance, worst_of  # noqa: E402
+from fmpy import extract, read_model_description  # noqa: E402
+from fmpy.build import build_platform_binary  # noqa: E402
+from fmpy.fmi2 import FMU2Slave  # noqa: E402
+from fmpy.validation import validate_fmu  # noqa: E402
 
 from harness.build.native_controller import build_native_controller  # noqa: E402
 from harness.build.native_plants import build_native_plant, build_native_tracker  # noqa: E402
 from harness.build.native_platforms import NativeBuildError, PLATFORMS, fmu_facts  # noqa: E402
 from harness.build.native_toolchain import cross_platforms  # noqa: E402
 from harness.build.paper_fmus import PAPER_DESCRIPTION  # noqa: E402
+from harness.cli import main  # noqa: E402
 from harness.engines import platform_host  # noqa: E402
 from harness.engines.platform_host import HostJob, run_jobs  # noqa: E402
 from scenarios.library import PAPER_PRESETS, SCENARIOS  # noqa: E402
@@ -168,7 +174,8 @@ def _study_worst() -> dict:
     """Per CSV column, the largest deviation the contract's study measured in the paper's 2 s runs
     (h = 1e-3 'dnn-rise' and 'rise', h = 1e-4 'rise'; the other machine's variants and the native backend)."""
     worst = {}
-    for parts, label in ((("paper2_csv", "paper2_csv_native"), "dnn-rise"), (("paper2_csv", "paper2_csv_native"), "rise"),
+    paper2 = ("paper2_csv", "paper2_csv_native")
+    for parts, label in ((paper2, "dnn-rise"), (paper2, "rise"),
                          (("paper2fine_csv", "paper2fine_csv_native"), "rise")):
         for k, v in worst_of(*parts, label=label).items():
             worst[k] = max(worst.get(k, 0.0), v)
@@ -226,6 +233,7 @@ def test_every_binary_sits_in_its_platform_folder_carries_the_identity_and_needs
             for member in binaries:
                 data = z.read(member)
                 assert guid.encode() in data, f"{key} {member}: the model description's GUID is not in it"
+                assert str(uuid.uuid4()).encode() not in data   # the negative control: another build's is not
                 path = Path(fmu).parent / f"{key}_{Path(member).parent.name}{Path(member).suffix}"
                 path.write_bytes(data)
                 exports, imports = _exports_and_imports(path, member)
@@ -253,8 +261,6 @@ def _exports_and_imports(path: Path, member: str) -> tuple:
 
 
 def test_fmpy_validate_finds_no_problem_in_the_multi_platform_fmus(fmus):
-    from fmpy.validation import validate_fmu
-
     for key, fmu in fmus.items():
         assert validate_fmu(str(fmu)) == [], key
 
@@ -277,9 +283,6 @@ def test_a_missing_cross_compiler_or_an_unknown_platform_stops_the_build_naming_
 
 def test_the_linux_host_reproduces_fmpy_bit_for_bit(fmus, runs):
     """Our C host against fmpy's FMU2Slave on the same trace: the host itself adds nothing."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-
     reference = runs["linux64"][("trace", 2, "dnn-rise")]
     trace = runs["reference"]["dnn-rise"].data[:, :len(INPUTS)]
     md = read_model_description(str(fmus["controller2"]))
@@ -319,7 +322,8 @@ def test_windows_and_arm64_controllers_under_wine_and_qemu_match_linux_along_the
     # the FMI 3 and FMI 2 controllers of one platform run the same C: the same bits
     for platform in ("linux64", "win64"):
         for setting in SETTINGS:
-            assert np.array_equal(runs[platform][("trace", 2, setting)].data, runs[platform][("trace", 3, setting)].data)
+            fmi2, fmi3 = runs[platform][("trace", 2, setting)], runs[platform][("trace", 3, setting)]
+            assert np.array_equal(fmi2.data, fmi3.data)
     print("\nlargest deviation from Linux x86-64 (abs, ulps), by platform, FMI version, setting:")
     for key, deviations in measured.items():
         top = sorted(deviations.items(), key=lambda kv: -kv[1][0])[:4]
@@ -348,8 +352,6 @@ def test_fmpy_compiles_the_source_fmu_into_a_binary_that_behaves_like_the_shippe
                                                                                        monkeypatch):
     """fmpy.build.build_platform_binary (cmake and gcc) on the FMI 3 FMU's sources/ and
     buildDescription.xml, with its binaries removed: along the trace, the same bits as ours."""
-    from fmpy.build import build_platform_binary
-
     fmu = fmus["controller3"]
     unzipped = tmp_path / "unzipped"   # an absolute path: fmpy's cmake reads the sources relative to its own folder
     with zipfile.ZipFile(fmu) as z:
@@ -370,8 +372,6 @@ def test_fmpy_compiles_the_source_fmu_into_a_binary_that_behaves_like_the_shippe
     (record,), _ = run_jobs("linux64", [job], tmp_path / "run")
     assert np.array_equal(record.data, runs["linux64"][("trace", 3, "dnn-rise")].data)
     # FMI 2 lists the same C in its model description
-    from fmpy import read_model_description
-
     md2 = read_model_description(str(fmus["controller2"]))
     with zipfile.ZipFile(fmus["controller2"]) as z:
         c_files = sorted(Path(n).name for n in z.namelist() if n.startswith("sources/") and n.endswith(".c"))
@@ -379,8 +379,6 @@ def test_fmpy_compiles_the_source_fmu_into_a_binary_that_behaves_like_the_shippe
 
 
 def test_rise_cbf_build_platforms_writes_every_platforms_binary(fmus, tmp_path, capsys):
-    from harness.cli import main
-
     assert main(["build", "--backend", "native", "--paper-only", "--platforms", ALL, "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
     assert "fmi2" in printed and "no FMI 2 name for aarch64-linux: the FMI 3 FMU carries it" in printed
@@ -389,3 +387,22 @@ def test_rise_cbf_build_platforms_writes_every_platforms_binary(fmus, tmp_path, 
             {"x86_64-linux", "x86_64-windows", "aarch64-linux"}
     assert main(["build", "--platforms", "win64", "--out", str(tmp_path)]) == 2
     assert "expected --backend native" in capsys.readouterr().err
+
+
+def test_the_c_host_refuses_a_bad_job_naming_the_line(tmp_path):
+    """Every byte of a job is checked: a bad number, an unknown directive, a trace too short, a
+    binary that does not load: the host exits with its code and says what, before any FMI call."""
+    host = platform_host.build_host("linux64")
+    good = "fmi-host 1\nstep 3f50624dd2f1a9fc\nsteps 2\n"
+    cases = [(good.replace("3f50624dd2f1a9fc", "3f50624dd2f1a9fZ"), 2, "line 2: got 3f50624dd2f1a9fZ, expected 16 lower"),
+             (good + "wobble 1\n", 2, "line 4: unknown directive 'wobble'"),
+             (good + "trace 1\n3f50624dd2f1a9fc\n", 2, "the trace ends after 1 of 2 rows"),
+             (good + "component 7 {x} /x.so\n", 2, "expected an FMI version (2 .. 3)"),
+             ("fmi-host 2\n", 2, "expected 'fmi-host 1'"),
+             (good + f"component 2 {{x}} {tmp_path / 'none.so'}\n", 4, "could not be loaded")]
+    for text, code, message in cases:
+        job = tmp_path / "job.txt"
+        job.write_text(text)
+        proc = subprocess.run([str(host), str(job), str(tmp_path / "out.txt")], capture_output=True, text=True,
+                              timeout=60)
+        assert (proc.returncode, message in proc.stderr) == (code, True), (text, proc.stderr)

@@ -147,7 +147,8 @@ def compile_binary(root: Path, identifier: str, name: str, fmi_version: int, cc:
     binary.parent.mkdir(parents=True, exist_ok=True)
     src = Path(root) / "sources"
     sources = sorted(str(p) for p in src.glob("*.c"))
-    cmd = [cc, *cflags, *LINK_FLAGS, *PLATFORMS[name].flags, f"-I{src}", f"-I{headers}", "-o", str(binary), *sources, "-lm"]
+    cmd = [cc, *cflags, *LINK_FLAGS, *PLATFORMS[name].flags, f"-I{src}", f"-I{headers}", "-o", str(binary), *sources,
+           "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise NativeBuildError(f"{Path(cc).name} failed ({proc.returncode}) building {identifier} for {name}:\n"

@@ -139,7 +139,8 @@ static void fail(int code, const char* fmt, ...) {
 /* --- numbers: every character checked ------------------------------------------------- */
 static double parse_hex_double(const char* s) {
     unsigned long long bits = 0;
-    if (!s || strlen(s) != 16) BAD("line %ld: got %s, expected 16 hex digits (the bits of a double)", line_no, s ? s : "nothing");
+    if (!s || strlen(s) != 16)
+        BAD("line %ld: got %s, expected 16 hex digits (the bits of a double)", line_no, s ? s : "nothing");
     for (int i = 0; i < 16; i++) {
         char c = s[i];
         int d = (c >= '0' && c <= '9') ? c - '0' : (c >= 'a' && c <= 'f') ? c - 'a' + 10 : -1;
@@ -257,7 +258,8 @@ static void apply_set(const set_t* s) {
     int st;
     const char* text = s->text;
     if (s->kind == 'r') {
-        st = c->fmi == 2 ? (int)c->set_r2(c->instance, &s->vr, 1, &s->real) : (int)c->set_r3(c->instance, &s->vr, 1, &s->real, 1);
+        st = c->fmi == 2 ? (int)c->set_r2(c->instance, &s->vr, 1, &s->real)
+                         : (int)c->set_r3(c->instance, &s->vr, 1, &s->real, 1);
     } else if (s->kind == 'i') {
         st = c->fmi == 2 ? (int)c->set_i2(c->instance, &s->vr, 1, &s->integer)
                          : (int)c->set_i3(c->instance, &s->vr, 1, &s->integer, 1);
@@ -266,7 +268,8 @@ static void apply_set(const set_t* s) {
         fmi3Boolean b3 = s->integer ? fmi3True : fmi3False;
         st = c->fmi == 2 ? (int)c->set_b2(c->instance, &s->vr, 1, &b2) : (int)c->set_b3(c->instance, &s->vr, 1, &b3, 1);
     } else {
-        st = c->fmi == 2 ? (int)c->set_s2(c->instance, &s->vr, 1, &text) : (int)c->set_s3(c->instance, &s->vr, 1, &text, 1);
+        st = c->fmi == 2 ? (int)c->set_s2(c->instance, &s->vr, 1, &text)
+                         : (int)c->set_s3(c->instance, &s->vr, 1, &text, 1);
     }
     check(st, s->comp, "set parameter", -1);
 }
@@ -283,7 +286,8 @@ static int find_output(component_t* c, unsigned vr, char kind) {
 static int add_output(component_t* c, unsigned vr, char kind) {
     int i = find_output(c, vr, kind);
     if (i >= 0) return i;
-    if ((kind == 'r' ? c->n_out : c->n_int) >= MAX_VARIABLES) BAD("line %ld: more than %d outputs", line_no, MAX_VARIABLES);
+    if ((kind == 'r' ? c->n_out : c->n_int) >= MAX_VARIABLES)
+        BAD("line %ld: more than %d outputs", line_no, MAX_VARIABLES);
     if (kind == 'r') { c->out_vr[c->n_out] = vr; return c->n_out++; }
     c->int_vr[c->n_int] = vr;
     return c->n_int++;
@@ -297,7 +301,8 @@ static void read_job(FILE* f) {
     while (fgets(line, sizeof line, f)) {
         line_no++;
         size_t len = strlen(line);
-        if (len == sizeof line - 1 && line[len - 1] != '\n') BAD("line %ld: longer than %d characters", line_no, LINE - 2);
+        if (len == sizeof line - 1 && line[len - 1] != '\n')
+            BAD("line %ld: longer than %d characters", line_no, LINE - 2);
         while (len && (line[len - 1] == '\n' || line[len - 1] == '\r')) line[--len] = 0;
         if (!len) continue;
         char* rest = NULL;
@@ -333,13 +338,15 @@ static void read_job(FILE* f) {
             char* kind = strtok(NULL, " ");
             s->vr = parse_vr(strtok(NULL, " "));
             rest = strtok(NULL, "");
-            if (!kind || strlen(kind) != 1 || !strchr("ribs", kind[0])) BAD("line %ld: expected a kind r, i, b or s", line_no);
+            if (!kind || strlen(kind) != 1 || !strchr("ribs", kind[0]))
+                BAD("line %ld: expected a kind r, i, b or s", line_no);
             s->kind = kind[0];
             if (s->kind == 'r') s->real = parse_hex_double(rest);
             else if (s->kind == 'i') s->integer = (int)parse_long(rest, -2147483647L, 2147483647L, "an Integer");
             else if (s->kind == 'b') s->integer = (int)parse_long(rest, 0, 1, "a Boolean 0 or 1");
             else {
-                if (!rest || strlen(rest) >= sizeof s->text) BAD("line %ld: expected a text of < 256 characters", line_no);
+                if (!rest || strlen(rest) >= sizeof s->text)
+                    BAD("line %ld: expected a text of < 256 characters", line_no);
                 strcpy(s->text, rest);
             }
         } else if (!strcmp(word, "input")) {
@@ -359,7 +366,8 @@ static void read_job(FILE* f) {
         } else if (!strcmp(word, "output")) {
             component_t* c = &comps[parse_comp(strtok(NULL, " "))];
             char* kind = strtok(NULL, " ");
-            if (!kind || (strcmp(kind, "r") && strcmp(kind, "i"))) BAD("line %ld: expected an output kind r or i", line_no);
+            if (!kind || (strcmp(kind, "r") && strcmp(kind, "i")))
+                BAD("line %ld: expected an output kind r or i", line_no);
             add_output(c, parse_vr(strtok(NULL, " ")), kind[0]);
         } else if (!strcmp(word, "record")) {
             if (n_columns == MAX_COLUMNS) BAD("line %ld: more than %d recorded columns", line_no, MAX_COLUMNS);
@@ -373,7 +381,8 @@ static void read_job(FILE* f) {
                 col->index = -1;
                 for (int i = 0; i < c->n_in; i++)
                     if (c->in_vr[i] == vr) col->index = i;
-                if (col->index < 0) BAD("line %ld: %u is not an input of component %d (declare inputs first)", line_no, vr, col->comp);
+                if (col->index < 0)
+                    BAD("line %ld: %u is not an input of component %d (declare inputs first)", line_no, vr, col->comp);
             } else if (kind && (!strcmp(kind, "r") || !strcmp(kind, "i"))) {
                 col->kind = kind[0];
                 col->index = add_output(c, vr, kind[0]);
@@ -401,11 +410,13 @@ static void read_job(FILE* f) {
             BAD("line %ld: unknown directive '%s'", line_no, word);
         }
     }
-    if (!header || steps < 1 || !(h > 0.0) || !n_comps) BAD("the job needs 'fmi-host 1', 'step', 'steps' and a component");
+    if (!header || steps < 1 || !(h > 0.0) || !n_comps)
+        BAD("the job needs 'fmi-host 1', 'step', 'steps' and a component");
     for (int i = 0; i < n_comps; i++)
         for (int j = 0; j < comps[i].n_in; j++)
             if (comps[i].in_from[j] < 0 && comps[i].in_index[j] >= trace_cols)
-                BAD("component %d reads trace column %d of %d", i, comps[i].in_index[j], trace_cols < 0 ? 0 : trace_cols);
+                BAD("component %d reads trace column %d of %d",
+                    i, comps[i].in_index[j], trace_cols < 0 ? 0 : trace_cols);
 }
 
 static void run_job(const char* job, const char* out_path) {
