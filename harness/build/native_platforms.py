@@ -140,10 +140,10 @@ def write_identity(src: Path, guid: str) -> None:
 
 
 def compile_binary(root: Path, identifier: str, name: str, fmi_version: int, cc: str, headers: Path,
-                   cflags: Sequence[str]) -> Path:
-    """Compile every ``root/sources/*.c`` with ``cc`` and ``cflags`` into the binary of platform ``name``;
-    return its path."""
-    binary = binary_path(root, identifier, name, fmi_version)
+                   cflags: Sequence[str], binary: Optional[Path] = None) -> Path:
+    """Compile every ``root/sources/*.c`` with ``cc`` and ``cflags`` into the binary of platform ``name``
+    (at ``binary``, default its place in the FMU folder ``root``); return its path."""
+    binary = Path(binary) if binary is not None else binary_path(root, identifier, name, fmi_version)
     binary.parent.mkdir(parents=True, exist_ok=True)
     src = Path(root) / "sources"
     sources = sorted(str(p) for p in src.glob("*.c"))

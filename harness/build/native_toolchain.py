@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import sys
 from pathlib import Path
 
 from fmi_glue import glue_files
@@ -59,11 +58,9 @@ def fmi_headers() -> Path:
 
 
 def platform_folder(fmi_version: int = 2) -> str:
-    """The binaries/ folder of this platform in an FMU of ``fmi_version``."""
-    if sys.platform.startswith("linux") and sys.maxsize > 2 ** 32:
-        return "linux64" if fmi_version == 2 else "x86_64-linux"
-    raise NativeBuildError(f"platform: got {sys.platform!r}, expected 64-bit Linux (the only platform the native "
-                           "builders compile for; the FMU's sources/ can be built elsewhere)")
+    """The binaries/ folder of this platform in an FMU of ``fmi_version`` (FMI 2 on ARM64 Linux, which
+    has no FMI 2 name: ``linux64``, where fmpy on ARM64 looks); NativeBuildError off 64-bit Linux."""
+    return host_platform().folder(fmi_version) or "linux64"
 
 
 def copy_glue(src: Path, fmi_version: int) -> None:
@@ -89,9 +86,11 @@ def compile_and_pack(root: Path, identifier: str, guid: str, xml: str, out_path:
     """
     cc = c_compiler()
     headers = fmi_headers()
-    platform_folder(fmi_version)
+    host = host_platform()
     write_identity(Path(root) / "sources", guid)
-    compile_binary(root, identifier, host_platform().name, fmi_version, cc, headers, CFLAGS)
+    # an FMI 2 FMU built on ARM64 keeps its binary in linux64, where fmpy on ARM64 looks
+    compile_binary(root, identifier, host.name, fmi_version, cc, headers, CFLAGS,
+                   Path(root) / "binaries" / platform_folder(fmi_version) / f"{identifier}{host.suffix}")
     (Path(root) / "modelDescription.xml").write_text(source_description(root, xml, fmi_version), encoding="utf-8")
     return pack_fmu(root, out_path)
 

@@ -173,10 +173,7 @@ def _compile_outside(folder: Path, identifier: str, name: str, fmi: int, binary:
     with tempfile.TemporaryDirectory(prefix="rise_cbf_outside_") as tmp:
         root = Path(tmp)
         shutil.copytree(folder / "sources", root / "sources")
-        built = compile_binary(root, identifier, name, 3, cross_compiler(name, c_compiler), fmi_headers(),
-                               CFLAGS)
-        binary.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(built, binary)
+        compile_binary(root, identifier, name, fmi, cross_compiler(name, c_compiler), fmi_headers(), CFLAGS, binary)
     return binary
 
 
