@@ -13,28 +13,28 @@ import re
 import sys
 from pathlib import Path
 
-from plants.models.paper_example import TRACKER_GAIN
-from plants import numeric_perturbation
-from scenarios.library import PAPER_STEP, PAPER_STOP_TIME
+from rise_cbf.plants.models.paper_example import TRACKER_GAIN
+from rise_cbf.plants import numeric_perturbation
+from rise_cbf.scenarios.library import PAPER_STEP, PAPER_STOP_TIME
 
-from harness.commands.user_errors import user_error
-from harness.cross_check.arguments import add_parser as add_cross_check_parser
-from harness.engines.tools import TOOLS
-from harness.runs.arguments import add_loop_arguments, add_own_plant_arguments, integer_at_least
-from harness.ssp.system_structure import COUPLINGS
-from harness.sweep.arguments import add_parser as add_sweep_parser
+from rise_cbf.harness.commands.user_errors import user_error
+from rise_cbf.harness.cross_check.arguments import add_parser as add_cross_check_parser
+from rise_cbf.harness.engines.tools import TOOLS
+from rise_cbf.harness.runs.arguments import add_loop_arguments, add_own_plant_arguments, integer_at_least
+from rise_cbf.harness.ssp.system_structure import COUPLINGS
+from rise_cbf.harness.sweep.arguments import add_parser as add_sweep_parser
 
 #: Each subcommand's module, imported when the command runs (one import, at dispatch): its
 #: ``main(args)`` runs it (``train-model``'s ``main(argv)`` parses the words after its name).
 COMMANDS = {
-    "build": "harness.commands.build",
-    "paper": "harness.commands.paper",
-    "run": "harness.commands.run",
-    "matrix": "harness.commands.matrix",
-    "ssp": "harness.commands.ssp",
-    "cross-check": "harness.cross_check.references",
-    "sweep": "harness.sweep.command",
-    "train-model": "harness.training.secondary_model",
+    "build": "rise_cbf.harness.commands.build",
+    "paper": "rise_cbf.harness.commands.paper",
+    "run": "rise_cbf.harness.commands.run",
+    "matrix": "rise_cbf.harness.commands.matrix",
+    "ssp": "rise_cbf.harness.commands.ssp",
+    "cross-check": "rise_cbf.harness.cross_check.references",
+    "sweep": "rise_cbf.harness.sweep.command",
+    "train-model": "rise_cbf.harness.training.secondary_model",
 }
 
 
@@ -199,8 +199,8 @@ def make_parser() -> argparse.ArgumentParser:
     sp.add_argument("--force", action="store_true", help="overwrite the results of another run in --out")
     _add_engine_arguments(sp)
 
-    add_cross_check_parser(sub)  # rise-cbf cross-check (runs harness.cross_check.references.main)
-    add_sweep_parser(sub)  # rise-cbf sweep (runs harness.sweep.command.main)
+    add_cross_check_parser(sub)  # rise-cbf cross-check (runs rise_cbf.harness.cross_check.references.main)
+    add_sweep_parser(sub)  # rise-cbf sweep (runs rise_cbf.harness.sweep.command.main)
 
     sub.add_parser("train-model", add_help=False,  # main() hands the words after it to its own parser
                    help="retrain the secondary model (needs torch==2.13.0: pip install '.[train]'); writes "

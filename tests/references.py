@@ -8,8 +8,8 @@ and their names read with ``ast``, so the check needs no optional dependency and
 What counts as a reference
 --------------------------
 * **In Markdown** (every ``*.md`` of the repository): in inline code and in Sphinx-style roles,
-  every dotted name (``harness.build.bundle``, ``SafetyFilter.step_values``), ``module:ATTR``
-  (``plants.models.paper:PAPER_PLANT``), file name with a source extension (``config.py``), path
+  every dotted name (``rise_cbf.harness.build.bundle``, ``SafetyFilter.step_values``), ``module:ATTR``
+  (``rise_cbf.plants.models.paper:PAPER_PLANT``), file name with a source extension (``config.py``), path
   (``plants/fmu/core.py``) and pytest node (``tests/test_references.py::test_the_tree_has_no_stale_reference``). A dotted name must be
   ours (its first part one of our packages, modules, classes or module names) or start with a
   name listed in :data:`EXTERNAL` (stdlib modules are external by rule). Outside inline code,
@@ -126,15 +126,15 @@ HYPOTHETICAL = {
 #: References in one file that do not resolve on purpose: (file, reference) -> why. Each entry
 #: must still be needed (tests/test_references.py fails on an entry that matches nothing).
 KNOWN = {
-    ("tests/test_paper_pipeline.py", "harness.evaluate"):
+    ("tests/test_paper_pipeline.py", "rise_cbf.harness.evaluate"):
         "the paper's former evaluator, named as what the stored reference was recorded with",
-    ("bench/bench_step_instructions.py", "plants.paper_system"):
+    ("bench/bench_step_instructions.py", "rise_cbf.plants.paper_system"):
         "the module of before issue 13, which the script still accepts",
     ("docs/developers.md",
      "test_paper_pipeline.py::test_negative_control_another_coupling_changes_the_record"):
         "the 'before' column of the 30 slowest tests names the tests of that run",
-    ("harness/build/model_annotations.py", "plants.fmu.fmi2_plant.variable_annotations"):
-        "the parameter helper's file (issue 19, branch i19-params): plants.fmu.core.variable_annotations; "
+    ("harness/build/model_annotations.py", "rise_cbf.plants.fmu.fmi2_plant.variable_annotations"):
+        "the parameter helper's file (issue 19, branch i19-params): rise_cbf.plants.fmu.core.variable_annotations; "
         "drop this entry at the merge",
 }
 

@@ -41,15 +41,15 @@ from fmpy.build import build_platform_binary  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
-from harness.build.native_controller import build_native_controller  # noqa: E402
-from harness.build.native_plants import build_native_plant, build_native_tracker  # noqa: E402
-from harness.build.native_platforms import NativeBuildError, PLATFORMS, fmu_facts  # noqa: E402
-from harness.build.native_toolchain import cross_platforms  # noqa: E402
-from harness.build.paper_fmus import PAPER_DESCRIPTION  # noqa: E402
-from harness.cli import main  # noqa: E402
-from harness.engines import platform_host  # noqa: E402
-from harness.engines.platform_host import HostJob, run_jobs  # noqa: E402
-from scenarios.library import PAPER_PRESETS, SCENARIOS  # noqa: E402
+from rise_cbf.harness.build.native_controller import build_native_controller  # noqa: E402
+from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker  # noqa: E402
+from rise_cbf.harness.build.native_platforms import NativeBuildError, PLATFORMS, fmu_facts  # noqa: E402
+from rise_cbf.harness.build.native_toolchain import cross_platforms  # noqa: E402
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION  # noqa: E402
+from rise_cbf.harness.cli import main  # noqa: E402
+from rise_cbf.harness.engines import platform_host  # noqa: E402
+from rise_cbf.harness.engines.platform_host import HostJob, run_jobs  # noqa: E402
+from rise_cbf.scenarios.library import PAPER_PRESETS, SCENARIOS  # noqa: E402
 
 ALL = "linux64,win64,aarch64-linux"
 STEPS, H = 2000, 1e-3

@@ -1,30 +1,30 @@
 """Native (C) plant and tracker FMUs: no Python at run time (issue 14).
 
 :func:`build_native_plant` builds an FMI 2 or FMI 3 co-simulation FMU in C from a library
-:class:`~plants.plant_model.PlantModel` (``"module.path:ATTRIBUTE"``). Its variables are the
-Python plant FMU's of the same FMI version (:func:`harness.build.plants.build_plant_fmu`, built
+:class:`~rise_cbf.plants.plant_model.PlantModel` (``"module.path:ATTRIBUTE"``). Its variables are the
+Python plant FMU's of the same FMI version (:func:`rise_cbf.harness.build.plants.build_plant_fmu`, built
 into a temporary folder only to read its ``modelDescription.xml``: names, value references,
 causalities, start values, units, ranges, documentation texts; FMI 3 adds the independent
 ``time`` and the ``der(<state>)`` locals), with a new GUID (FMI 3: instantiation token),
 ``needsExecutionTool="false"``, FMU state get/set/serialize, and the Python runtime
 requirements removed (FMI 3: also the model-exchange interface: the native FMI 3 plant is
 co-simulation only). The model's ``dynamics`` and ``disturbance`` are traced with CasADi SX symbols at
-build time (as :mod:`native_controller.generate` traces a description; parameters are
+build time (as :mod:`rise_cbf.native_controller.generate` traces a description; parameters are
 symbols, so they can be set at run time) and written as C by CasADi's code generator; each
 trace is checked numerically against the Python callback at sample points (a trace that
 silently differs is an error; the tracing is :mod:`casadi_trace`, shared with the controller's
 generator). The hand-written model ``fmu_src/native_plant/c/plant_core.c`` repeats
-:mod:`plants.fmu.core`: ``'euler'`` one Euler step per communication step, ``'rk4'``
+:mod:`rise_cbf.plants.fmu.core`: ``'euler'`` one Euler step per communication step, ``'rk4'``
 ``substeps`` RK4 steps, in the Python code's operation order. Its hooks for the FMI glue
 (:mod:`fmi_glue`, the same for every native FMU) are ``fmu_src/native_plant/c/plant_hooks.c``,
 for FMI 2 and FMI 3 alike; the generated ``model.h`` holds what differs (the variable table).
 Both versions share this module's tracing, header generation and the toolchain's build
-(:mod:`harness.build.native_toolchain`).
+(:mod:`rise_cbf.harness.build.native_toolchain`).
 
-:func:`build_native_tracker` builds the spiral tracker (:mod:`plants.fmu.spiral_tracker`) in C
-(``fmu_src/native_plant/c/tracker.c``, the math of :mod:`plants.models.paper_example` and its
+:func:`build_native_tracker` builds the spiral tracker (:mod:`rise_cbf.plants.fmu.spiral_tracker`) in C
+(``fmu_src/native_plant/c/tracker.c``, the math of :mod:`rise_cbf.plants.models.paper_example` and its
 hooks), with the Python tracker FMU's variables and its sampled-output declaration
-(:mod:`harness.fmi.output_timing`).
+(:mod:`rise_cbf.harness.fmi.output_timing`).
 
 The model identifiers are the Python FMUs'; the files are ``<identifier>_native.fmu``
 (FMI 3: the identifier is ``<name>Fmi3``, so ``<name>Fmi3_native.fmu``, beside the FMI 2
@@ -42,19 +42,19 @@ from pathlib import Path
 
 import numpy as np
 
-from casadi_trace import TraceError, as_objects, import_casadi, symbolic_builtins, trace_forms
-from native_controller.generate import native_model_description, read_variables
-from native_plant import C_DIR
+from rise_cbf.casadi_trace import TraceError, as_objects, import_casadi, symbolic_builtins, trace_forms
+from rise_cbf.native_controller.generate import native_model_description, read_variables
+from rise_cbf.native_plant import C_DIR
 
-from harness.build.cache import cached_build
-from harness.build.native_toolchain import (NativeBuildError, c_compiler, compile_and_pack, copy_glue, cross_platforms,
+from rise_cbf.harness.build.cache import cached_build
+from rise_cbf.harness.build.native_toolchain import (NativeBuildError, c_compiler, compile_and_pack, copy_glue, cross_platforms,
                                             with_platforms)
-from harness.build.plants import build_plant_fmu
-from harness.build.paper_fmus import FMU_SOURCES
-from plants.plant_model import resolve_model
-from plants.models.paper_example import SPIRAL_MAX_RADIUS, SPIRAL_RATE
-from harness.fmi.output_timing import outputs_are_sampled
-from harness.fmi.output_timing import declare_sampled_outputs
+from rise_cbf.harness.build.plants import build_plant_fmu
+from rise_cbf.harness.build.paper_fmus import FMU_SOURCES
+from rise_cbf.plants.plant_model import resolve_model
+from rise_cbf.plants.models.paper_example import SPIRAL_MAX_RADIUS, SPIRAL_RATE
+from rise_cbf.harness.fmi.output_timing import outputs_are_sampled
+from rise_cbf.harness.fmi.output_timing import declare_sampled_outputs
 
 
 #: The hand-written C of a plant: the model and its hooks for the FMI glue.
@@ -101,7 +101,7 @@ def _trace_callback(ca, fun, what, t, x, u, p_dict, n):
 
 
 def _paper_f_k(x):
-    """plants.models.paper_example.f_k on symbols (its float() calls do not trace), same operation order."""
+    """rise_cbf.plants.models.paper_example.f_k on symbols (its float() calls do not trace), same operation order."""
     x1, x2 = x[0], x[1]
     sech2 = 1.0 / np.cosh(x1) ** 2
     return [np.cos(x1) * np.sin(x2) * np.tanh(x2) + sech2, sech2]
@@ -119,7 +119,7 @@ def _paper_disturbance(t, x, u, params):
 #: Traceable forms of library callbacks that CasADi cannot trace as written (``float(x[i])``),
 #: by model reference: (dynamics, disturbance). They are verified against the originals like
 #: every trace.
-TRACEABLE_FORMS = {"plants.models.paper:PAPER_PLANT": (_paper_dynamics, _paper_disturbance)}
+TRACEABLE_FORMS = {"rise_cbf.plants.models.paper:PAPER_PLANT": (_paper_dynamics, _paper_disturbance)}
 
 
 def trace_plant(model, model_ref: str = ""):
@@ -180,7 +180,7 @@ def _python_tracker_description() -> str:
 
 def native_description(xml_text: str, guid: str, what: str) -> str:
     """The Python FMU's model description (FMI 2 or 3) for its native build ``what`` ('plant' or
-    'tracker'): :func:`native_controller.generate.native_model_description` (the one the native
+    'tracker'): :func:`rise_cbf.native_controller.generate.native_model_description` (the one the native
     controller uses too) with this build's generationTool."""
     tool = f"rise-cbf native {what} (C{', CasADi-generated functions' if what == 'plant' else ''})"
     return native_model_description(xml_text, guid, tool)
@@ -237,7 +237,7 @@ def plant_header(model, xml_text: str) -> str:
     pad = lambda seq: seq if seq else ["0"]  # noqa: E731
     ranges = [model.ranges.get(k) for k in names]
     lines = [
-        "/* Generated by harness.build.native_plants: do not edit. */",
+        "/* Generated by rise_cbf.harness.build.native_plants: do not edit. */",
         "#ifndef NP_MODEL_H", "#define NP_MODEL_H", "#include <math.h>",
         f"#define NP_N {model.n}", f"#define NP_M {model.m}", f"#define NP_NP {npar}", f"#define NP_NVAR {nvar}",
         # FMI 3 lists der(<state>) for every state: fmi3GetNumberOfContinuousStates reports them
@@ -277,7 +277,7 @@ def _plant_glue(functions) -> str:
     sz_iw = max(max(f.sz_iw() for f in functions), 1)
     sz_w = max(max(f.sz_w() for f in functions), 1)
     return "\n".join([
-        "/* Generated by harness.build.native_plants: do not edit. */",
+        "/* Generated by rise_cbf.harness.build.native_plants: do not edit. */",
         '#include "plantfun.h"', "",
         "int np_eval(int which, double t, const double* x, const double* u, const double* p, double* out) {",
         f"  const casadi_real* arg[{sz_arg}]; casadi_real* res[{sz_res}];",
@@ -303,13 +303,13 @@ def build_native_plant(model_ref: str, out_dir, fmi_version: int = 2, platforms=
     ``fmi_version`` 2: the identifier is the model's name (``PaperPlant_native.fmu``); 3: the
     Python FMI 3 plant's ``<name>Fmi3`` (``PaperPlantFmi3_native.fmu``), co-simulation only
     (the Python FMI 3 plant also offers model exchange). ``platforms``: as for
-    :func:`harness.build.native_controller.build_native_controller` (default: the host's alone).
+    :func:`rise_cbf.harness.build.native_controller.build_native_controller` (default: the host's alone).
 
     Raises
     ------
     NativeBuildError
         ``fmi_version`` other than 2 or 3, no compiler, a compile error, another platform.
-    native_controller.generate.TraceError
+    rise_cbf.native_controller.generate.TraceError
         A callback CasADi cannot trace, or a trace that differs from the Python callback.
     """
     if fmi_version not in (2, 3):
@@ -359,7 +359,7 @@ def tracker_header(xml_text: str) -> str:
             index = int(rest[:-1]) - 1
         rows.append(f"    {{{v.vr}, '{role}', {index}}},")
     return "\n".join([
-        "/* Generated by harness.build.native_plants: do not edit. */",
+        "/* Generated by rise_cbf.harness.build.native_plants: do not edit. */",
         "#ifndef TR_TRACKER_H", "#define TR_TRACKER_H",
         f"#define TR_NVAR {len(variables)}",
         f"#define TR_SPIRAL_RATE {_c_double(SPIRAL_RATE)}",
@@ -378,7 +378,7 @@ def tracker_header(xml_text: str) -> str:
 def build_native_tracker(out_dir, platforms=None) -> Path:
     """Build ``<out_dir>/SpiralTracker_native.fmu``, the C spiral tracker (FMI 2 co-simulation)
     with the Python tracker FMU's variables and its sampled-output declaration; return its path.
-    ``platforms``: as for :func:`harness.build.native_controller.build_native_controller` (FMI 2:
+    ``platforms``: as for :func:`rise_cbf.harness.build.native_controller.build_native_controller` (FMI 2:
     ``linux64``, ``win64``)."""
 
     c_compiler()  # before building anything: NativeBuildError saying what to install

@@ -1,12 +1,12 @@
 """The C toolchain of the native FMUs: the compiler, the FMI headers, the glue and the build.
 
-Every native FMU (:mod:`harness.build.native_controller`, :mod:`harness.build.native_plants`)
+Every native FMU (:mod:`rise_cbf.harness.build.native_controller`, :mod:`rise_cbf.harness.build.native_plants`)
 is one model's C (``sources/``: its hand-written files and what its generator wrote) plus the
 FMI glue of its FMI version (:mod:`fmi_glue`, copied in by :func:`copy_glue`), compiled by
 :func:`compile_and_pack` with the system's gcc against the FMI headers shipped in fmpy
 (``fmpy/c-code``) into ``binaries/<platform>/<identifier>.so`` and zipped with its model
-description (:func:`harness.build.native_archive.pack_fmu`). Binaries for other platforms
-(Windows x64, ARM64 Linux) come from cross compilers: :mod:`harness.build.native_platforms`.
+description (:func:`rise_cbf.harness.build.native_archive.pack_fmu`). Binaries for other platforms
+(Windows x64, ARM64 Linux) come from cross compilers: :mod:`rise_cbf.harness.build.native_platforms`.
 """
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ import os
 import shutil
 from pathlib import Path
 
-from fmi_glue import glue_files
+from rise_cbf.fmi_glue import glue_files
 
-from harness.build.native_archive import pack_fmu
-from harness.build.native_platforms import (NativeBuildError, add_platforms, compile_binary, cross_compiler,
+from rise_cbf.harness.build.native_archive import pack_fmu
+from rise_cbf.harness.build.native_platforms import (NativeBuildError, add_platforms, compile_binary, cross_compiler,
                                             host_platform, parse_platforms, platforms_of, source_description,
                                             write_identity)
 import fmpy
@@ -72,7 +72,7 @@ def copy_glue(src: Path, fmi_version: int) -> None:
 def compile_and_pack(root: Path, identifier: str, guid: str, xml: str, out_path: Path, fmi_version: int) -> Path:
     """Compile every ``root/sources/*.c`` into the FMU's binary for this platform, write ``xml``
     (with the sources described for importers that compile them:
-    :func:`harness.build.native_platforms.source_description`) as its model description and zip
+    :func:`rise_cbf.harness.build.native_platforms.source_description`) as its model description and zip
     ``root`` into ``out_path``; return ``out_path``.
 
     The GUID (FMI 3: instantiation token) is written into the sources as ``FG_GUID``
@@ -110,7 +110,7 @@ def cross_platforms(platforms, fmi_version: int):
 
 def with_platforms(fmu: Path, platforms) -> Path:
     """The native FMU ``fmu`` with a binary for every platform of ``platforms`` (a comma-separated
-    string or a sequence of :data:`harness.build.native_platforms.PLATFORMS` names; FMI 2 leaves out
+    string or a sequence of :data:`rise_cbf.harness.build.native_platforms.PLATFORMS` names; FMI 2 leaves out
     ``aarch64-linux``), compiled from its own ``sources/`` and written over it; return ``fmu``.
 
     Raises

@@ -5,15 +5,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from native_controller.generate import TraceError
-from rise_cbf_filter.system import DescriptionError
-from scenarios.library import SCENARIOS
+from rise_cbf.native_controller.generate import TraceError
+from rise_cbf.rise_cbf_filter.system import DescriptionError
+from rise_cbf.scenarios.library import SCENARIOS
 
-from harness.build.controller import build_controller_fmu
-from harness.build.native_controller import NativeBuildError, build_native_controller
-from harness.build.native_platforms import PLATFORMS, parse_platforms
-from harness.build.paper_fmus import PAPER_DESCRIPTION, build_all
-from harness.runs.scenario_run import build_scenario_fmus
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.harness.build.native_controller import NativeBuildError, build_native_controller
+from rise_cbf.harness.build.native_platforms import PLATFORMS, parse_platforms
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION, build_all
+from rise_cbf.harness.runs.scenario_run import build_scenario_fmus
 
 
 def _build_native(args) -> int:

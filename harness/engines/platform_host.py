@@ -1,7 +1,7 @@
 """Run native FMUs' binaries of every platform through our own C host (issue 22).
 
 ``fmi_host.c`` (beside this module) is a small FMI 2 / FMI 3 co-simulation host in C. This module
-compiles it for a platform of :data:`harness.build.native_platforms.PLATFORMS` with that
+compiles it for a platform of :data:`rise_cbf.harness.build.native_platforms.PLATFORMS` with that
 platform's compiler (:func:`build_host`), writes its jobs (:class:`HostJob`: components from FMU
 files, parameters, couplings, a recorded input trace, the variables to record) and runs it on this
 machine (:func:`run_jobs`): natively on Linux x86-64, the Windows binary under wine
@@ -31,9 +31,9 @@ from typing import Optional, Sequence
 import numpy as np
 from fmpy import read_model_description
 
-from harness.build.native_platforms import (PLATFORMS, NativeBuildError, binary_path, compile_binary, cross_compiler,
+from rise_cbf.harness.build.native_platforms import (PLATFORMS, NativeBuildError, binary_path, compile_binary, cross_compiler,
                                             fmu_facts, host_platform)
-from harness.build.native_toolchain import CFLAGS, c_compiler, fmi_headers
+from rise_cbf.harness.build.native_toolchain import CFLAGS, c_compiler, fmi_headers
 
 #: The host's C, shipped beside this module (package data).
 HOST_SOURCE = Path(__file__).resolve().parent / "fmi_host.c"
