@@ -132,7 +132,7 @@ HYPOTHETICAL = {
 KNOWN = {
     ("tests/test_paper_pipeline.py", "rise_cbf.harness.evaluate"):
         "the paper's former evaluator, named as what the stored reference was recorded with",
-    ("bench/bench_step_instructions.py", "rise_cbf.plants.paper_system"):
+    ("bench/bench_step_instructions.py", "plants.paper_system"):
         "the module of before issue 13, which the script still accepts",
     ("docs/developers.md",
      "test_paper_pipeline.py::test_negative_control_another_coupling_changes_the_record"):
