@@ -378,8 +378,11 @@ def test_interrupt_waits_for_the_host_logger_the_call_ends_with(fault_controller
         f.free()
         say("alive")
     ''', fault_controllers[fmi])
-    assert_survived(result, "alive", "interrupted (KeyboardInterrupt)", "call returned", "host got KeyboardInterrupt")
+    # after the call: the step's outcome first, then the interrupt (in the except clause already,
+    # when the helper thread is quick, or in the wait after it)
+    assert_survived(result, "alive", "interrupted (KeyboardInterrupt)", "step: ", "host got KeyboardInterrupt")
     assert result.output.count("host got KeyboardInterrupt") == 1, result
+    assert result.output.index("step: ") < result.output.index("host got KeyboardInterrupt"), result
     assert "Exception ignored" not in result.output and "Traceback" not in result.output, result
 
 
