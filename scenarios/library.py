@@ -1,6 +1,7 @@
 """The library's scenarios: plant model, controller description, horizon, negative controls.
 
-``SCENARIOS[name]`` is a :class:`~scenarios.scenario.Scenario`. Every description except the
+``SCENARIOS[name]`` is a :class:`~scenarios.scenario.Scenario` (``RUNNABLE`` adds the
+large ones, :data:`LARGE_SCENARIOS`: the swarm). Every description except the
 paper's has a built-in nominal law, which is the scenario's nominal controller. Each
 negative control is a set of controller-parameter overrides that must be flagged; the
 label says how (:data:`EXPECTED_FLAGS`):
@@ -19,6 +20,7 @@ boundary, so 'model' mode is safe there; beta = 0 converges wherever d drifts sl
 from __future__ import annotations
 
 from scenarios.scenario import DESCRIPTIONS_DIR, Preset, Scenario
+from scenarios.swarm import swarm_scenario
 
 #: How each negative-control label must be flagged.
 EXPECTED_FLAGS = {"model-only": "unsafe", "beta-zero": "unidentified", "robust": "conservative"}
@@ -94,3 +96,13 @@ SCENARIOS: dict[str, Scenario] = {
         negative_controls={"robust": dict(ROBUST)},
     ),
 }
+
+#: Scenarios too large for the per-scenario sweeps of the suite and of ``rise-cbf build``
+#: (each build validates Remark 7 over a 40-dimensional S: about 2 minutes on 2 cores):
+#: ``rise-cbf run`` and ``rise-cbf matrix`` run them (the matrix by default), the suite runs
+#: them at N = 5 (tests/test_swarm.py). The swarm has N = 20 agents; scenarios/swarm.py
+#: writes the description for another N.
+LARGE_SCENARIOS: dict[str, Scenario] = {"swarm": swarm_scenario()}
+
+#: Every scenario ``rise-cbf run NAME`` and ``rise-cbf matrix`` accept.
+RUNNABLE: dict[str, Scenario] = {**SCENARIOS, **LARGE_SCENARIOS}

@@ -74,6 +74,9 @@ class Scenario:
     connect : dict
         {description name: plant variable name} for the states, inputs and ``d_true[i]``
         whose plant variables are named otherwise (by name when empty).
+    kind : str
+        ``"swarm"``: a run also gets the swarm's verdicts and plot
+        (:mod:`harness.runs.swarm_verdicts`, :mod:`harness.runs.plot_swarm`); ``""`` otherwise.
     """
 
     name: str
@@ -90,3 +93,4 @@ class Scenario:
     plant_fmu: Optional[Path] = None
     nominal_fmu: Optional[Path] = None
     connect: dict = field(default_factory=dict)
+    kind: str = ""

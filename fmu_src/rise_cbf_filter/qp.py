@@ -115,6 +115,9 @@ RHO_SETUP = 0.1
 #: thousand, and the relaxed u then trades at most ~||u - u_nom|| / 1e3 of extra slack.
 SLACK_PENALTY = 1e3
 
+#: Newton steps of the relaxed QP by DAQP (:meth:`SafetyQP._solve_relaxed_newton`) before OSQP takes over.
+RELAXED_NEWTON_STEPS = 50
+
 #: What DAQP is given for an infinite bound.
 DAQP_INFINITY = 1e30
 
@@ -245,6 +248,30 @@ def _compiled(solver: osqp.OSQP):
         raise RuntimeError(f"osqp {osqp.__version__}: its OSQP object has no compiled solver with {missing} "
                            "(expected osqp 1.x, as pyproject.toml requires)")
     return ext
+
+
+def _exact_line_search(e: np.ndarray, step: np.ndarray, alpha: np.ndarray, beta: np.ndarray, rho: float) -> float:
+    """argmin over t in [0, 1] of ||e + t step||^2 + rho sum_i max(0, alpha_i + t beta_i)^2 (convex,
+    piecewise quadratic in t): the zero of its nondecreasing, piecewise linear derivative,
+    exactly (between the sorted breakpoints -alpha_i / beta_i)."""
+    def slope(t):
+        return 2.0 * float(np.dot(e + t * step, step)) + 2.0 * rho * float(np.dot(np.maximum(alpha + t * beta, 0.0),
+                                                                                   beta))
+    if slope(1.0) <= 0.0:
+        return 1.0
+    if slope(0.0) >= 0.0:
+        return 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cuts = -alpha / beta
+    cuts = np.unique(cuts[(cuts > 0.0) & (cuts < 1.0)])
+    lo, hi = 0.0, 1.0
+    for c in cuts:  # the piece holding the zero
+        if slope(float(c)) >= 0.0:
+            hi = float(c)
+            break
+        lo = float(c)
+    s_lo, s_hi = slope(lo), slope(hi)
+    return lo if s_hi == s_lo else min(hi, max(lo, lo - s_lo * (hi - lo) / (s_hi - s_lo)))
 
 
 def _dense_csc(rows: int, cols: int) -> sp.csc_matrix:
@@ -777,6 +804,83 @@ class SafetyQP:
         return None, None
 
     def _solve_relaxed(self, u_nom):
+        """The slack-relaxed QP (module docstring): (u, slack), or (None, inf) when it fails.
+
+        With ``solver="daqp"`` (``"auto"`` from m = :data:`AUTO_DAQP_MIN_M`) it is solved
+        in u alone by :meth:`_solve_relaxed_newton`; when that does not converge, and for
+        ``"osqp"``, OSQP solves it lifted in (u, s) (dense data: at r = 1,325 rows one solve
+        took 80 s, issue 23)."""
+        if self._daqp is not None:
+            u = self._solve_relaxed_newton(u_nom)
+            if u is not None:
+                return u, self._barrier_violation(u)
+        return self._solve_relaxed_lifted(u_nom)
+
+    def _relaxed_hard(self):
+        """(rows (k, m), upper, lower) of the hard rows of the relaxed QP for DAQP: the box
+        first (simple bounds), then the general input rows; infinite bounds clipped."""
+        r, k, m = self.r, self.k, self.m
+        rows = np.ascontiguousarray(self._a[r:r + k])
+        upper = np.minimum(self._upper[r:r + k], DAQP_INFINITY)
+        lower = np.maximum(self._lower[r:r + k], -DAQP_INFINITY)
+        if self.box:
+            upper = np.concatenate([np.minimum(self._upper[r + k:], DAQP_INFINITY), upper])
+            lower = np.concatenate([np.maximum(self._lower[r + k:], -DAQP_INFINITY), lower])
+        return rows, upper, lower
+
+    def _solve_relaxed_newton(self, u_nom):
+        """The relaxed QP in u alone: min phi(u) = ||u - u_nom||^2 + rho sum_i max(0, a_i u - b_i)^2
+        over the hard rows (the input rows and the box), which is the lifted QP with s_i =
+        max(0, a_i u - b_i) eliminated (rho = :data:`SLACK_PENALTY`). phi is convex with a
+        piecewise linear gradient: a Newton method on the set V of violated barrier rows
+        (Mangasarian's finite Newton method): each step solves, by DAQP, the dense m x m QP
+        min ||u - u_nom||^2 + rho ||A_V u - b_V||^2 over the hard rows and moves to its
+        solution by an exact line search on phi; it stops when the step leaves V
+        unchanged and u where it was (then grad phi is grad of that QP's objective: the
+        exact optimum, to rounding). The data are the QP's rows (r x m), never the
+        (r + m) x (2r + m) lifted problem. Cold, history-free. None when DAQP fails or
+        :data:`RELAXED_NEWTON_STEPS` steps do not converge (the caller then runs OSQP).
+        """
+        import daqp  # optional dependency (self._daqp exists, so it is installed)
+        m, r = self.m, self.r
+        a, b = self._a[:r], self._upper[:r]
+        finite = np.isfinite(b)
+        rows, upper, lower = self._relaxed_hard()
+        sense = np.zeros(len(upper), dtype=np.int32)
+        u0 = np.asarray(u_nom, dtype=float)
+        eye2 = 2.0 * np.eye(m)
+        rho = SLACK_PENALTY
+        u, active = None, None
+        for _ in range(RELAXED_NEWTON_STEPS):
+            if u is None:
+                hess, grad = eye2, -2.0 * u0
+            else:
+                av, bv = a[active], b[active]
+                hess = eye2 + (2.0 * rho) * (av.T @ av)
+                grad = -2.0 * u0 - (2.0 * rho) * (av.T @ bv)
+            x, _, flag, _ = daqp.solve(hess, grad, rows, upper, lower, sense, primal_tol=DAQP_PRIMAL_TOL,
+                                       iter_limit=self.max_iter)
+            if flag != 1 or not np.all(np.isfinite(x)):
+                return None
+            x = np.array(x, dtype=float)
+            if u is None:
+                u = x
+            else:
+                step = x - u
+                t = _exact_line_search(u - u0, step, a[finite] @ u - b[finite], a[finite] @ step, rho)
+                u_next = u + t * step
+                converged = t == 1.0 and not np.any(step)
+                u = u_next
+                if converged:
+                    return u
+            new_active = finite & (a @ u - b > 0.0)
+            if active is not None and np.array_equal(new_active, active) and t == 1.0:
+                # the same V twice with a full step: u minimises that QP, i.e. phi
+                return u
+            active = new_active
+        return None
+
+    def _solve_relaxed_lifted(self, u_nom):
         m, r, n = self.m, self.r, self.n_rows
         ar = self._ar
         ar[:n, :m] = self._a

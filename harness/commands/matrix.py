@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from scenarios.library import SCENARIOS
+from scenarios.library import RUNNABLE as SCENARIOS  # with the large ones (the swarm)
 
 from harness.commands.checks import check_multiple, check_out, check_settings, scenario_names
 from harness.commands.results import print_backend, run_jobs_and_report

@@ -10,7 +10,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 from rise_cbf_filter.system import load_description
 
-from scenarios.library import SCENARIOS
+from scenarios.library import RUNNABLE as SCENARIOS  # with the large ones (the swarm)
 from scenarios.scenario import Scenario
 
 from harness.engines.tools import resolve_coupling

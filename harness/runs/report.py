@@ -14,6 +14,7 @@ from harness.engines.master import Record
 from harness.runs.plot_barrier import plot_barrier
 from harness.runs.plot_identification import plot_identification
 from harness.runs.plot_states import common_unit, plot_scenario
+from harness.runs.plot_swarm import plot_swarm
 from harness.runs.plot_style import fmt_barrier
 from harness.runs.plot_trajectory import plot_trajectory
 from harness.runs.plot_xy import plot_xy
@@ -70,6 +71,11 @@ def write_run_reports(record: Record, summary: dict, signals: dict, state_names,
     b = signals["b"]
     if trajectory:
         states = plot_trajectory(record, summary, out / f"{label}_trajectory.png", b=b)
+    elif summary.get("agents") and system is not None:  # a swarm: its paths instead of 2N state panels
+        p = system.bound_params({k: v for k, v in (summary.get("description_parameters") or {}).items()
+                                 if k in system.params})
+        states = plot_swarm(record.t, signals["x"], summary, out / f"{label}_swarm.png", arena=float(p["arena"]),
+                            r0=float(p["radius"]))
     else:
         u = signals.get("u")
         states = plot_scenario(record.t, signals["x"], b, state_names, summary, out / f"{label}_states.png",
@@ -82,7 +88,7 @@ def write_run_reports(record: Record, summary: dict, signals: dict, state_names,
                                  unit=common_unit(state_names, units)),
              plot_barrier(record.t, b, summary, out / f"{label}_barrier.png", barrier_names=barrier_names,
                           unit=common_unit([f"B[{i + 1}]" for i in range(np.shape(b)[1])], units))]
-    if not trajectory and np.shape(signals["x"])[1] == 2:
+    if not trajectory and np.shape(signals["x"])[1] == 2 and not summary.get("agents"):
         plots.append(plot_xy(record.t, signals["x"], b, summary, out / f"{label}_xy.png",
                              barrier=_barrier_at_max(system, summary, record.t, b), state_names=state_names,
                              units=units))

@@ -37,6 +37,8 @@ from harness.runs.loop_settings import LoopSettings, controller_parameters, fmu_
     true_barrier, typed_settings
 from harness.engines.master import Record
 from harness.runs.plant_binding import CouplingError, PlantBinding, ground_truth_names, resolve_binding
+from harness.runs.swarm_verdicts import swarm_summary
+from plants.plant_model import resolve_model
 from harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
 from harness.runs.verdicts import as_dict, gain_verdict, identification_verdict, increment_estimate, measured_identification, \
     qp_health, safety_verdict
@@ -568,4 +570,8 @@ def evaluate_scenario(scenario, system, plant, record: Record, gains: dict, step
     summary.update(monitor_summary(record))
     summary["mean_du_norm"] = float(np.mean(record.column("controller.du_norm")))
     summary["controller_warnings"] = int(record.warnings.get("controller", 0))
+    if getattr(scenario, "kind", "") == "swarm" and scenario.plant_ref is not None:
+        p = system.bound_params(params or {})
+        summary.update(swarm_summary(system, resolve_model(scenario.plant_ref), record.t, sig["x"], p, stop, step,
+                                     float(p["radius"]), scenario.plant_parameters))
     return summary
