@@ -10,12 +10,15 @@ needed at build time only (``pip install '.[native]'``); the FMUs need nothing a
   column (:func:`to_sx`); what fails in both raises :class:`TraceError` naming the callback,
   both failures and :data:`TRACE_HINT`;
 * :func:`symbolic_builtins`: while active, ``min``/``max`` in a callback's module and
-  ``np.asarray``/``np.clip`` accept symbols (saturations trace).
+  ``np.asarray``/``np.clip`` accept symbols (saturations trace);
+* :func:`vectorized_numpy` and :func:`object_params`: a third form for numpy's vectorized
+  idioms (reshape, index arrays, ``np.triu_indices``, a Jacobian written into ``np.zeros``).
 """
 from __future__ import annotations
 
 import builtins
 import contextlib
+import math
 from typing import Callable
 
 import numpy as np
@@ -88,7 +91,76 @@ def as_objects(column) -> np.ndarray:
     return np.array([column[i] for i in range(column.shape[0])], dtype=object)
 
 
-def trace_forms(ca, evaluate: Callable[[bool], object], what: str, shape: tuple, arguments: str = "x"):
+#: numpy's array constructors, made to build object arrays while a vectorized form is traced.
+_CONSTRUCTORS = ("zeros", "ones", "empty", "full", "zeros_like", "ones_like", "empty_like", "full_like", "eye",
+                 "identity")
+
+#: Idioms the three forms cannot trace, recognised in their errors: (text in an error, the idiom).
+IDIOMS = (
+    ("has no attribute 'reshape'", "x.reshape(...) of a CasADi symbol"),
+    ("has no attribute 'ravel'", ".ravel() of a CasADi symbol (a float parameter times a numpy array is an SX "
+                                 "matrix, not an array)"),
+    ("has no attribute 'flatten'", ".flatten() of a CasADi symbol"),
+    ("NaN constant", "an in-place write of a symbol into a float numpy array (a = np.zeros(...); a[i, j] = ...)"),
+    ("must be real number", "an in-place write of a symbol into a float numpy array (a = np.zeros(...); "
+                            "a[i, j] = ...)"),
+    ("float() argument", "an in-place write of a symbol into a float numpy array, or float() of a symbol"),
+    ("truth value", "a Python branch on a traced value"),
+)
+
+#: Where the traceable form of a vectorized description is documented (the end of a vectorized failure).
+VECTORIZED_DOC = "docs/native_controller.md, section 'Vectorized descriptions'"
+
+
+def object_params(ca, params: dict) -> dict:
+    """The parameters for the vectorized form: each SX symbol as a 1-element object array,
+    so that a parameter times a numpy array stays an object array of SX entries (an SX
+    scalar would make it an SX matrix, which has no ``reshape``/``ravel`` of numpy's)."""
+    out = {}
+    for key, value in params.items():
+        if isinstance(value, ca.SX):
+            box = np.empty(1, dtype=object)
+            box[0] = value
+            out[key] = box
+        else:
+            out[key] = value
+    return out
+
+
+@contextlib.contextmanager
+def vectorized_numpy():
+    """While active, numpy's array constructors (``np.zeros``, ``np.eye``, ...) build object
+    arrays (of Python floats), so in-place writes of symbols into them trace: a Jacobian
+    assembled from blocks or written at index arrays (``J[rows, 2 * i] = -2 * e[:, 0]``)."""
+    saved = {name: getattr(np, name) for name in _CONSTRUCTORS}
+
+    def objects(builder):
+        def make(*args, **kwargs):
+            kwargs.pop("dtype", None)
+            out = builder(*args, **kwargs)
+            return out.astype(object) if isinstance(out, np.ndarray) else out
+        return make
+
+    for name, builder in saved.items():
+        setattr(np, name, objects(builder))
+    try:
+        yield
+    finally:
+        for name, builder in saved.items():
+            setattr(np, name, builder)
+
+
+def _has_nan_constant(sx) -> bool:
+    """Whether a traced column has an entry that is the constant NaN."""
+    for i in range(sx.shape[0]):
+        e = sx[i]
+        if e.is_constant() and math.isnan(float(e)):
+            return True
+    return False
+
+
+def trace_forms(ca, evaluate: Callable[[bool], object], what: str, shape: tuple, arguments: str = "x",
+                vectorized: bool = False):
     """The traced value of a callback, as :func:`to_sx` gives it.
 
     Parameters
@@ -105,17 +177,33 @@ def trace_forms(ca, evaluate: Callable[[bool], object], what: str, shape: tuple,
     arguments : str
         The array arguments, for messages ("x" or "x, u").
 
+    vectorized : bool
+        Try a third form when both fail: ``evaluate("vectorized")``, the caller's object
+        arrays with :func:`object_params` and :func:`vectorized_numpy` (numpy's vectorized
+        idioms: reshape, index arrays, in-place writes into ``np.zeros``).
+
     Raises
     ------
     TraceError
-        Both forms failed (naming the callback, both errors and a Python branch on a traced
-        value when that is the cause), or the value has another shape.
+        Every form failed (naming the callback, each error, the idioms recognised in them
+        (:data:`IDIOMS`) and, for a vectorized form, :data:`VECTORIZED_DOC`), or the value
+        has another shape.
     """
     errors = []
-    for objects in (False, True):
+    forms = (False, True, "vectorized") if vectorized else (False, True)
+    for form in forms:
         try:
-            value = evaluate(objects)
-            return to_sx(ca, value, shape, what)
+            value = evaluate(form)
+            if form == "vectorized" and isinstance(value, np.ndarray) and value.dtype == object:
+                value = np.array([e[0] if isinstance(e, np.ndarray) and e.shape == (1,) else e
+                                  for e in value.reshape(-1)], dtype=object)
+            sx = to_sx(ca, value, shape, what)
+            if form is not forms[-1] and _has_nan_constant(sx):
+                # a symbol written into a float array becomes NaN (SX's float()): not this form
+                errors.append("ValueError: a symbol became a NaN constant (an in-place write of a symbol into "
+                              "a float numpy array)")
+                continue
+            return sx
         except TraceError:
             raise
         except Exception as err:  # noqa: BLE001 - any failure is reported with its construct
@@ -124,8 +212,12 @@ def trace_forms(ca, evaluate: Callable[[bool], object], what: str, shape: tuple,
     if any("truth value" in e for e in errors):
         construct = (" a Python branch on a traced value (if/while, min()/max(), sorted, 'and'/'or' on the state or "
                      "on a float parameter) needs a concrete number, which a symbol is not;")
-    raise TraceError(f"cannot trace {what} with CasADi SX symbols:{construct} ({arguments} as SX columns: {errors[0]}; "
-                     f"{arguments} as object arrays of SX: {errors[1]}); {TRACE_HINT}")
+    idioms = [idiom for text, idiom in IDIOMS if any(text in e for e in errors) and "branch" not in idiom]
+    named = f" the idiom {'; '.join(dict.fromkeys(idioms))} does not trace;" if idioms else ""
+    third = f"; {arguments} as object arrays with object-array numpy constructors: {errors[2]}" if vectorized else ""
+    doc = f" For numpy's vectorized idioms see {VECTORIZED_DOC}." if vectorized else ""
+    raise TraceError(f"cannot trace {what} with CasADi SX symbols:{construct}{named} ({arguments} as SX columns: "
+                     f"{errors[0]}; {arguments} as object arrays of SX: {errors[1]}{third}); {TRACE_HINT}.{doc}")
 
 
 @contextlib.contextmanager
@@ -164,6 +256,12 @@ def symbolic_builtins(fun):
         return asarray(a, *args, **kwargs)
 
     def sym_clip(a, lo, hi, *args, **kwargs):
+        if isinstance(a, np.ndarray) and a.dtype == object and not args and not kwargs:
+            lo_b, hi_b = np.broadcast_to(lo, a.shape), np.broadcast_to(hi, a.shape)
+            out = np.empty(a.shape, dtype=object)
+            for idx in np.ndindex(a.shape):
+                out[idx] = ca.fmin(ca.fmax(a[idx], lo_b[idx]), hi_b[idx])
+            return out
         if isinstance(a, ca.SX) and not args and not kwargs:
             return ca.fmin(ca.fmax(a, ca.SX(np.broadcast_to(lo, (a.numel(),)).reshape(-1, 1)) if np.ndim(lo)
                                     else lo), ca.SX(np.broadcast_to(hi, (a.numel(),)).reshape(-1, 1)) if np.ndim(hi)
@@ -182,4 +280,5 @@ def symbolic_builtins(fun):
                 g.pop(name, None)
 
 
-__all__ = ["TraceError", "TRACE_HINT", "import_casadi", "to_sx", "as_objects", "trace_forms", "symbolic_builtins"]
+__all__ = ["TraceError", "TRACE_HINT", "IDIOMS", "VECTORIZED_DOC", "import_casadi", "to_sx", "as_objects",
+           "object_params", "vectorized_numpy", "trace_forms", "symbolic_builtins"]

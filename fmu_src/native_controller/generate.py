@@ -48,7 +48,8 @@ from pathlib import Path
 import numpy as np
 
 from rise_cbf_filter.variables import TUNABLE, VARIABLES, entries, names, nominal_name
-from casadi_trace import TRACE_HINT, TraceError, as_objects, import_casadi, symbolic_builtins, to_sx, trace_forms
+from casadi_trace import TRACE_HINT, TraceError, as_objects, import_casadi, object_params, symbolic_builtins, to_sx, \
+    trace_forms, vectorized_numpy
 from rise_cbf_filter.secondary_model import MlpModel
 
 #: The hand-written C beside this module.
@@ -105,12 +106,16 @@ def symbolic_mlp():
 
 
 def _trace(ca, fun, what, t, x, p, shape):
-    """``fun(t, x, p)`` on symbols (x as an SX column, else as an object array of SX)."""
-    def evaluate(objects):
+    """``fun(t, x, p)`` on symbols (x as an SX column, else as an object array of SX, else
+    the vectorized form: object arrays for x, the float parameters and numpy's constructors)."""
+    def evaluate(form):
         with symbolic_mlp(), symbolic_builtins(fun):
-            return fun(t, as_objects(x) if objects else x, p)
+            if form == "vectorized":
+                with vectorized_numpy():
+                    return fun(t, as_objects(x), object_params(ca, p))
+            return fun(t, as_objects(x) if form else x, p)
 
-    return trace_forms(ca, evaluate, what, shape)
+    return trace_forms(ca, evaluate, what, shape, vectorized=True)
 
 
 @dataclass

@@ -117,6 +117,8 @@ SLACK_PENALTY = 1e3
 
 #: Newton steps of the relaxed QP by DAQP (:meth:`SafetyQP._solve_relaxed_newton`) before OSQP takes over.
 RELAXED_NEWTON_STEPS = 50
+#: A Newton step this small (relative to 1 + max |u|) ends the relaxed QP's Newton method (rounding).
+RELAXED_NEWTON_TOL = 1e-12
 
 #: What DAQP is given for an infinite bound.
 DAQP_INFINITY = 1e30
@@ -252,26 +254,51 @@ def _compiled(solver: osqp.OSQP):
 
 def _exact_line_search(e: np.ndarray, step: np.ndarray, alpha: np.ndarray, beta: np.ndarray, rho: float) -> float:
     """argmin over t in [0, 1] of ||e + t step||^2 + rho sum_i max(0, alpha_i + t beta_i)^2 (convex,
-    piecewise quadratic in t): the zero of its nondecreasing, piecewise linear derivative,
-    exactly (between the sorted breakpoints -alpha_i / beta_i)."""
-    def slope(t):
-        return 2.0 * float(np.dot(e + t * step, step)) + 2.0 * rho * float(np.dot(np.maximum(alpha + t * beta, 0.0),
-                                                                                   beta))
-    if slope(1.0) <= 0.0:
-        return 1.0
-    if slope(0.0) >= 0.0:
+    piecewise quadratic in t): the zero of its nondecreasing, piecewise linear derivative
+    g(t) / 2 = e.step + t step.step + rho sum_{i active at t} (alpha_i beta_i + t beta_i^2),
+    exactly. Row i is active where alpha_i + t beta_i > 0; the active set changes at the
+    breakpoints -alpha_i / beta_i in (0, 1), whose sorted cumulative sums give g on every
+    piece (vectorized: O(r log r))."""
+    c0, c1 = float(np.dot(e, step)), float(np.dot(step, step))
+    ab, bb = alpha * beta, beta * beta
+    start = (alpha > 0.0) | ((alpha == 0.0) & (beta > 0.0))
+    a_sum, b_sum = float(np.sum(ab[start])), float(np.sum(bb[start]))
+
+    def slope(t, a_s, b_s):
+        return c0 + t * c1 + rho * (a_s + t * b_s)
+
+    if slope(0.0, a_sum, b_sum) >= 0.0:
         return 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        cuts = -alpha / beta
-    cuts = np.unique(cuts[(cuts > 0.0) & (cuts < 1.0)])
-    lo, hi = 0.0, 1.0
-    for c in cuts:  # the piece holding the zero
-        if slope(float(c)) >= 0.0:
-            hi = float(c)
-            break
-        lo = float(c)
-    s_lo, s_hi = slope(lo), slope(hi)
-    return lo if s_hi == s_lo else min(hi, max(lo, lo - s_lo * (hi - lo) / (s_hi - s_lo)))
+        cut = -alpha / beta
+    enter = (beta > 0.0) & (alpha < 0.0) & (cut < 1.0)
+    leave = (beta < 0.0) & (alpha > 0.0) & (cut < 1.0)
+    events = np.flatnonzero(enter | leave)
+    if events.size == 0:
+        ends_a, ends_b = a_sum, b_sum
+    else:
+        order = events[np.argsort(cut[events], kind="stable")]
+        sign = np.where(enter[order], 1.0, -1.0)
+        t_ev = cut[order]
+        # g just before each event (the coefficients of the piece that ends there)
+        cum_a = a_sum + np.concatenate([[0.0], np.cumsum(sign * ab[order])])
+        cum_b = b_sum + np.concatenate([[0.0], np.cumsum(sign * bb[order])])
+        g_ev = c0 + t_ev * c1 + rho * (cum_a[:-1] + t_ev * cum_b[:-1])
+        hit = np.flatnonzero(g_ev >= 0.0)
+        if hit.size:
+            k = int(hit[0])
+            a_s, b_s = float(cum_a[k]), float(cum_b[k])
+            lo = float(t_ev[k - 1]) if k > 0 else 0.0
+            den = c1 + rho * b_s
+            t = -(c0 + rho * a_s) / den if den > 0.0 else float(t_ev[k])
+            return min(float(t_ev[k]), max(lo, t))
+        ends_a, ends_b = float(cum_a[-1]), float(cum_b[-1])
+    if slope(1.0, ends_a, ends_b) <= 0.0:
+        return 1.0
+    den = c1 + rho * ends_b
+    lo = float(cut[events].max()) if events.size else 0.0
+    t = -(c0 + rho * ends_a) / den if den > 0.0 else 1.0
+    return min(1.0, max(lo, t))
 
 
 def _dense_csc(rows: int, cols: int) -> sp.csc_matrix:
@@ -836,8 +863,9 @@ class SafetyQP:
         (Mangasarian's finite Newton method): each step solves, by DAQP, the dense m x m QP
         min ||u - u_nom||^2 + rho ||A_V u - b_V||^2 over the hard rows and moves to its
         solution by an exact line search on phi; it stops when the step leaves V
-        unchanged and u where it was (then grad phi is grad of that QP's objective: the
-        exact optimum, to rounding). The data are the QP's rows (r x m), never the
+        unchanged after a full step, or when the step is below :data:`RELAXED_NEWTON_TOL`
+        (u minimises that QP: grad phi is the gradient of its objective, so u is the exact
+        optimum, to rounding). The data are the QP's rows (r x m), never the
         (r + m) x (2r + m) lifted problem. Cold, history-free. None when DAQP fails or
         :data:`RELAXED_NEWTON_STEPS` steps do not converge (the caller then runs OSQP).
         """
@@ -851,7 +879,17 @@ class SafetyQP:
         eye2 = 2.0 * np.eye(m)
         rho = SLACK_PENALTY
         u, active = None, None
+        all_finite = bool(np.all(finite))
+        if all_finite:
+            a_f, b_f = a, b
+        else:
+            a_f, b_f = a[finite], b[finite]
         for _ in range(RELAXED_NEWTON_STEPS):
+            if u is None and not self.k:
+                # no general input rows: the start (the projection of u_nom) is a clip to the box
+                u = np.clip(u0, self._lower[r:], self._upper[r:]) if self.box else u0.copy()
+                active = finite & (a @ u - b > 0.0)
+                continue
             if u is None:
                 hess, grad = eye2, -2.0 * u0
             else:
@@ -867,12 +905,10 @@ class SafetyQP:
                 u = x
             else:
                 step = x - u
-                t = _exact_line_search(u - u0, step, a[finite] @ u - b[finite], a[finite] @ step, rho)
-                u_next = u + t * step
-                converged = t == 1.0 and not np.any(step)
-                u = u_next
-                if converged:
-                    return u
+                if float(np.max(np.abs(step))) <= RELAXED_NEWTON_TOL * (1.0 + float(np.max(np.abs(x)))):
+                    return x  # the minimiser of the model of phi on V is u itself, to rounding: optimal
+                t = _exact_line_search(u - u0, step, a_f @ u - b_f, a_f @ step, rho)
+                u = u + t * step
             new_active = finite & (a @ u - b > 0.0)
             if active is not None and np.array_equal(new_active, active) and t == 1.0:
                 # the same V twice with a full step: u minimises that QP, i.e. phi

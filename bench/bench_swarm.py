@@ -1,0 +1,172 @@
+"""The swarm (issue 23): regular against relaxed filter steps for N in {5, 10, 20, 50, 100}, Python and native.
+
+System: the swarm description (``scenarios/descriptions/swarm.py``, written for each N by
+:func:`scenarios.swarm.write_swarm_description`): n = m = 2N, r = N (N - 1) / 2 + 2N.
+
+Loop (both variants, both backends): the agents start on a jittered grid at spacing 0.6 m
+about the origin (seeded) and follow the description's nominal law (each to its antipode on
+the start circle), so the paths cross and the QP is active at every timed step; the plant is
+the swarm plant's dynamics, one Euler step of h = 1e-3 s per filter step (outside the timer).
+
+* ``regular``: the description's gains (d_bar = 1.1 * 0.05 sqrt(N)); the QP is feasible and
+  active (status OPTIMAL).
+* ``relaxed``: d_bar = ``RELAXED_D_BAR`` (3 m/s): the rows of the crowded pairs cannot all be
+  met in the box, the QP is infeasible at every timed step and the filter returns the
+  slack-relaxed u (status INFEASIBLE): ``SafetyQP._solve_relaxed`` (fmu_src/rise_cbf_filter/qp.py).
+
+Timed in this process, one after the other (a shared machine: ratios are what carry over):
+Python ``SafetyFilter.step_values``; native ``fmi2DoStep`` of the native controller FMU
+(:func:`harness.build.native_controller.build_native_controller`), with its inputs set and
+outputs read around it. The figure per cell is the median step over ``--steps`` timed steps
+after ``--warmup``; the machine's load average is recorded.
+
+    .venv/bin/python bench/bench_swarm.py [--agents 5,10,20,50,100] [--steps 40] [--native]
+        [--json bench/results_swarm.json]
+    python docs/tables.py          # the table of docs/speed.md, from the JSON
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread (see bench/bench_qp_scaling.py)
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "fmu_src"))
+
+from plants.models.swarm import swarm_plant  # noqa: E402
+from rise_cbf_filter.system import load_description  # noqa: E402
+from scenarios.swarm import write_swarm_description  # noqa: E402
+
+H = 1e-3
+RELAXED_D_BAR = 3.0
+SPACING = 0.6
+STATUS_NAMES = {1: "OPTIMAL", 2: "INFEASIBLE", 3: "INACCURATE", 4: "FAILED"}
+
+
+def grid_start(agents: int, seed: int = 0) -> np.ndarray:
+    """The agents on a jittered square grid at spacing :data:`SPACING` about the origin, (2N,)."""
+    side = int(np.ceil(np.sqrt(agents)))
+    cells = np.array([(i, j) for i in range(side) for j in range(side)][:agents], dtype=float)
+    pos = (cells - cells.mean(axis=0)) * SPACING
+    pos += np.random.default_rng(seed).uniform(-0.02, 0.02, pos.shape)
+    return pos.ravel()
+
+
+def run_python(system, plant, x0, d_bar, warmup: int, steps: int) -> dict:
+    """The loop with the in-process filter: median and mean step (us), statuses."""
+    import dataclasses
+
+    cfg = dataclasses.replace(system.config, d_bar=float(d_bar))
+    filt = system.build_filter({}, cfg)
+    p = system.bound_params({})
+    x = np.array(x0, dtype=float)
+    times, statuses = [], {}
+    clock = time.perf_counter
+    for k in range(warmup + steps):
+        t = k * H
+        u_nom = np.asarray(system.nominal(t, x, p), dtype=float)
+        t0 = clock()
+        v = filt.step_values(t, x, u_nom, H)
+        dt = clock() - t0
+        if k >= warmup:
+            times.append(dt)
+            statuses[v.status.name] = statuses.get(v.status.name, 0) + 1
+        x = x + H * np.asarray(plant.dynamics(t, x, v.u, plant.params))
+    return {"median_us": 1e6 * float(np.median(times)), "mean_us": 1e6 * float(np.mean(times)), "statuses": statuses}
+
+
+def run_native(fmu: Path, system, plant, x0, d_bar, warmup: int, steps: int, name: str) -> dict:
+    """The loop with the native controller FMU (its built-in nominal): set x, fmi2DoStep, get u."""
+    from harness.fmi.fmi2_instance import FmuInstance
+
+    with FmuInstance(fmu, name, parameters={"d_bar": float(d_bar)}) as c:
+        inp = c.real_port(list(system.state_names))
+        out = c.real_port(list(system.input_names))
+        ints = c.integer_port(["qp_status"])
+        x = np.array(x0, dtype=float)
+        times, statuses = [], {}
+        clock = time.perf_counter
+        for k in range(warmup + steps):
+            t = k * H
+            inp.values[:] = x.tolist()
+            inp.set(t)
+            t0 = clock()
+            c.do_step(t, H)
+            dt = clock() - t0
+            u = np.array(out.get(), dtype=float)
+            if k >= warmup:
+                times.append(dt)
+                st = STATUS_NAMES.get(int(ints.get()[0]), "?")
+                statuses[st] = statuses.get(st, 0) + 1
+            x = x + H * np.asarray(plant.dynamics(t, x, u, plant.params))
+    return {"median_us": 1e6 * float(np.median(times)), "mean_us": 1e6 * float(np.mean(times)), "statuses": statuses}
+
+
+def measure(agents: int, workdir: Path, warmup: int, steps: int, native: bool) -> dict:
+    desc = write_swarm_description(agents, workdir / "descriptions")
+    system = load_description(desc)
+    plant = swarm_plant(agents)
+    x0 = grid_start(agents)
+    row = {"agents": agents, "n": system.n, "r": int(len(system.barrier_value(x0, system.params))),
+           "d_bar": system.config.d_bar, "relaxed_d_bar": RELAXED_D_BAR}
+    row["python"] = {"regular": run_python(system, plant, x0, system.config.d_bar, warmup, steps),
+                     "relaxed": run_python(system, plant, x0, RELAXED_D_BAR, warmup, steps)}
+    py = row["python"]
+    py["ratio"] = py["relaxed"]["median_us"] / py["regular"]["median_us"]
+    print(f"N = {agents:3d} python: regular {py['regular']['median_us']:9.1f} us {py['regular']['statuses']}, "
+          f"relaxed {py['relaxed']['median_us']:9.1f} us {py['relaxed']['statuses']} (x{py['ratio']:.2f})",
+          flush=True)
+    if native:
+        try:
+            from harness.build.native_controller import build_native_controller
+
+            t0 = time.perf_counter()
+            fmu = build_native_controller(desc, workdir / f"native_{agents}")
+            build_s = time.perf_counter() - t0
+            nat = {"regular": run_native(fmu, system, plant, x0, system.config.d_bar, warmup, steps, f"r{agents}"),
+                   "relaxed": run_native(fmu, system, plant, x0, RELAXED_D_BAR, warmup, steps, f"x{agents}"),
+                   "build_s": round(build_s, 1)}
+            nat["ratio"] = nat["relaxed"]["median_us"] / nat["regular"]["median_us"]
+            row["native"] = nat
+            print(f"N = {agents:3d} native: regular {nat['regular']['median_us']:9.1f} us "
+                  f"{nat['regular']['statuses']}, relaxed {nat['relaxed']['median_us']:9.1f} us "
+                  f"{nat['relaxed']['statuses']} (x{nat['ratio']:.2f}; build {build_s:.0f} s)", flush=True)
+        except Exception as exc:  # noqa: BLE001 - a size the native backend cannot build is recorded as such
+            row["native"] = f"not built: {type(exc).__name__}: {str(exc)[:400]}"
+            print(f"N = {agents:3d} native: {row['native']}", flush=True)
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--agents", default="5,10,20,50,100")
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--native", action="store_true")
+    ap.add_argument("--json", default=str(ROOT / "bench" / "results_swarm.json"))
+    args = ap.parse_args(argv)
+    sizes = [int(a) for a in args.agents.split(",")]
+    load_before = os.getloadavg()
+    with tempfile.TemporaryDirectory(prefix="bench_swarm_") as tmp:
+        rows = [measure(n, Path(tmp), args.warmup, args.steps, args.native) for n in sizes]
+    out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
+                       "load_average_before": [round(v, 2) for v in load_before],
+                       "load_average_after": [round(v, 2) for v in os.getloadavg()]},
+           "h": H, "steps": args.steps, "warmup": args.warmup, "rows": rows}
+    Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
