@@ -18,7 +18,8 @@ Timed in this process, one after the other (a shared machine: ratios are what ca
 Python ``SafetyFilter.step_values``; native ``fmi2DoStep`` of the native controller FMU
 (:func:`harness.build.native_controller.build_native_controller`), with its inputs set and
 outputs read around it. The figure per cell is the median step over ``--steps`` timed steps
-after ``--warmup``; the machine's load average is recorded.
+after ``--warmup``; the machine's 1-minute load average after each size is recorded
+(``--append`` merges sizes measured in separate processes into one JSON).
 
     .venv/bin/python bench/bench_swarm.py [--agents 5,10,20,50,100] [--steps 40] [--native]
         [--json bench/results_swarm.json]
@@ -62,13 +63,20 @@ def grid_start(agents: int, seed: int = 0) -> np.ndarray:
     return pos.ravel()
 
 
+def params_for(agents: int) -> dict:
+    """Description parameters of the benchmark: the defaults up to 50 agents; from there a
+    larger arena and start circle (100 agents do not fit 0.5 m apart on the circle of 4 m)."""
+    return {} if agents <= 50 else {"arena": 10.0, "circle": 8.5}
+
+
 def run_python(system, plant, x0, d_bar, warmup: int, steps: int) -> dict:
     """The loop with the in-process filter: median and mean step (us), statuses."""
     import dataclasses
 
     cfg = dataclasses.replace(system.config, d_bar=float(d_bar))
-    filt = system.build_filter({}, cfg)
-    p = system.bound_params({})
+    params = params_for(system.n // 2)
+    filt = system.build_filter(params, cfg)
+    p = system.bound_params(params)
     x = np.array(x0, dtype=float)
     times, statuses = [], {}
     clock = time.perf_counter
@@ -89,7 +97,7 @@ def run_native(fmu: Path, system, plant, x0, d_bar, warmup: int, steps: int, nam
     """The loop with the native controller FMU (its built-in nominal): set x, fmi2DoStep, get u."""
     from harness.fmi.fmi2_instance import FmuInstance
 
-    with FmuInstance(fmu, name, parameters={"d_bar": float(d_bar)}) as c:
+    with FmuInstance(fmu, name, parameters={"d_bar": float(d_bar), **params_for(system.n // 2)}) as c:
         inp = c.real_port(list(system.state_names))
         out = c.real_port(list(system.input_names))
         ints = c.integer_port(["qp_status"])
@@ -118,6 +126,7 @@ def measure(agents: int, workdir: Path, warmup: int, steps: int, native: bool) -
     plant = swarm_plant(agents)
     x0 = grid_start(agents)
     row = {"agents": agents, "n": system.n, "r": int(len(system.barrier_value(x0, system.params))),
+           "params": params_for(agents),
            "d_bar": system.config.d_bar, "relaxed_d_bar": RELAXED_D_BAR}
     row["python"] = {"regular": run_python(system, plant, x0, system.config.d_bar, warmup, steps),
                      "relaxed": run_python(system, plant, x0, RELAXED_D_BAR, warmup, steps)}
@@ -147,6 +156,37 @@ def measure(agents: int, workdir: Path, warmup: int, steps: int, native: bool) -
     return row
 
 
+def _cell(v) -> str:
+    return f"{v:,.0f}" if v >= 100 else f"{v:.1f}"
+
+
+def _backend_cells(entry) -> list:
+    if not isinstance(entry, dict):
+        return ["not built", "", ""]
+    reg, rel = entry["regular"], entry["relaxed"]
+    return [_cell(reg["median_us"]), _cell(rel["median_us"]), f"{entry['ratio']:.2f}"]
+
+
+def _statuses(entry) -> str:
+    if not isinstance(entry, dict):
+        return ""
+    return ", ".join(f"{k} {v}" for k, v in sorted(entry["relaxed"]["statuses"].items()))
+
+
+def markdown(results: dict) -> str:
+    """The table of docs/speed.md (median us per step; ratio = relaxed / regular, same process)."""
+    head = ("agents N", "n = m", "r", "Python regular (us)", "Python relaxed (us)", "ratio",
+            "native regular (us)", "native relaxed (us)", "ratio", "relaxed statuses (Python)", "load avg")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in sorted(results["rows"], key=lambda r: r["agents"]):
+        load = row.get("load_average")
+        cells = [str(row["agents"]), str(row["n"]), f"{row['r']:,}", *_backend_cells(row["python"]),
+                 *_backend_cells(row.get("native")), _statuses(row["python"]),
+                 f"{load[0]:.1f}" if load else ""]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--agents", default="5,10,20,50,100")
@@ -154,16 +194,22 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--native", action="store_true")
     ap.add_argument("--json", default=str(ROOT / "bench" / "results_swarm.json"))
+    ap.add_argument("--append", action="store_true", help="keep the JSON's rows of other N")
     args = ap.parse_args(argv)
     sizes = [int(a) for a in args.agents.split(",")]
-    load_before = os.getloadavg()
+    rows = []
     with tempfile.TemporaryDirectory(prefix="bench_swarm_") as tmp:
-        rows = [measure(n, Path(tmp), args.warmup, args.steps, args.native) for n in sizes]
-    out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
-                       "load_average_before": [round(v, 2) for v in load_before],
-                       "load_average_after": [round(v, 2) for v in os.getloadavg()]},
-           "h": H, "steps": args.steps, "warmup": args.warmup, "rows": rows}
+        for n in sizes:
+            row = measure(n, Path(tmp), args.warmup, args.steps, args.native)
+            row.update(load_average=[round(v, 2) for v in os.getloadavg()], steps=args.steps, warmup=args.warmup)
+            rows.append(row)
+    if args.append and Path(args.json).is_file():
+        kept = [r for r in json.loads(Path(args.json).read_text())["rows"] if r["agents"] not in sizes]
+        rows = kept + rows
+    out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
+           "h": H, "rows": sorted(rows, key=lambda r: r["agents"])}
     Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
+    print(markdown(out))
     print(f"wrote {args.json}")
     return 0
 

@@ -422,11 +422,17 @@ def secondary_model_table(root: Path) -> str:
 # --- the QP's scaling (bench/results_qp_scaling.json) -----------------------------------------
 
 QP_SCALING = "bench/results_qp_scaling.json"
+SWARM = "bench/results_swarm.json"
 
 
 def qp_scaling_table(root: Path) -> str:
     """docs/qp_scaling.md: the step's cost against the QP's size, per solver."""
     return _bench_module(root, "bench_qp_scaling").markdown(_json(root, QP_SCALING))
+
+
+def swarm_table(root: Path) -> str:
+    """docs/speed.md: the swarm's regular and relaxed steps against N, Python and native."""
+    return _bench_module(root, "bench_swarm").markdown(_json(root, SWARM))
 
 
 TABLES = {t.name: t for t in [
@@ -443,6 +449,7 @@ TABLES = {t.name: t for t in [
     Table("reproducibility", "docs/developers.md", (REPRODUCIBILITY,), reproducibility_table),
     Table("qp-scaling", "docs/qp_scaling.md", (QP_SCALING,), qp_scaling_table),
     Table("secondary-model", "docs/secondary_model.md", (SECONDARY_MODEL,), secondary_model_table),
+    Table("swarm", "docs/speed.md", (SWARM,), swarm_table),
 ]}
 
 #: Tables with figures that are not generated: (page, the table's first cell) -> why. Either

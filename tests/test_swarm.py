@@ -24,7 +24,7 @@ from rise_cbf_filter.qp import QPStatus, SafetyQP
 from rise_cbf_filter.system import central_difference_jacobian, load_description
 from scenarios.closed_loop import simulate_scenario
 from scenarios.library import RUNNABLE
-from scenarios.swarm import swarm_scenario
+from scenarios.swarm import swarm_scenario, write_swarm_description
 
 AGENTS = 5
 
@@ -145,3 +145,42 @@ def test_swarm_through_fmus_has_its_verdicts_and_plot(swarm5, tmp_path):
     assert abs(d.min() - summary["min_distance"]) < 1e-12
     path = plot_swarm(record.t, x, summary, tmp_path / "swarm.png", arena=5.0, r0=0.5)
     assert path.stat().st_size > 10000
+
+
+# --- the native backend: numpy's vectorized idioms trace -------------------------------------
+def test_vectorized_swarm_description_traces_natively(tmp_path):
+    from native_controller.generate import trace_system
+
+    system = load_description(write_swarm_description(3, tmp_path))  # 3 agents: 3 pairs + 6 arena rows
+    traced = trace_system(system)  # verify_trace inside: every function against the Python callbacks
+    x = np.random.default_rng(5).uniform(-4.0, 4.0, 6)
+    p = [system.params[k] for k in traced.real_params]
+    jac = np.array(traced.functions["J", 0](0.0, x, p)).reshape(9, 6)  # row-major
+    assert np.max(np.abs(jac - system.jacobian(x, system.params))) < 1e-12
+    nom = np.array(traced.functions["NOM", 0](0.0, x, p)).ravel()
+    assert np.max(np.abs(nom - system.nominal(0.0, x, system.params))) < 1e-12
+
+
+def test_an_idiom_the_tracer_cannot_follow_is_named_with_the_alternative(tmp_path):
+    from native_controller.generate import TraceError, trace_system
+
+    path = tmp_path / "norms.py"
+    path.write_text(
+        "import numpy as np\n"
+        "from rise_cbf_filter.config import FilterConfig\n"
+        "from rise_cbf_filter.system import SystemDescription\n\n"
+        "def describe(resources):\n"
+        "    def barrier(t, x, p):\n"
+        "        pos = x.reshape(2, 2)\n"
+        "        return np.array([0.25 - np.sum(np.maximum(pos[0] - pos[1], 0.0) ** 2)])\n"
+        "    def jacobian(t, x, p):\n"
+        "        e = x[:2] - x[2:]\n"
+        "        jac = np.zeros((1, 4))\n"
+        "        jac[0, :2], jac[0, 2:] = -2.0 * e, 2.0 * e\n"
+        "        return jac\n"
+        "    return SystemDescription(name='Norms', n=4, m=4, barrier=barrier, barrier_jacobian=jacobian,\n"
+        "                             config=FilterConfig(), sample_lower=(-1.0,) * 4, sample_upper=(1.0,) * 4)\n")
+    with pytest.raises(TraceError, match=r"cannot trace barrier B\(t, x, params\) with CasADi SX symbols: a Python "
+                                         r"branch on a traced value.*docs/native_controller.md, section "
+                                         r"'Vectorized descriptions'"):
+        trace_system(load_description(path))

@@ -372,27 +372,14 @@ class SafetyQP:
         self._solver = osqp.OSQP(algebra="builtin")
         self._solver.setup(sp.csc_matrix(2.0 * np.eye(self.m)), self._q, _dense_csc(self.n_rows, self.m),
                            self._lower, np.zeros(self.n_rows), **dict(OSQP_SETTINGS, max_iter=self.max_iter))
-        # relaxed QP in (u, s): rows [A_bar -I; A_u 0; I 0 (box); 0 I (s >= 0)]
-        self._ar = np.zeros((self.n_rows + self.r, self.m + self.r))
-        self._ar[:self.r, self.m:] = -np.eye(self.r)
-        self._ar[self.n_rows:, self.m:] = np.eye(self.r)
-        self._ar_pattern = _dense_csc(*self._ar.shape)
-        self._pr_diag = np.r_[np.full(self.m, 2.0), np.full(self.r, 2.0 * SLACK_PENALTY)]
-        p_relaxed = sp.diags(self._pr_diag).tocsc()
-        self._qr = np.zeros(self.m + self.r)
-        self._qr_zero = np.zeros(self.m + self.r)
-        self._zr_x = np.zeros(self.m + self.r)
-        self._zr_y = np.zeros(self.n_rows + self.r)
-        self._lr = np.r_[self._lower, np.zeros(self.r)]
-        self._ur = np.r_[np.zeros(self.n_rows), np.full(self.r, np.inf)]
-        self._relaxed = osqp.OSQP(algebra="builtin")
-        self._relaxed.setup(p_relaxed, self._qr, self._ar_pattern, self._lr, self._ur,
-                            **dict(RELAXED_SETTINGS, max_iter=RELAXED_ITER_FACTOR * self.max_iter))
-        # the compiled solvers, driven directly (the Python wrapper's update/solve cost ~15 us more)
-        self._ext, self._ext_relaxed = _compiled(self._solver), _compiled(self._relaxed)
+        # the relaxed QP's OSQP instance (lifted, dense: (r + m) x (2r + m)) is set up on first
+        # use (_setup_lifted): at r = 1,325 its setup alone factorizes ~4 million entries, and with
+        # DAQP the relaxed QP is solved without it (_solve_relaxed_newton)
+        self._ext_relaxed = None
+        # the compiled solver, driven directly (the Python wrapper's update/solve cost ~15 us more)
+        self._ext = _compiled(self._solver)
         self._infinity = float(self._solver.constant("OSQP_INFTY"))
         self._lo_buf, self._up_buf = np.zeros(self.n_rows), np.zeros(self.n_rows)
-        self._lr_buf, self._ur_buf = np.zeros(self.n_rows + self.r), np.zeros(self.n_rows + self.r)
         self._rho_setup = self.rho
         # the bounds as Python floats (mirrors of _upper, _lower) and the held constant A rows
         self._up_list = self._upper.tolist()
@@ -916,7 +903,32 @@ class SafetyQP:
             active = new_active
         return None
 
+    def _setup_lifted(self) -> None:
+        """The OSQP instance of the lifted relaxed QP in (u, s): rows [A_bar -I; A_u 0; I 0 (box);
+        0 I (s >= 0)], set up once, on the first lifted solve (the same setup whenever it is
+        made: every lifted solve starts cold from rho = RHO_SETUP, so its result does not
+        depend on when)."""
+        self._ar = np.zeros((self.n_rows + self.r, self.m + self.r))
+        self._ar[:self.r, self.m:] = -np.eye(self.r)
+        self._ar[self.n_rows:, self.m:] = np.eye(self.r)
+        self._ar_pattern = _dense_csc(*self._ar.shape)
+        self._pr_diag = np.r_[np.full(self.m, 2.0), np.full(self.r, 2.0 * SLACK_PENALTY)]
+        p_relaxed = sp.diags(self._pr_diag).tocsc()
+        self._qr = np.zeros(self.m + self.r)
+        self._qr_zero = np.zeros(self.m + self.r)
+        self._zr_x = np.zeros(self.m + self.r)
+        self._zr_y = np.zeros(self.n_rows + self.r)
+        self._lr = np.r_[np.full(self.n_rows, -np.inf), np.zeros(self.r)]
+        self._ur = np.r_[np.zeros(self.n_rows), np.full(self.r, np.inf)]
+        self._relaxed = osqp.OSQP(algebra="builtin")
+        self._relaxed.setup(p_relaxed, self._qr, self._ar_pattern, self._lr, self._ur,
+                            **dict(RELAXED_SETTINGS, max_iter=RELAXED_ITER_FACTOR * self.max_iter))
+        self._ext_relaxed = _compiled(self._relaxed)
+        self._lr_buf, self._ur_buf = np.zeros(self.n_rows + self.r), np.zeros(self.n_rows + self.r)
+
     def _solve_relaxed_lifted(self, u_nom):
+        if self._ext_relaxed is None:
+            self._setup_lifted()
         m, r, n = self.m, self.r, self.n_rows
         ar = self._ar
         ar[:n, :m] = self._a
