@@ -18,7 +18,11 @@ Timed in this process, one after the other (a shared machine: ratios are what ca
 Python ``SafetyFilter.step_values``; native ``fmi2DoStep`` of the native controller FMU
 (:func:`harness.build.native_controller.build_native_controller`), with its inputs set and
 outputs read around it. The figure per cell is the median step over ``--steps`` timed steps
-after ``--warmup``; the machine's 1-minute load average after each size is recorded
+after ``--warmup``, in CPU time of the timing thread (``time.thread_time``: on a machine shared
+by many processes a wall-clock step longer than a scheduler slice waits for the CPU, which
+inflated the longer relaxed steps far more than the short regular ones; the wall-clock median
+is recorded beside it, ``wall_median_us``); cells marked "(wall)" are wall-clock figures of an
+earlier run; the machine's 1-minute load average after each size is recorded
 (``--append`` merges sizes measured in separate processes into one JSON).
 
     .venv/bin/python bench/bench_swarm.py [--agents 5,10,20,50,100] [--steps 40] [--native]
@@ -78,19 +82,21 @@ def run_python(system, plant, x0, d_bar, warmup: int, steps: int) -> dict:
     filt = system.build_filter(params, cfg)
     p = system.bound_params(params)
     x = np.array(x0, dtype=float)
-    times, statuses = [], {}
-    clock = time.perf_counter
+    times, walls, statuses = [], [], {}
+    clock, cpu = time.perf_counter, time.thread_time
     for k in range(warmup + steps):
         t = k * H
         u_nom = np.asarray(system.nominal(t, x, p), dtype=float)
-        t0 = clock()
+        t0, c0 = clock(), cpu()
         v = filt.step_values(t, x, u_nom, H)
-        dt = clock() - t0
+        dt, dc = clock() - t0, cpu() - c0
         if k >= warmup:
-            times.append(dt)
+            times.append(dc)
+            walls.append(dt)
             statuses[v.status.name] = statuses.get(v.status.name, 0) + 1
         x = x + H * np.asarray(plant.dynamics(t, x, v.u, plant.params))
-    return {"median_us": 1e6 * float(np.median(times)), "mean_us": 1e6 * float(np.mean(times)), "statuses": statuses}
+    return {"median_us": 1e6 * float(np.median(times)), "mean_us": 1e6 * float(np.mean(times)),
+            "wall_median_us": 1e6 * float(np.median(walls)), "clock": "thread", "statuses": statuses}
 
 
 def run_native(fmu: Path, system, plant, x0, d_bar, warmup: int, steps: int, name: str) -> dict:
@@ -102,22 +108,24 @@ def run_native(fmu: Path, system, plant, x0, d_bar, warmup: int, steps: int, nam
         out = c.real_port(list(system.input_names))
         ints = c.integer_port(["qp_status"])
         x = np.array(x0, dtype=float)
-        times, statuses = [], {}
-        clock = time.perf_counter
+        times, walls, statuses = [], [], {}
+        clock, cpu = time.perf_counter, time.thread_time
         for k in range(warmup + steps):
             t = k * H
             inp.values[:] = x.tolist()
             inp.set(t)
-            t0 = clock()
+            t0, c0 = clock(), cpu()
             c.do_step(t, H)
-            dt = clock() - t0
+            dt, dc = clock() - t0, cpu() - c0
             u = np.array(out.get(), dtype=float)
             if k >= warmup:
-                times.append(dt)
+                times.append(dc)
+                walls.append(dt)
                 st = STATUS_NAMES.get(int(ints.get()[0]), "?")
                 statuses[st] = statuses.get(st, 0) + 1
             x = x + H * np.asarray(plant.dynamics(t, x, u, plant.params))
-    return {"median_us": 1e6 * float(np.median(times)), "mean_us": 1e6 * float(np.mean(times)), "statuses": statuses}
+    return {"median_us": 1e6 * float(np.median(times)), "mean_us": 1e6 * float(np.mean(times)),
+            "wall_median_us": 1e6 * float(np.median(walls)), "clock": "thread", "statuses": statuses}
 
 
 def measure(agents: int, workdir: Path, warmup: int, steps: int, native: bool) -> dict:
@@ -164,7 +172,8 @@ def _backend_cells(entry) -> list:
     if not isinstance(entry, dict):
         return ["not built", "", ""]
     reg, rel = entry["regular"], entry["relaxed"]
-    return [_cell(reg["median_us"]), _cell(rel["median_us"]), f"{entry['ratio']:.2f}"]
+    mark = "" if reg.get("clock") == "thread" else " (wall)"
+    return [_cell(reg["median_us"]) + mark, _cell(rel["median_us"]) + mark, f"{entry['ratio']:.2f}"]
 
 
 def _statuses(entry) -> str:

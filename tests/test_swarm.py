@@ -184,3 +184,11 @@ def test_an_idiom_the_tracer_cannot_follow_is_named_with_the_alternative(tmp_pat
                                          r"branch on a traced value.*docs/native_controller.md, section "
                                          r"'Vectorized descriptions'"):
         trace_system(load_description(path))
+
+
+def test_run_and_matrix_accept_the_swarm():
+    from harness.commands import matrix, run
+
+    # the names `rise-cbf run` and `rise-cbf matrix` accept (the matrix's default: all of them)
+    assert "swarm" in run.SCENARIOS and "swarm" in matrix.SCENARIOS
+    assert run.SCENARIOS["swarm"] is RUNNABLE["swarm"]
