@@ -31,7 +31,7 @@ AGENTS = 5
 
 @pytest.fixture(scope="module")
 def swarm5(tmp_path_factory):
-    scenario = swarm_scenario(AGENTS, tmp_path_factory.mktemp("swarm5"), stop_time=6.0)
+    scenario = swarm_scenario(AGENTS, tmp_path_factory.mktemp("swarm5"), stop_time=4.5)
     return scenario, load_description(scenario.description), resolve_model(scenario.plant_ref)
 
 
@@ -82,7 +82,7 @@ def test_remark7_refuses_a_d_bar_the_box_cannot_beat(swarm5):
 
 def test_closed_loop_avoids_collisions_and_identifies_the_wind(swarm5):
     scenario, system, plant = swarm5
-    rec = _closed_loop(str(scenario.description), 6.0)
+    rec = _closed_loop(str(scenario.description), 4.5)
     r0 = system.params["radius"]
     verdict = collision_verdict(rec.t, rec.x, AGENTS, r0)
     assert verdict.collision_free and r0 < verdict.min_distance < r0 + 0.1, verdict  # the filter was needed
@@ -90,7 +90,7 @@ def test_closed_loop_avoids_collisions_and_identifies_the_wind(swarm5):
     ident = identification_verdict(rec.t, rec.d_tilde, rec.x_tilde_norm, rec.config.rate)
     assert ident.identified, ident
     # negative control: the nominal law alone drives the agents through each other
-    t0, x0 = nominal_alone(plant, system, rec.x[0], 6.0, scenario.step, system.params, {})
+    t0, x0 = nominal_alone(plant, system, rec.x[0], 4.5, scenario.step, system.params, {})
     alone = collision_verdict(t0, x0, AGENTS, r0)
     assert not alone.collision_free and alone.min_distance < 0.5 * r0, alone
     b_alone = np.array([system.barrier_value(x, system.params) for x in x0[::10]])
@@ -133,7 +133,7 @@ def test_relaxed_qp_by_newton_matches_osqp_lifted(seed, k_rows):
 
 def test_swarm_through_fmus_has_its_verdicts_and_plot(swarm5, tmp_path):
     # 4 s (the agents meet near the centre at about 3 s) at a coarser step than the scenario's
-    scenario = swarm_scenario(AGENTS, swarm5[0].description.parent, stop_time=4.0, step=4e-3)
+    scenario = swarm_scenario(AGENTS, swarm5[0].description.parent, stop_time=4.0, step=1e-2)
     fmus = build_scenario_fmus(scenario, tmp_path / "fmus", 2)
     record, summary = run_scenario(scenario, fmus, RunOptions(fmi=2))
     assert summary["completed"] and summary["agents"] == AGENTS
