@@ -1,7 +1,7 @@
 """The swarm (issue 23): regular against relaxed filter steps for N in {5, 10, 20, 50, 100}, Python and native.
 
 System: the swarm description (``scenarios/descriptions/swarm.py``, written for each N by
-:func:`scenarios.swarm.write_swarm_description`): n = m = 2N, r = N (N - 1) / 2 + 2N.
+:func:`rise_cbf.scenarios.swarm.write_swarm_description`): n = m = 2N, r = N (N - 1) / 2 + 2N.
 
 Loop (both variants, both backends): the agents start on a jittered grid at spacing 0.6 m
 about the origin (seeded) and follow the description's nominal law (each to its antipode on
@@ -16,7 +16,7 @@ the swarm plant's dynamics, one Euler step of h = 1e-3 s per filter step (outsid
 
 Timed in this process, one after the other (a shared machine: ratios are what carry over):
 Python ``SafetyFilter.step_values``; native ``fmi2DoStep`` of the native controller FMU
-(:func:`harness.build.native_controller.build_native_controller`), with its inputs set and
+(:func:`rise_cbf.harness.build.native_controller.build_native_controller`), with its inputs set and
 outputs read around it. The figure per cell is the median step over ``--steps`` timed steps
 after ``--warmup``, in CPU time of the timing thread (``time.thread_time``: on a machine shared
 by many processes a wall-clock step longer than a scheduler slice waits for the CPU, which
@@ -48,9 +48,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "fmu_src"))
 
-from plants.models.swarm import swarm_plant  # noqa: E402
-from rise_cbf_filter.system import load_description  # noqa: E402
-from scenarios.swarm import write_swarm_description  # noqa: E402
+from rise_cbf.plants.models.swarm import swarm_plant  # noqa: E402
+from rise_cbf.rise_cbf_filter.system import load_description  # noqa: E402
+from rise_cbf.scenarios.swarm import write_swarm_description  # noqa: E402
 
 H = 1e-3
 RELAXED_D_BAR = 3.0
@@ -101,7 +101,7 @@ def run_python(system, plant, x0, d_bar, warmup: int, steps: int) -> dict:
 
 def run_native(fmu: Path, system, plant, x0, d_bar, warmup: int, steps: int, name: str) -> dict:
     """The loop with the native controller FMU (its built-in nominal): set x, fmi2DoStep, get u."""
-    from harness.fmi.fmi2_instance import FmuInstance
+    from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
 
     with FmuInstance(fmu, name, parameters={"d_bar": float(d_bar), **params_for(system.n // 2)}) as c:
         inp = c.real_port(list(system.state_names))
@@ -145,7 +145,7 @@ def measure(agents: int, workdir: Path, warmup: int, steps: int, native: bool) -
           flush=True)
     if native:
         try:
-            from harness.build.native_controller import build_native_controller
+            from rise_cbf.harness.build.native_controller import build_native_controller
 
             t0 = time.perf_counter()
             fmu = build_native_controller(desc, workdir / f"native_{agents}")

@@ -1,7 +1,7 @@
 """Tracing Python callbacks with CasADi SX symbols, for the native FMUs' generators.
 
-Both generators use it: :mod:`native_controller.generate` (a system description's callbacks)
-and :mod:`harness.build.native_plants` (a plant model's dynamics and ground truth). CasADi is
+Both generators use it: :mod:`rise_cbf.native_controller.generate` (a system description's callbacks)
+and :mod:`rise_cbf.harness.build.native_plants` (a plant model's dynamics and ground truth). CasADi is
 needed at build time only (``pip install '.[native]'``); the FMUs need nothing at run time.
 
 * :func:`import_casadi`: the ``casadi`` module, or :class:`TraceError` saying what to install;

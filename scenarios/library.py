@@ -1,6 +1,6 @@
 """The library's scenarios: plant model, controller description, horizon, negative controls.
 
-``SCENARIOS[name]`` is a :class:`~scenarios.scenario.Scenario` (``RUNNABLE`` adds the
+``SCENARIOS[name]`` is a :class:`~rise_cbf.scenarios.scenario.Scenario` (``RUNNABLE`` adds the
 large ones, :data:`LARGE_SCENARIOS`: the swarm). Every description except the
 paper's has a built-in nominal law, which is the scenario's nominal controller. Each
 negative control is a set of controller-parameter overrides that must be flagged; the
@@ -19,8 +19,8 @@ boundary, so 'model' mode is safe there; beta = 0 converges wherever d drifts sl
 """
 from __future__ import annotations
 
-from scenarios.scenario import DESCRIPTIONS_DIR, Preset, Scenario
-from scenarios.swarm import swarm_scenario
+from rise_cbf.scenarios.scenario import DESCRIPTIONS_DIR, Preset, Scenario
+from rise_cbf.scenarios.swarm import swarm_scenario
 
 #: How each negative-control label must be flagged.
 EXPECTED_FLAGS = {"model-only": "unsafe", "beta-zero": "unidentified", "robust": "conservative"}
@@ -57,39 +57,39 @@ SCENARIOS: dict[str, Scenario] = {
     # comes from the spiral tracker FMU (plants/fmu/spiral_tracker.py), which the runner
     # connects to the controller's u_nom inputs.
     "paper": Scenario(
-        name="paper", plant_ref="plants.models.paper:PAPER_PLANT", description=DESCRIPTIONS_DIR / "paper.py",
+        name="paper", plant_ref="rise_cbf.plants.models.paper:PAPER_PLANT", description=DESCRIPTIONS_DIR / "paper.py",
         stop_time=PAPER_STOP_TIME, step=PAPER_STEP, x0=(0.0, 0.0),
         summary="Sec. V of the paper: xdot = f_k(x) + u, square |x_i| <= 1, DNN + RISE, spiral tracker nominal",
         negative_controls={"model-only": dict(MODEL_ONLY), "robust": dict(ROBUST)},
         presets=PAPER_PRESETS,
     ),
     "acc": Scenario(
-        name="acc", plant_ref="plants.models.acc:ACC_PLANT", description=DESCRIPTIONS_DIR / "acc.py",
+        name="acc", plant_ref="rise_cbf.plants.models.acc:ACC_PLANT", description=DESCRIPTIONS_DIR / "acc.py",
         stop_time=40.0, step=5e-3, x0=(10.0, 80.0),
         summary="Adaptive cruise control (Ames et al. 2014): unknown rolling resistance, headway 1.8 s, |u| <= 0.3 g; "
                 "accelerates at the bound from 10 m/s, closes in on the 14 m/s lead",
         negative_controls={"robust": dict(ROBUST)},
     ),
     "robot": Scenario(
-        name="robot", plant_ref="plants.models.robot:ROBOT_PLANT", description=DESCRIPTIONS_DIR / "robot.py",
+        name="robot", plant_ref="rise_cbf.plants.models.robot:ROBOT_PLANT", description=DESCRIPTIONS_DIR / "robot.py",
         stop_time=10.0, step=1e-3, x0=(-3.0, 1.5),
         summary="Planar single integrator in an unknown wind, go-to-goal through a disc obstacle",
         negative_controls={"model-only": dict(MODEL_ONLY), "beta-zero": dict(BETA_ZERO), "robust": dict(ROBUST)},
     ),
     "timevarying": Scenario(
-        name="timevarying", plant_ref="plants.models.timevarying:TIMEVARYING_PLANT",
+        name="timevarying", plant_ref="rise_cbf.plants.models.timevarying:TIMEVARYING_PLANT",
         description=DESCRIPTIONS_DIR / "timevarying.py", stop_time=12.0, step=5e-4, x0=(0.0, 0.0),
         summary="Time as a state: p_dot = u + 0.5 sin(tau), |p| <= 1, nominal pushes to p = 2",
         negative_controls={"model-only": dict(MODEL_ONLY), "beta-zero": dict(BETA_ZERO), "robust": dict(ROBUST)},
     ),
     "linear": Scenario(
-        name="linear", plant_ref="plants.models.linear:LINEAR_PLANT", description=DESCRIPTIONS_DIR / "linear.py",
+        name="linear", plant_ref="rise_cbf.plants.models.linear:LINEAR_PLANT", description=DESCRIPTIONS_DIR / "linear.py",
         stop_time=8.0, step=1e-3, x0=(0.0, 0.0),
         summary="Mass-spring-damper with a softening spring, LQR nominal to x1 = 1.5, ECBF limit |x1| <= 1",
         negative_controls={"model-only": dict(MODEL_ONLY), "robust": dict(ROBUST)},
     ),
     "pendulum": Scenario(
-        name="pendulum", plant_ref="plants.models.pendulum:PENDULUM_PLANT", description=DESCRIPTIONS_DIR / "pendulum.py",
+        name="pendulum", plant_ref="rise_cbf.plants.models.pendulum:PENDULUM_PLANT", description=DESCRIPTIONS_DIR / "pendulum.py",
         stop_time=6.0, step=5e-4, x0=(0.0, 0.0),
         summary="Torque-limited pendulum with unknown damping and tanh Coulomb friction, |theta| <= pi/4, "
                 "PD swing to pi/2",

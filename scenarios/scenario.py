@@ -47,7 +47,7 @@ class Scenario:
     name : str
         CLI name, e.g. ``acc``.
     plant_ref : str or None
-        ``"module:ATTRIBUTE"`` of the :class:`~plants.plant_model.PlantModel` (the library's
+        ``"module:ATTRIBUTE"`` of the :class:`~rise_cbf.plants.plant_model.PlantModel` (the library's
         plant FMUs are built from it); None for a user's plant FMU (``plant_fmu``).
     description : Path
         The controller's system description file (its ``nominal`` is the scenario's
@@ -76,7 +76,7 @@ class Scenario:
         whose plant variables are named otherwise (by name when empty).
     kind : str
         ``"swarm"``: a run also gets the swarm's verdicts and plot
-        (:mod:`harness.runs.swarm_verdicts`, :mod:`harness.runs.plot_swarm`); ``""`` otherwise.
+        (:mod:`rise_cbf.harness.runs.swarm_verdicts`, :mod:`rise_cbf.harness.runs.plot_swarm`); ``""`` otherwise.
     """
 
     name: str

@@ -1,18 +1,18 @@
-"""The swarm scenario for any number of agents: its description file and its :class:`~scenarios.scenario.Scenario`.
+"""The swarm scenario for any number of agents: its description file and its :class:`~rise_cbf.scenarios.scenario.Scenario`.
 
 The library's ``swarm`` scenario has 20 agents (``scenarios/descriptions/swarm.py``, its
 ``AGENTS``). The number of agents fixes the FMU's dimensions (n = m = 2N,
 r = N (N - 1) / 2 + 2N), so another N is another description file:
 :func:`write_swarm_description` writes it (the library file with ``AGENTS = N``; the file
 is self-contained, as a controller FMU bundles it) and :func:`swarm_scenario` names it
-with the N-agent plant ``plants.models.swarm:SWARM_PLANT_<N>``.
+with the N-agent plant ``rise_cbf.plants.models.swarm:SWARM_PLANT_<N>``.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-from plants.models.swarm import DEFAULT_AGENTS, MAX_AGENTS, start_positions
-from scenarios.scenario import DESCRIPTIONS_DIR, Scenario
+from rise_cbf.plants.models.swarm import DEFAULT_AGENTS, MAX_AGENTS, start_positions
+from rise_cbf.scenarios.scenario import DESCRIPTIONS_DIR, Scenario
 
 #: The library's swarm description (N = DEFAULT_AGENTS).
 SWARM_DESCRIPTION = DESCRIPTIONS_DIR / "swarm.py"
@@ -30,7 +30,7 @@ def _check_agents(agents) -> int:
 
 def write_swarm_description(agents: int, folder: Path) -> Path:
     """Write the N-agent swarm description to ``folder/swarm_<N>.py`` and return its path
-    (the library's file for N = :data:`~plants.models.swarm.DEFAULT_AGENTS`)."""
+    (the library's file for N = :data:`~rise_cbf.plants.models.swarm.DEFAULT_AGENTS`)."""
     agents = _check_agents(agents)
     if agents == DEFAULT_AGENTS:
         return SWARM_DESCRIPTION
@@ -58,7 +58,7 @@ def swarm_scenario(agents: int = DEFAULT_AGENTS, folder: Path | None = None, sto
     if agents != DEFAULT_AGENTS and folder is None:
         raise ValueError(f"folder: got None for {agents} agents, expected a folder to write the description into")
     description = write_swarm_description(agents, folder) if agents != DEFAULT_AGENTS else SWARM_DESCRIPTION
-    ref = "plants.models.swarm:SWARM_PLANT" + ("" if agents == DEFAULT_AGENTS else f"_{agents}")
+    ref = "rise_cbf.plants.models.swarm:SWARM_PLANT" + ("" if agents == DEFAULT_AGENTS else f"_{agents}")
     return Scenario(
         name="swarm", plant_ref=ref, description=description, stop_time=stop_time, step=step,
         x0=tuple(float(v) for v in start_positions(agents, 4.0).ravel()),

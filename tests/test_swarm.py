@@ -14,17 +14,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.runs.plot_swarm import plot_swarm
-from harness.runs.scenario_run import RunOptions, build_scenario_fmus, run_scenario
-from harness.runs.swarm_verdicts import collision_verdict, nominal_alone, pairwise_distances
-from harness.runs.verdicts import identification_verdict, safety_verdict
-from plants.plant_model import resolve_model
-from rise_cbf_filter.config import ConfigError
-from rise_cbf_filter.qp import QPStatus, SafetyQP
-from rise_cbf_filter.system import central_difference_jacobian, load_description
-from scenarios.closed_loop import simulate_scenario
-from scenarios.library import RUNNABLE
-from scenarios.swarm import swarm_scenario, write_swarm_description
+from rise_cbf.harness.runs.plot_swarm import plot_swarm
+from rise_cbf.harness.runs.scenario_run import RunOptions, build_scenario_fmus, run_scenario
+from rise_cbf.harness.runs.swarm_verdicts import collision_verdict, nominal_alone, pairwise_distances
+from rise_cbf.harness.runs.verdicts import identification_verdict, safety_verdict
+from rise_cbf.plants.plant_model import resolve_model
+from rise_cbf.rise_cbf_filter.config import ConfigError
+from rise_cbf.rise_cbf_filter.qp import QPStatus, SafetyQP
+from rise_cbf.rise_cbf_filter.system import central_difference_jacobian, load_description
+from rise_cbf.scenarios.closed_loop import simulate_scenario
+from rise_cbf.scenarios.library import RUNNABLE
+from rise_cbf.scenarios.swarm import swarm_scenario, write_swarm_description
 
 AGENTS = 5
 
@@ -149,7 +149,7 @@ def test_swarm_through_fmus_has_its_verdicts_and_plot(swarm5, tmp_path):
 
 # --- the native backend: numpy's vectorized idioms trace -------------------------------------
 def test_vectorized_swarm_description_traces_natively(tmp_path):
-    from native_controller.generate import trace_system
+    from rise_cbf.native_controller.generate import trace_system
 
     system = load_description(write_swarm_description(3, tmp_path))  # 3 agents: 3 pairs + 6 arena rows
     traced = trace_system(system)  # verify_trace inside: every function against the Python callbacks
@@ -162,13 +162,13 @@ def test_vectorized_swarm_description_traces_natively(tmp_path):
 
 
 def test_an_idiom_the_tracer_cannot_follow_is_named_with_the_alternative(tmp_path):
-    from native_controller.generate import TraceError, trace_system
+    from rise_cbf.native_controller.generate import TraceError, trace_system
 
     path = tmp_path / "norms.py"
     path.write_text(
         "import numpy as np\n"
-        "from rise_cbf_filter.config import FilterConfig\n"
-        "from rise_cbf_filter.system import SystemDescription\n\n"
+        "from rise_cbf.rise_cbf_filter.config import FilterConfig\n"
+        "from rise_cbf.rise_cbf_filter.system import SystemDescription\n\n"
         "def describe(resources):\n"
         "    def barrier(t, x, p):\n"
         "        pos = x.reshape(2, 2)\n"
@@ -187,7 +187,7 @@ def test_an_idiom_the_tracer_cannot_follow_is_named_with_the_alternative(tmp_pat
 
 
 def test_run_and_matrix_accept_the_swarm():
-    from harness.commands import matrix, run
+    from rise_cbf.harness.commands import matrix, run
 
     # the names `rise-cbf run` and `rise-cbf matrix` accept (the matrix's default: all of them)
     assert "swarm" in run.SCENARIOS and "swarm" in matrix.SCENARIOS

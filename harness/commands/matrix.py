@@ -5,16 +5,16 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from scenarios.library import RUNNABLE as SCENARIOS  # with the large ones (the swarm)
+from rise_cbf.scenarios.library import RUNNABLE as SCENARIOS  # with the large ones (the swarm)
 
-from harness.commands.checks import check_multiple, check_out, check_settings, scenario_names
-from harness.commands.results import print_backend, run_jobs_and_report
-from harness.commands.run import scenario_of
-from harness.commands.user_errors import description_failure
-from harness.engines.tools import TOOLS
-from harness.runs.jobs import Job
-from harness.runs.loop_settings import loop_from_args, parse_settings
-from harness.runs.scenario_run import RunOptions, check_backend
+from rise_cbf.harness.commands.checks import check_multiple, check_out, check_settings, scenario_names
+from rise_cbf.harness.commands.results import print_backend, run_jobs_and_report
+from rise_cbf.harness.commands.run import scenario_of
+from rise_cbf.harness.commands.user_errors import description_failure
+from rise_cbf.harness.engines.tools import TOOLS
+from rise_cbf.harness.runs.jobs import Job
+from rise_cbf.harness.runs.loop_settings import loop_from_args, parse_settings
+from rise_cbf.harness.runs.scenario_run import RunOptions, check_backend
 
 
 def main(args) -> int:

@@ -4,21 +4,21 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from scenarios.library import RUNNABLE as SCENARIOS  # with the large ones (the swarm)
+from rise_cbf.scenarios.library import RUNNABLE as SCENARIOS  # with the large ones (the swarm)
 
-from harness.commands.checks import check_multiple, check_out, check_settings
-from harness.commands.results import print_backend, run_jobs_and_report
-from harness.commands.user_errors import description_failure
-from harness.runs.jobs import Job
-from harness.runs.loop_settings import loop_from_args, parse_settings
-from harness.runs.own_plant import own_plant_scenario
-from harness.runs.plant_binding import read_connect_map
-from harness.runs.scenario_run import RunOptions, check_backend
+from rise_cbf.harness.commands.checks import check_multiple, check_out, check_settings
+from rise_cbf.harness.commands.results import print_backend, run_jobs_and_report
+from rise_cbf.harness.commands.user_errors import description_failure
+from rise_cbf.harness.runs.jobs import Job
+from rise_cbf.harness.runs.loop_settings import loop_from_args, parse_settings
+from rise_cbf.harness.runs.own_plant import own_plant_scenario
+from rise_cbf.harness.runs.plant_binding import read_connect_map
+from rise_cbf.harness.runs.scenario_run import RunOptions, check_backend
 
 
 def main(args) -> int:
     """One scenario of the library, or the user's own description and plant FMU
-    (``--system D --plant P``), through the jobs of :mod:`harness.runs.jobs`."""
+    (``--system D --plant P``), through the jobs of :mod:`rise_cbf.harness.runs.jobs`."""
     try:
         scenario, fmi, interface = scenario_of(args)
         # --set values stay text here: they are typed by the controller's parameters

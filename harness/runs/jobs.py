@@ -8,16 +8,16 @@ from pathlib import Path
 from typing import Optional, Sequence, Union
 
 import numpy as np
-from rise_cbf_filter.system import load_description
+from rise_cbf.rise_cbf_filter.system import load_description
 
-from scenarios.library import RUNNABLE as SCENARIOS  # with the large ones (the swarm)
-from scenarios.scenario import Scenario
+from rise_cbf.scenarios.library import RUNNABLE as SCENARIOS  # with the large ones (the swarm)
+from rise_cbf.scenarios.scenario import Scenario
 
-from harness.engines.tools import resolve_coupling
-from harness.runs.plant_binding import CouplingError
-from harness.runs.processes import RunNotStarted, error_text, progress_callback, run_in_processes
-from harness.runs.report import write_run_reports
-from harness.runs.scenario_run import RunOptions, build_scenario_fmus, check_backend, coupled_system, run_scenario, \
+from rise_cbf.harness.engines.tools import resolve_coupling
+from rise_cbf.harness.runs.plant_binding import CouplingError
+from rise_cbf.harness.runs.processes import RunNotStarted, error_text, progress_callback, run_in_processes
+from rise_cbf.harness.runs.report import write_run_reports
+from rise_cbf.harness.runs.scenario_run import RunOptions, build_scenario_fmus, check_backend, coupled_system, run_scenario, \
     scenario_binding, scenario_signals
 
 
@@ -29,7 +29,7 @@ class Job:
     ----------
     scenario : str or Scenario
         A library scenario's name, or a scenario of the user's own (``run --system D
-        --plant P``: :class:`scenarios.scenario.Scenario` with ``plant_fmu``).
+        --plant P``: :class:`rise_cbf.scenarios.scenario.Scenario` with ``plant_fmu``).
     options : RunOptions
     """
 
@@ -38,7 +38,7 @@ class Job:
 
     @property
     def definition(self) -> Scenario:
-        """The :class:`scenarios.scenario.Scenario` that runs."""
+        """The :class:`rise_cbf.scenarios.scenario.Scenario` that runs."""
         if isinstance(self.scenario, Scenario):
             return self.scenario
         return SCENARIOS[self.scenario]
@@ -139,8 +139,8 @@ def check_jobs(jobs: Sequence[Job], fmus: dict, systems: Optional[dict] = None) 
 
     Raises
     ------
-    harness.runs.loop_settings.SettingError
-    harness.runs.plant_binding.CouplingError
+    rise_cbf.harness.runs.loop_settings.SettingError
+    rise_cbf.harness.runs.plant_binding.CouplingError
         For a user's plant (a library plant that does not fit is left to its job: its
         row reports it).
     """
@@ -156,7 +156,7 @@ def run_jobs(jobs: Sequence[Job], out_dir: Path, workers: Optional[int] = None, 
              show_progress: bool = True, keep_ssp: bool = False) -> list:
     """Build the FMUs once, check every job (:func:`check_jobs`), then run them in up to
     ``workers`` processes (spawned). A native backend's tools (a C compiler, CasADi) are
-    checked before anything is built (:func:`harness.runs.scenario_run.check_backend`)."""
+    checked before anything is built (:func:`rise_cbf.harness.runs.scenario_run.check_backend`)."""
     for backend in dict.fromkeys(job.options.backend for job in jobs):
         check_backend(backend)
     out_dir = Path(out_dir)

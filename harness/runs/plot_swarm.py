@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.runs.plot_style import MAX_POINTS, peak_decimate, pyplot, save, stride_of
-from harness.runs.swarm_verdicts import pairwise_distances
+from rise_cbf.harness.runs.plot_style import MAX_POINTS, peak_decimate, pyplot, save, stride_of
+from rise_cbf.harness.runs.swarm_verdicts import pairwise_distances
 
 
 def plot_swarm(t, x, summary: dict, path: Path, arena: float, r0: float, max_points: int = MAX_POINTS) -> Path:

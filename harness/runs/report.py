@@ -1,5 +1,5 @@
 """Reports of a run: CSV of trajectories, PNG plots (matplotlib; one module per plot:
-:mod:`harness.runs.plot_states`, ``plot_trajectory``, ``plot_identification``,
+:mod:`rise_cbf.harness.runs.plot_states`, ``plot_trajectory``, ``plot_identification``,
 ``plot_barrier``, ``plot_xy``), the verdict table."""
 from __future__ import annotations
 
@@ -10,14 +10,14 @@ from typing import Sequence
 
 import numpy as np
 
-from harness.engines.master import Record
-from harness.runs.plot_barrier import plot_barrier
-from harness.runs.plot_identification import plot_identification
-from harness.runs.plot_states import common_unit, plot_scenario
-from harness.runs.plot_swarm import plot_swarm
-from harness.runs.plot_style import fmt_barrier
-from harness.runs.plot_trajectory import plot_trajectory
-from harness.runs.plot_xy import plot_xy
+from rise_cbf.harness.engines.master import Record
+from rise_cbf.harness.runs.plot_barrier import plot_barrier
+from rise_cbf.harness.runs.plot_identification import plot_identification
+from rise_cbf.harness.runs.plot_states import common_unit, plot_scenario
+from rise_cbf.harness.runs.plot_swarm import plot_swarm
+from rise_cbf.harness.runs.plot_style import fmt_barrier
+from rise_cbf.harness.runs.plot_trajectory import plot_trajectory
+from rise_cbf.harness.runs.plot_xy import plot_xy
 
 __all__ = ["write_record_csv", "write_csv", "write_run_reports", "verdict_table", "plot_trajectory",
            "plot_identification", "plot_scenario", "plot_barrier", "plot_xy"]
@@ -39,7 +39,7 @@ def write_csv(record: Record, path: Path, every: int = 1, *, signals: dict) -> P
     """Trajectories, one row every ``every`` samples, plus ||d_tilde||, d and, when the
     signals have it (``b_true``), B at the plant's true state as ``B_true[i]``.
 
-    ``signals``: d and d_tilde (:func:`harness.runs.scenario_run.scenario_signals`)."""
+    ``signals``: d and d_tilde (:func:`rise_cbf.harness.runs.scenario_run.scenario_signals`)."""
     sig = signals
     n = sig["d"].shape[1]
     # without ground truth d and d_tilde are the increment estimates: named so
@@ -61,7 +61,7 @@ def write_run_reports(record: Record, summary: dict, signals: dict, state_names,
     ``trajectory``); ``<label>_dtilde.png``; ``<label>_barrier.png`` (max_i B_i(t));
     and, for a 2-state system without the paper's figure, ``<label>_xy.png``.
 
-    ``system``: the run's :class:`rise_cbf_filter.system.SystemDescription`, for units,
+    ``system``: the run's :class:`rise_cbf.rise_cbf_filter.system.SystemDescription`, for units,
     barrier names, input names and limits and the boundary of S in the x-y plane
     (without it: ``B[i]``, ``u[i]``, no units, no boundary)."""
     out = Path(out)

@@ -1,7 +1,7 @@
 """Verdicts of a swarm run (``scenarios/descriptions/swarm.py``): collisions, Remark 7 along the run, and the
 negative control of the nominal law alone.
 
-Pure numpy (and the feasibility LP of :mod:`rise_cbf_filter.feasibility`) on arrays: no FMI.
+Pure numpy (and the feasibility LP of :mod:`rise_cbf.rise_cbf_filter.feasibility`) on arrays: no FMI.
 
 * :func:`pairwise_distances`: min over pairs of |p_i - p_j| at every sample, and which pair;
 * :func:`collision_verdict`: no collision iff the smallest distance over the run is >= r0;
@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from rise_cbf_filter.feasibility import uniform_margin
+from rise_cbf.rise_cbf_filter.feasibility import uniform_margin
 
 
 @dataclass(frozen=True)
@@ -68,7 +68,7 @@ def collision_verdict(t: np.ndarray, x: np.ndarray, agents: int, r0: float) -> C
 
 def remark7_along(system, x: np.ndarray, params: dict, points: int = 40) -> dict:
     """Remark 7 on the run: the uniform margin of K_UB(x) (the LP of
-    :func:`rise_cbf_filter.feasibility.uniform_margin`, with the description's d_bar and k_b)
+    :func:`rise_cbf.rise_cbf_filter.feasibility.uniform_margin`, with the description's d_bar and k_b)
     at ``points`` states spread evenly over the run. Returns ``remark7_min_margin``, its
     time index ``remark7_worst_sample`` and ``remark7_holds`` (min margin >= 0)."""
     p = system.bound_params(params)
@@ -87,7 +87,7 @@ def remark7_along(system, x: np.ndarray, params: dict, points: int = 40) -> dict
 
 
 def nominal_alone(plant, system, x0, stop_time: float, step: float, params: dict, plant_params: dict) -> tuple:
-    """(t, x): the plant (a :class:`~plants.plant_model.PlantModel` with ``plant_params``)
+    """(t, x): the plant (a :class:`~rise_cbf.plants.plant_model.PlantModel` with ``plant_params``)
     under the description's nominal law with no safety filter, RK4 at ``step`` (the
     negative control of the collision verdict)."""
     p = system.bound_params(params)

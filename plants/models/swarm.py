@@ -1,4 +1,4 @@
-"""A swarm of N planar single-integrator agents in an unknown wind, as a :class:`~plants.plant_model.PlantModel`.
+"""A swarm of N planar single-integrator agents in an unknown wind, as a :class:`~rise_cbf.plants.plant_model.PlantModel`.
 
 State x = (x1, y1, x2, y2, ..., xN, yN) (m), input u = the agents' commanded velocities
 (vx1, vy1, ...) (m/s). True dynamics, agent by agent::
@@ -10,7 +10,7 @@ unknown part, d(x) = (w(p_1), ..., w(p_N)), with ||w(p_i)|| <= sqrt(wind_1^2 + w
 per agent and ||d|| <= sqrt(N (wind_1^2 + wind_2^2)) for the whole swarm.
 
 ``SWARM_PLANT`` is the 20-agent plant of the library's ``swarm`` scenario; ``SWARM_PLANT_<N>``
-(e.g. ``plants.models.swarm:SWARM_PLANT_5``) is the N-agent one, made on first use by
+(e.g. ``rise_cbf.plants.models.swarm:SWARM_PLANT_5``) is the N-agent one, made on first use by
 :func:`swarm_plant` (the plant FMUs are built from such references).
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ import re
 
 import numpy as np
 
-from plants.plant_model import PlantModel
+from rise_cbf.plants.plant_model import PlantModel
 
 #: Agents of the library's scenario.
 DEFAULT_AGENTS = 20

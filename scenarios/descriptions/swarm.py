@@ -1,4 +1,4 @@
-"""System description of a swarm of N planar agents that swap places in an unknown wind (plant: :mod:`plants.models.swarm`).
+"""System description of a swarm of N planar agents that swap places in an unknown wind (plant: :mod:`rise_cbf.plants.models.swarm`).
 
 Known part
 ----------
@@ -37,7 +37,7 @@ than r0 or outside the arena) with the reason. The longest feasible chain is fin
 N = 50), so K_UB is empty on a part of S (a chain of k + 1 agents packed against a wall; with
 the wind of (0.1, 0.08) m/s and u_max = 2, k = 2 and the build's Remark 7 search found such a
 chain of three at the wall y = -5). Remark 7 therefore holds on the states the swarm visits,
-which the run checks (:func:`harness.runs.swarm_verdicts.remark7_along`), not on all of S.
+which the run checks (:func:`rise_cbf.harness.runs.swarm_verdicts.remark7_along`), not on all of S.
 
 Gains
 -----
@@ -56,10 +56,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.system import SystemDescription
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.system import SystemDescription
 
-#: Agents (n = m = 2 AGENTS); scenarios.swarm.write_swarm_description writes this file for another N.
+#: Agents (n = m = 2 AGENTS); rise_cbf.scenarios.swarm.write_swarm_description writes this file for another N.
 AGENTS = 20
 #: Speed bound per component, m/s (the filter's authority) and the nominal law's cruise speed per component.
 U_MAX = 3.0
