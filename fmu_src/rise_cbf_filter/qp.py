@@ -115,6 +115,11 @@ RHO_SETUP = 0.1
 #: thousand, and the relaxed u then trades at most ~||u - u_nom|| / 1e3 of extra slack.
 SLACK_PENALTY = 1e3
 
+#: Newton steps of the relaxed QP by DAQP (:meth:`SafetyQP._solve_relaxed_newton`) before OSQP takes over.
+RELAXED_NEWTON_STEPS = 50
+#: A Newton step this small (relative to 1 + max |u|) ends the relaxed QP's Newton method (rounding).
+RELAXED_NEWTON_TOL = 1e-12
+
 #: What DAQP is given for an infinite bound.
 DAQP_INFINITY = 1e30
 
@@ -247,6 +252,55 @@ def _compiled(solver: osqp.OSQP):
     return ext
 
 
+def _exact_line_search(e: np.ndarray, step: np.ndarray, alpha: np.ndarray, beta: np.ndarray, rho: float) -> float:
+    """argmin over t in [0, 1] of ||e + t step||^2 + rho sum_i max(0, alpha_i + t beta_i)^2 (convex,
+    piecewise quadratic in t): the zero of its nondecreasing, piecewise linear derivative
+    g(t) / 2 = e.step + t step.step + rho sum_{i active at t} (alpha_i beta_i + t beta_i^2),
+    exactly. Row i is active where alpha_i + t beta_i > 0; the active set changes at the
+    breakpoints -alpha_i / beta_i in (0, 1), whose sorted cumulative sums give g on every
+    piece (vectorized: O(r log r))."""
+    c0, c1 = float(np.dot(e, step)), float(np.dot(step, step))
+    ab, bb = alpha * beta, beta * beta
+    start = (alpha > 0.0) | ((alpha == 0.0) & (beta > 0.0))
+    a_sum, b_sum = float(np.sum(ab[start])), float(np.sum(bb[start]))
+
+    def slope(t, a_s, b_s):
+        return c0 + t * c1 + rho * (a_s + t * b_s)
+
+    if slope(0.0, a_sum, b_sum) >= 0.0:
+        return 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cut = -alpha / beta
+    enter = (beta > 0.0) & (alpha < 0.0) & (cut < 1.0)
+    leave = (beta < 0.0) & (alpha > 0.0) & (cut < 1.0)
+    events = np.flatnonzero(enter | leave)
+    if events.size == 0:
+        ends_a, ends_b = a_sum, b_sum
+    else:
+        order = events[np.argsort(cut[events], kind="stable")]
+        sign = np.where(enter[order], 1.0, -1.0)
+        t_ev = cut[order]
+        # g just before each event (the coefficients of the piece that ends there)
+        cum_a = a_sum + np.concatenate([[0.0], np.cumsum(sign * ab[order])])
+        cum_b = b_sum + np.concatenate([[0.0], np.cumsum(sign * bb[order])])
+        g_ev = c0 + t_ev * c1 + rho * (cum_a[:-1] + t_ev * cum_b[:-1])
+        hit = np.flatnonzero(g_ev >= 0.0)
+        if hit.size:
+            k = int(hit[0])
+            a_s, b_s = float(cum_a[k]), float(cum_b[k])
+            lo = float(t_ev[k - 1]) if k > 0 else 0.0
+            den = c1 + rho * b_s
+            t = -(c0 + rho * a_s) / den if den > 0.0 else float(t_ev[k])
+            return min(float(t_ev[k]), max(lo, t))
+        ends_a, ends_b = float(cum_a[-1]), float(cum_b[-1])
+    if slope(1.0, ends_a, ends_b) <= 0.0:
+        return 1.0
+    den = c1 + rho * ends_b
+    lo = float(cut[events].max()) if events.size else 0.0
+    t = -(c0 + rho * ends_a) / den if den > 0.0 else 1.0
+    return min(1.0, max(lo, t))
+
+
 def _dense_csc(rows: int, cols: int) -> sp.csc_matrix:
     """A csc matrix with every entry structurally nonzero (so Ax updates keep the pattern)."""
     data = np.ones(rows * cols)
@@ -318,27 +372,14 @@ class SafetyQP:
         self._solver = osqp.OSQP(algebra="builtin")
         self._solver.setup(sp.csc_matrix(2.0 * np.eye(self.m)), self._q, _dense_csc(self.n_rows, self.m),
                            self._lower, np.zeros(self.n_rows), **dict(OSQP_SETTINGS, max_iter=self.max_iter))
-        # relaxed QP in (u, s): rows [A_bar -I; A_u 0; I 0 (box); 0 I (s >= 0)]
-        self._ar = np.zeros((self.n_rows + self.r, self.m + self.r))
-        self._ar[:self.r, self.m:] = -np.eye(self.r)
-        self._ar[self.n_rows:, self.m:] = np.eye(self.r)
-        self._ar_pattern = _dense_csc(*self._ar.shape)
-        self._pr_diag = np.r_[np.full(self.m, 2.0), np.full(self.r, 2.0 * SLACK_PENALTY)]
-        p_relaxed = sp.diags(self._pr_diag).tocsc()
-        self._qr = np.zeros(self.m + self.r)
-        self._qr_zero = np.zeros(self.m + self.r)
-        self._zr_x = np.zeros(self.m + self.r)
-        self._zr_y = np.zeros(self.n_rows + self.r)
-        self._lr = np.r_[self._lower, np.zeros(self.r)]
-        self._ur = np.r_[np.zeros(self.n_rows), np.full(self.r, np.inf)]
-        self._relaxed = osqp.OSQP(algebra="builtin")
-        self._relaxed.setup(p_relaxed, self._qr, self._ar_pattern, self._lr, self._ur,
-                            **dict(RELAXED_SETTINGS, max_iter=RELAXED_ITER_FACTOR * self.max_iter))
-        # the compiled solvers, driven directly (the Python wrapper's update/solve cost ~15 us more)
-        self._ext, self._ext_relaxed = _compiled(self._solver), _compiled(self._relaxed)
+        # the relaxed QP's OSQP instance (lifted, dense: (r + m) x (2r + m)) is set up on first
+        # use (_setup_lifted): at r = 1,325 its setup alone factorizes ~4 million entries, and with
+        # DAQP the relaxed QP is solved without it (_solve_relaxed_newton)
+        self._ext_relaxed = None
+        # the compiled solver, driven directly (the Python wrapper's update/solve cost ~15 us more)
+        self._ext = _compiled(self._solver)
         self._infinity = float(self._solver.constant("OSQP_INFTY"))
         self._lo_buf, self._up_buf = np.zeros(self.n_rows), np.zeros(self.n_rows)
-        self._lr_buf, self._ur_buf = np.zeros(self.n_rows + self.r), np.zeros(self.n_rows + self.r)
         self._rho_setup = self.rho
         # the bounds as Python floats (mirrors of _upper, _lower) and the held constant A rows
         self._up_list = self._upper.tolist()
@@ -777,6 +818,117 @@ class SafetyQP:
         return None, None
 
     def _solve_relaxed(self, u_nom):
+        """The slack-relaxed QP (module docstring): (u, slack), or (None, inf) when it fails.
+
+        With ``solver="daqp"`` (``"auto"`` from m = :data:`AUTO_DAQP_MIN_M`) it is solved
+        in u alone by :meth:`_solve_relaxed_newton`; when that does not converge, and for
+        ``"osqp"``, OSQP solves it lifted in (u, s) (dense data: at r = 1,325 rows one solve
+        took 80 s, issue 23)."""
+        if self._daqp is not None:
+            u = self._solve_relaxed_newton(u_nom)
+            if u is not None:
+                return u, self._barrier_violation(u)
+        return self._solve_relaxed_lifted(u_nom)
+
+    def _relaxed_hard(self):
+        """(rows (k, m), upper, lower) of the hard rows of the relaxed QP for DAQP: the box
+        first (simple bounds), then the general input rows; infinite bounds clipped."""
+        r, k, m = self.r, self.k, self.m
+        rows = np.ascontiguousarray(self._a[r:r + k])
+        upper = np.minimum(self._upper[r:r + k], DAQP_INFINITY)
+        lower = np.maximum(self._lower[r:r + k], -DAQP_INFINITY)
+        if self.box:
+            upper = np.concatenate([np.minimum(self._upper[r + k:], DAQP_INFINITY), upper])
+            lower = np.concatenate([np.maximum(self._lower[r + k:], -DAQP_INFINITY), lower])
+        return rows, upper, lower
+
+    def _solve_relaxed_newton(self, u_nom):
+        """The relaxed QP in u alone: min phi(u) = ||u - u_nom||^2 + rho sum_i max(0, a_i u - b_i)^2
+        over the hard rows (the input rows and the box), which is the lifted QP with s_i =
+        max(0, a_i u - b_i) eliminated (rho = :data:`SLACK_PENALTY`). phi is convex with a
+        piecewise linear gradient: a Newton method on the set V of violated barrier rows
+        (Mangasarian's finite Newton method): each step solves, by DAQP, the dense m x m QP
+        min ||u - u_nom||^2 + rho ||A_V u - b_V||^2 over the hard rows and moves to its
+        solution by an exact line search on phi; it stops when the step leaves V
+        unchanged after a full step, or when the step is below :data:`RELAXED_NEWTON_TOL`
+        (u minimises that QP: grad phi is the gradient of its objective, so u is the exact
+        optimum, to rounding). The data are the QP's rows (r x m), never the
+        (r + m) x (2r + m) lifted problem. Cold, history-free. None when DAQP fails or
+        :data:`RELAXED_NEWTON_STEPS` steps do not converge (the caller then runs OSQP).
+        """
+        import daqp  # optional dependency (self._daqp exists, so it is installed)
+        m, r = self.m, self.r
+        a, b = self._a[:r], self._upper[:r]
+        finite = np.isfinite(b)
+        rows, upper, lower = self._relaxed_hard()
+        sense = np.zeros(len(upper), dtype=np.int32)
+        u0 = np.asarray(u_nom, dtype=float)
+        eye2 = 2.0 * np.eye(m)
+        rho = SLACK_PENALTY
+        u, active = None, None
+        all_finite = bool(np.all(finite))
+        if all_finite:
+            a_f, b_f = a, b
+        else:
+            a_f, b_f = a[finite], b[finite]
+        for _ in range(RELAXED_NEWTON_STEPS):
+            if u is None and not self.k:
+                # no general input rows: the start (the projection of u_nom) is a clip to the box
+                u = np.clip(u0, self._lower[r:], self._upper[r:]) if self.box else u0.copy()
+                active = finite & (a @ u - b > 0.0)
+                continue
+            if u is None:
+                hess, grad = eye2, -2.0 * u0
+            else:
+                av, bv = a[active], b[active]
+                hess = eye2 + (2.0 * rho) * (av.T @ av)
+                grad = -2.0 * u0 - (2.0 * rho) * (av.T @ bv)
+            x, _, flag, _ = daqp.solve(hess, grad, rows, upper, lower, sense, primal_tol=DAQP_PRIMAL_TOL,
+                                       iter_limit=self.max_iter)
+            if flag != 1 or not np.all(np.isfinite(x)):
+                return None
+            x = np.array(x, dtype=float)
+            if u is None:
+                u = x
+            else:
+                step = x - u
+                if float(np.max(np.abs(step))) <= RELAXED_NEWTON_TOL * (1.0 + float(np.max(np.abs(x)))):
+                    return x  # the minimiser of the model of phi on V is u itself, to rounding: optimal
+                t = _exact_line_search(u - u0, step, a_f @ u - b_f, a_f @ step, rho)
+                u = u + t * step
+            new_active = finite & (a @ u - b > 0.0)
+            if active is not None and np.array_equal(new_active, active) and t == 1.0:
+                # the same V twice with a full step: u minimises that QP, i.e. phi
+                return u
+            active = new_active
+        return None
+
+    def _setup_lifted(self) -> None:
+        """The OSQP instance of the lifted relaxed QP in (u, s): rows [A_bar -I; A_u 0; I 0 (box);
+        0 I (s >= 0)], set up once, on the first lifted solve (the same setup whenever it is
+        made: every lifted solve starts cold from rho = RHO_SETUP, so its result does not
+        depend on when)."""
+        self._ar = np.zeros((self.n_rows + self.r, self.m + self.r))
+        self._ar[:self.r, self.m:] = -np.eye(self.r)
+        self._ar[self.n_rows:, self.m:] = np.eye(self.r)
+        self._ar_pattern = _dense_csc(*self._ar.shape)
+        self._pr_diag = np.r_[np.full(self.m, 2.0), np.full(self.r, 2.0 * SLACK_PENALTY)]
+        p_relaxed = sp.diags(self._pr_diag).tocsc()
+        self._qr = np.zeros(self.m + self.r)
+        self._qr_zero = np.zeros(self.m + self.r)
+        self._zr_x = np.zeros(self.m + self.r)
+        self._zr_y = np.zeros(self.n_rows + self.r)
+        self._lr = np.r_[np.full(self.n_rows, -np.inf), np.zeros(self.r)]
+        self._ur = np.r_[np.zeros(self.n_rows), np.full(self.r, np.inf)]
+        self._relaxed = osqp.OSQP(algebra="builtin")
+        self._relaxed.setup(p_relaxed, self._qr, self._ar_pattern, self._lr, self._ur,
+                            **dict(RELAXED_SETTINGS, max_iter=RELAXED_ITER_FACTOR * self.max_iter))
+        self._ext_relaxed = _compiled(self._relaxed)
+        self._lr_buf, self._ur_buf = np.zeros(self.n_rows + self.r), np.zeros(self.n_rows + self.r)
+
+    def _solve_relaxed_lifted(self, u_nom):
+        if self._ext_relaxed is None:
+            self._setup_lifted()
         m, r, n = self.m, self.r, self.n_rows
         ar = self._ar
         ar[:n, :m] = self._a

@@ -10,7 +10,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 from rise_cbf.rise_cbf_filter.system import load_description
 
-from rise_cbf.scenarios.library import SCENARIOS
+from rise_cbf.scenarios.library import RUNNABLE as SCENARIOS  # with the large ones (the swarm)
 from rise_cbf.scenarios.scenario import Scenario
 
 from rise_cbf.harness.engines.tools import EXTERNAL, resolve_coupling
