@@ -86,7 +86,9 @@ def test_negative_control_without_the_fmus_declaration_the_controller_reads_one_
     col = a.columns.index("controller.u[1]")
     assert not np.array_equal(a.data[:, col], u.data[:, col])
     assert np.array_equal(u.data[1:, col], a.data[:-1, col])  # FMI's rule: outputs after doStep at t + h
-    assert u.data[0, u.columns.index("controller.B[1]")] == 0.0  # start values in row 0
+    # row 0 holds the outputs after initialization: the controller's step-0 values (not zeros)
+    b1 = a.columns.index("controller.B[1]")
+    assert u.data[0, b1] == a.data[0, b1] < 0.0
     # Gauss-Seidel still passes u_k to the plant in the same step: the states are the same
     x = a.columns.index("plant.x[1]")
     assert np.array_equal(a.data[:, x], u.data[:, x])

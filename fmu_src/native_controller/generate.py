@@ -50,6 +50,7 @@ import numpy as np
 from rise_cbf_filter.variables import TUNABLE, VARIABLES, entries, names, nominal_name
 from casadi_trace import TRACE_HINT, TraceError, as_objects, import_casadi, symbolic_builtins, to_sx, trace_forms
 from rise_cbf_filter.secondary_model import MlpModel
+from rise_cbf_fmu.controller_core import DEFAULT_SAMPLE_STEP
 
 #: The hand-written C beside this module.
 C_DIR = Path(__file__).resolve().parent / "c"
@@ -341,8 +342,19 @@ def _c_double(v: float) -> str:
     return repr(float(v))
 
 
-def model_header(system, traced: TracedSystem, variables: list) -> str:
-    """``model.h``: sizes, value references, start values, ranges of one description."""
+def sample_step_of(xml_text: str) -> float:
+    """The ``stepSize`` of a model description's ``DefaultExperiment``: the step the native
+    controller computes its outputs at the start time with (``NC_SAMPLE_STEP``, as the Python
+    FMU's :meth:`rise_cbf_fmu.controller_core.ControllerCore.sample_start`), or
+    :data:`rise_cbf_fmu.controller_core.DEFAULT_SAMPLE_STEP` when it names none."""
+    experiment = ET.fromstring(xml_text).find("DefaultExperiment")
+    step = experiment.get("stepSize") if experiment is not None else None
+    return DEFAULT_SAMPLE_STEP if step is None else float(step)
+
+
+def model_header(system, traced: TracedSystem, variables: list, sample_step: float = DEFAULT_SAMPLE_STEP) -> str:
+    """``model.h``: sizes, value references, start values, ranges of one description, and the
+    step of the outputs at the start time (``NC_SAMPLE_STEP``)."""
     by_name = {v.name: v for v in variables}
     nvr = max(v.vr for v in variables) + 1
 
@@ -363,6 +375,7 @@ def model_header(system, traced: TracedSystem, variables: list) -> str:
     for key, value in defs.items():
         lines.append(f"#define {key} {value}")
     lines.append(f"#define NC_SYSTEM_NAME {_c_string(system.name)}")
+    lines.append(f"#define NC_SAMPLE_STEP {_c_double(sample_step)}")
     time_vars = [v.vr for v in variables if v.causality == "independent"]
     lines.append(f"#define NC_VR_TIME {time_vars[0] if time_vars else -1}")
     for name in CONFIG_NAMES:
@@ -490,8 +503,9 @@ def glue_source(traced: TracedSystem) -> str:
     return "\n".join(lines)
 
 
-def write_sources(system, variables: list, out_dir: Path) -> TracedSystem:
-    """Trace ``system`` and write every C source of its native FMU into ``out_dir``.
+def write_sources(system, variables: list, out_dir: Path, sample_step: float = DEFAULT_SAMPLE_STEP) -> TracedSystem:
+    """Trace ``system`` and write every C source of its native FMU into ``out_dir``
+    (``sample_step``: :func:`model_header`'s).
 
     Returns
     -------
@@ -505,7 +519,7 @@ def write_sources(system, variables: list, out_dir: Path) -> TracedSystem:
     for f in traced.functions.values():
         cg.add(f)
     cg.generate(str(out_dir) + "/")
-    (out_dir / "model.h").write_text(model_header(system, traced, variables))
+    (out_dir / "model.h").write_text(model_header(system, traced, variables, sample_step))
     (out_dir / "sysglue.c").write_text(glue_source(traced))
     for src in C_DIR.iterdir():
         if src.suffix in (".c", ".h"):
@@ -561,5 +575,5 @@ def native_model_description(xml_text: str, guid: str, generation_tool: str = CO
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
-__all__ = ["TraceError", "TracedSystem", "trace_system", "write_sources", "read_variables", "model_header",
+__all__ = ["TraceError", "TracedSystem", "trace_system", "write_sources", "read_variables", "model_header", "sample_step_of",
            "native_model_description", "symbolic_mlp", "PYTHON_TOOL"]

@@ -59,6 +59,10 @@ EVENT_LOG_EVERY = 1000
 #: in one slice of ``io`` (the table's order: :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`).
 STEP_OUTPUTS = ("u", "x_hat", "d_hat", "f_hat", "B", "d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack")
 
+#: The step the outputs at the start time are computed with when the FMU names none
+#: (:meth:`ControllerCore.sample_start`; the builds pass their DefaultExperiment's stepSize).
+DEFAULT_SAMPLE_STEP = 1e-3
+
 #: Version of the :meth:`ControllerCore.get_state` layout.
 STATE_VERSION = 3
 
@@ -236,8 +240,22 @@ class ControllerCore:
         g = self.gains
         return FilterConfig(**{name: g[name] for name in FMU_CONFIG_NAMES})
 
-    def initialize(self) -> None:
-        """Build the filter from the current parameter values.
+    def initialize(self, start_time: float = 0.0, sample_step: Optional[float] = None) -> list:
+        """Build the filter from the current parameter values, and compute the outputs at the
+        start time (:meth:`sample_start`).
+
+        Parameters
+        ----------
+        start_time : float
+            The experiment's start time t0 (setupExperiment / EnterInitializationMode).
+        sample_step : float, optional
+            The step h the outputs at t0 are computed with (the FMU's DefaultExperiment
+            stepSize; :data:`DEFAULT_SAMPLE_STEP` when None).
+
+        Returns
+        -------
+        list of (str, str)
+            (level, text) messages of the sample at t0, to be logged.
 
         Raises
         ------
@@ -251,6 +269,51 @@ class ControllerCore:
         self.io[self._d_residual_at] = 0.0
         self._refused.clear()
         self._event_summary = self._no_events()
+        self.time = float(start_time)
+        return self.sample_start(float(start_time), DEFAULT_SAMPLE_STEP if sample_step is None else sample_step)
+
+    def sample_start(self, t0: float, h: float) -> list:
+        """Set every output to the step-0 sample at ``t0``: what ``doStep(t0, h)`` computes
+        from the inputs set now (u, B, f_hat, x_hat, d_hat, the diagnostics), so that a host
+        recording the outputs after initialization sees the values of t0 (FMI's initial
+        unknowns), not zeros.
+
+        ``u`` at t0 is the input the filter takes as applied over [t0, t0 + h): the sample's u,
+        or 0 with ``input_delay`` = 1 (as the filter assumes before its first step; B and the
+        rest are the sample's).
+
+        The sample runs on a twin of the filter (built from the same parameters, never
+        stepped), so the filter, its observer and QP warm start, the times and the event
+        counts stay as initialization left them: the first ``doStep`` computes exactly what
+        it computed without the sample (with the same inputs, the same outputs). ``qp_events``
+        stays 0 (no step has been taken). A refused sample (inputs not finite yet, a value
+        the description cannot take) leaves the outputs at their start values, ``fault`` saying
+        why: the first ``doStep`` decides.
+
+        Returns
+        -------
+        list of (str, str)
+            (level, text) to be logged: the sample's messages at info level (they would count as
+            the first step's warnings otherwise), naming t0.
+        """
+        real, events, summary = self.filter, self.integers["qp_events"], self._event_summary
+        self.filter = self.system.build_filter(self.params, self._config())
+        try:
+            ok, messages = self.step(t0, h)
+        finally:
+            self.filter = real
+            self.time = t0
+            self.integers["qp_events"] = events
+            self._event_summary = summary
+        if ok and real.config.input_delay:
+            # u at t0 is the input applied over [t0, t0 + h): with a one-sample delay the filter
+            # takes it as 0 (the plant holds 0 until the first computed u acts)
+            self.arrays["u"][:] = 0.0
+        prefix = f"the outputs at the start time t0 = {t0:.6g} (the step-0 sample, h = {h:.6g}): "
+        out = [("info", prefix + text) for _, text in messages]
+        if not ok and not messages:
+            out.append(("info", prefix + "not computed"))
+        return out
 
     @staticmethod
     def _no_events() -> dict:
@@ -404,5 +467,6 @@ class ControllerCore:
         self._event_summary = dict(state["events"])
 
 
-__all__ = ["ControllerCore", "VariableSpec", "DESCRIPTION_FILE", "STEP_OUTPUTS", "STATE_VERSION", "ConfigError",
+__all__ = ["ControllerCore", "VariableSpec", "DESCRIPTION_FILE", "STEP_OUTPUTS", "STATE_VERSION", "DEFAULT_SAMPLE_STEP",
+           "ConfigError",
            "DescriptionError"]

@@ -60,6 +60,11 @@ class ControllerFacade:
     """Adaptive CBF safety filter with a RISE disturbance observer, for a described system
     (the version-independent part of the controller FMUs; see the module docstring)."""
 
+    #: The step the outputs at the start time are computed with (the build sets its
+    #: DefaultExperiment's stepSize; None: :data:`rise_cbf_fmu.controller_core.DEFAULT_SAMPLE_STEP`).
+    sample_step = None
+    _start_time = 0.0
+
     def _start_controller(self) -> None:
         """Load the core and register its variables (called by the adapter's ``__init__``)."""
         hold_refs_of_class_module(type(self))
@@ -172,12 +177,18 @@ class ControllerFacade:
         # description, or a Ctrl-C): the step is not taken, as for any other exception
         self._core.integers["fault"] = int(Fault.EXCEPTION)
 
+    def setup_experiment(self, start_time, *_):
+        # FMI 2: fmi2SetupExperiment(start, stop, tolerance); FMI 3: the start of
+        # fmi3EnterInitializationMode (pythonfmu3 passes it alone)
+        self._start_time = float(start_time)
+
     def exit_initialization_mode(self):
         try:
-            self._core.initialize()
+            messages = self._core.initialize(self._start_time, self.sample_step)
         except (ConfigError, DescriptionError) as err:
             self._fmi_log("error", f"invalid {err}")
             raise FmuRefusal(str(err)) from None
+        self._log_all(messages)
 
     def do_step(self, current_time: float, step_size: float):
         ok, messages = self._core.step(current_time, step_size)

@@ -23,12 +23,14 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Optional
 
 from fmi_units import BASE_UNITS, Interval, UnitError, parse_unit
 
 from rise_cbf_filter.variables import entries, resolve_unit
+from scenarios.library import SCENARIOS
 
 from harness.fmi.output_timing import declare_sampled_outputs
 import zipfile
@@ -48,6 +50,64 @@ _BOUNDED_TYPES = {"2.0": ("Real", "Integer"),
                           "UInt64")}
 #: Elements that precede UnitDefinitions in fmiModelDescription (FMI 2 and FMI 3 schemas).
 _BEFORE_UNITS = ("ModelExchange", "CoSimulation", "ScheduledExecution")
+#: Elements that follow DefaultExperiment in fmiModelDescription (FMI 2 and FMI 3 schemas).
+_AFTER_EXPERIMENT = ("VendorAnnotations", "ModelVariables", "ModelStructure", "Annotations")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """The ``DefaultExperiment`` of a model description: the run an FMU proposes to a host
+    that is given none (``fmpy.simulate_fmu`` takes its stop time and step from it).
+
+    The library's FMUs carry their scenario's (:func:`scenario_experiment`); a controller
+    built from a description alone carries :data:`DEFAULT_EXPERIMENT`. The controller FMUs
+    also compute their outputs at the start time with this step (docs/user_guide.md, "What a
+    host sees at t0").
+    """
+
+    start_time: float = 0.0
+    stop_time: float = 10.0
+    step_size: float = 1e-3
+
+    def __post_init__(self):
+        values = (self.start_time, self.stop_time, self.step_size)
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values) \
+                or not (self.stop_time > self.start_time and self.step_size > 0.0):
+            raise ValueError(f"default experiment: got start {self.start_time!r}, stop {self.stop_time!r}, step "
+                             f"{self.step_size!r}, expected finite numbers with stop > start and step > 0")
+
+
+#: The DefaultExperiment of an FMU built without a scenario (``rise-cbf build --system``).
+DEFAULT_EXPERIMENT = Experiment()
+
+
+def scenario_experiment(scenario) -> Experiment:
+    """The DefaultExperiment of a library scenario's FMUs: from 0 to its stop time at its step."""
+    return Experiment(0.0, float(scenario.stop_time), float(scenario.step))
+
+
+def library_experiment(description=None, plant_ref: Optional[str] = None) -> Experiment:
+    """The DefaultExperiment of an FMU built from a description file or a plant model: that
+    of the first library scenario (:data:`scenarios.library.SCENARIOS`) with this description
+    or plant, else :data:`DEFAULT_EXPERIMENT` (a user's description)."""
+    wanted = Path(description).resolve() if description is not None else None
+    for scenario in SCENARIOS.values():
+        if (wanted is not None and Path(scenario.description).resolve() == wanted) or \
+                (plant_ref is not None and scenario.plant_ref == plant_ref):
+            return scenario_experiment(scenario)
+    return DEFAULT_EXPERIMENT
+
+
+def set_default_experiment(root: ET.Element, experiment: Experiment) -> None:
+    """Write ``experiment`` as the ``DefaultExperiment`` of a parsed ``fmiModelDescription``
+    (FMI 2.0 or 3.0; in place, replacing one already there), where both schemas place it."""
+    for old in root.findall("DefaultExperiment"):
+        root.remove(old)
+    children = list(root)
+    position = next((i for i, child in enumerate(children) if child.tag in _AFTER_EXPERIMENT), len(children))
+    root.insert(position, ET.Element("DefaultExperiment", startTime=repr(float(experiment.start_time)),
+                                     stopTime=repr(float(experiment.stop_time)),
+                                     stepSize=repr(float(experiment.step_size))))
 
 
 def controller_annotations(system, fmi_version: int = 2) -> tuple:
@@ -120,9 +180,10 @@ def _variables(root: ET.Element, version: str) -> dict:
 
 
 def annotate_model_description(xml: bytes, units: Mapping[str, str], ranges: Mapping[str, object],
-                               sampled_outputs: bool = False) -> bytes:
+                               sampled_outputs: bool = False, experiment: Optional[Experiment] = None) -> bytes:
     """The model description ``xml`` with the units and ranges written in (see the module docstring),
-    and, for ``sampled_outputs``, the declaration of :mod:`harness.fmi.output_timing`.
+    for ``sampled_outputs`` the declaration of :mod:`harness.fmi.output_timing`, and the
+    ``DefaultExperiment`` (:class:`Experiment`; :data:`DEFAULT_EXPERIMENT` when None).
 
     Parameters
     ----------
@@ -192,12 +253,13 @@ def annotate_model_description(xml: bytes, units: Mapping[str, str], ranges: Map
             definitions.append(_unit_element(unit))
     if sampled_outputs:
         declare_sampled_outputs(root)
+    set_default_experiment(root, DEFAULT_EXPERIMENT if experiment is None else experiment)
     ET.indent(root, space="\t")
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
 def annotate_fmu(fmu_path, units: Mapping[str, str], ranges: Optional[Mapping[str, object]] = None,
-                 sampled_outputs: bool = False) -> Path:
+                 sampled_outputs: bool = False, experiment: Optional[Experiment] = None) -> Path:
     """Write units and ranges into the ``modelDescription.xml`` of a built FMU (in place).
 
     Parameters
@@ -207,6 +269,8 @@ def annotate_fmu(fmu_path, units: Mapping[str, str], ranges: Optional[Mapping[st
         As in :func:`annotate_model_description`.
     sampled_outputs : bool
         Declare the outputs sampled at the start of each step (:mod:`harness.fmi.output_timing`).
+    experiment : Experiment, optional
+        The ``DefaultExperiment`` (:data:`DEFAULT_EXPERIMENT` when None).
 
     Returns
     -------
@@ -218,7 +282,7 @@ def annotate_fmu(fmu_path, units: Mapping[str, str], ranges: Optional[Mapping[st
     with zipfile.ZipFile(fmu_path) as zf:
         xml = zf.read("modelDescription.xml")
     replace_members(fmu_path, {"modelDescription.xml": annotate_model_description(xml, units, ranges or {},
-                                                                                    sampled_outputs)})
+                                                                                    sampled_outputs, experiment)})
     return fmu_path
 
 
@@ -281,5 +345,6 @@ def unit_problems(fmu_path, expected_units: Optional[Mapping[str, str]] = None) 
     return problems
 
 
-__all__ = ["GAIN_RANGES", "RANGE_PREFIX", "controller_annotations", "annotate_model_description",
+__all__ = ["GAIN_RANGES", "RANGE_PREFIX", "Experiment", "DEFAULT_EXPERIMENT", "scenario_experiment",
+           "library_experiment", "set_default_experiment", "controller_annotations", "annotate_model_description",
            "annotate_fmu", "unit_problems"]

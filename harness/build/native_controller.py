@@ -25,7 +25,7 @@ from harness.build.cache import cached_build
 from harness.build.native_toolchain import (COMPILER_HINT, NativeBuildError, c_compiler, compile_and_pack, copy_glue,
                                             fmi_headers, platform_folder)
 from harness.build.controller import build_controller_fmu
-from native_controller.generate import native_model_description, read_variables, write_sources
+from native_controller.generate import native_model_description, read_variables, sample_step_of, write_sources
 from rise_cbf_filter.system import load_description
 import xml.etree.ElementTree as ET
 
@@ -78,7 +78,7 @@ def build_native_controller(description: Path, out_dir: Path, fmi_version: int =
     with tempfile.TemporaryDirectory(prefix="rise_cbf_native_") as tmp:
         root = Path(tmp) / "fmu"
         src = root / "sources"
-        write_sources(system, variables, src)
+        write_sources(system, variables, src, sample_step_of(xml_python))
         copy_glue(src, fmi_version)
         path = compile_and_pack(root, identifier, guid, native_model_description(xml_python, guid),
                                 out_dir / f"{identifier}_native{'' if fmi_version == 2 else '_fmi3'}.fmu", fmi_version)

@@ -7,6 +7,7 @@ import io
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional
 
 import plants
 import scenarios
@@ -17,7 +18,7 @@ from harness.build.bundle import finish, isolated_build, stage
 from harness.build.cache import cached_build
 from harness.build.controller import build_controller_fmu
 from harness.build.documentation import add_documentation
-from harness.build.model_annotations import annotate_fmu
+from harness.build.model_annotations import Experiment, annotate_fmu, scenario_experiment
 from harness.build.plants import build_plant_fmu
 
 
@@ -36,6 +37,9 @@ class FmuSource:
         ``{variable name: unit}`` written into the model description after the build.
     ranges : dict
         ``{parameter name: range text}`` (``"> 0"``), likewise.
+    experiment : Experiment, optional
+        The model description's ``DefaultExperiment``
+        (:data:`harness.build.model_annotations.DEFAULT_EXPERIMENT` when None).
     """
 
     name: str
@@ -44,6 +48,7 @@ class FmuSource:
     units: dict = field(default_factory=dict)
     ranges: dict = field(default_factory=dict)
     kind: str = "plant"
+    experiment: Optional[Experiment] = None
 
     @cached_build()
     def build(self, out_dir: Path) -> Path:
@@ -67,7 +72,8 @@ class FmuSource:
                 path = FmuBuilder.build_FMU(script, dest=out_dir, project_files=bundle.items)
         # the tracker computes u_nom from the inputs at t and holds it over the step
         return add_documentation(finish(annotate_fmu(Path(path), self.units, self.ranges,
-                                                     sampled_outputs=self.kind == "tracker")))
+                                                     sampled_outputs=self.kind == "tracker",
+                                                     experiment=self.experiment)))
 
 
 #: The slave module of a hand-written FMU class (see :meth:`FmuSource.build`).
@@ -95,7 +101,8 @@ PAPER_PLANT_REF = SCENARIOS["paper"].plant_ref
 FMU_SOURCES = {
     # time is in s, so the gain is in 1/s
     "tracker": FmuSource("SpiralTracker", _PLANTS_DIR / "fmu" / "spiral_tracker.py", _PLANTS_DIR,
-                         units={"gain": "1/s"}, ranges={"gain": "> 0"}, kind="tracker"),
+                         units={"gain": "1/s"}, ranges={"gain": "> 0"}, kind="tracker",
+                         experiment=scenario_experiment(SCENARIOS["paper"])),
 }
 
 

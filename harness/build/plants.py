@@ -48,7 +48,7 @@ import importlib.util
 import io
 import tempfile
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Optional, Sequence
 
 import plants
 from plants.plant_model import resolve_model
@@ -57,7 +57,7 @@ from harness.build.cache import cached_build
 from harness.build.bundle import finish, isolated_build, stage
 from plants.fmu.core import variable_annotations
 from harness.build.documentation import add_documentation
-from harness.build.model_annotations import annotate_fmu
+from harness.build.model_annotations import Experiment, annotate_fmu, library_experiment
 from pythonfmu.builder import FmuBuilder as Builder2
 from pythonfmu3 import FmuBuilder as Builder3
 
@@ -194,7 +194,7 @@ def project_files(model_ref: str, root: Path = _REPO_ROOT) -> list:
 
 
 @cached_build()
-def build_plant_fmu(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
+def build_plant_fmu(model_ref: str, out_dir, fmi_version: int = 2, experiment: Optional[Experiment] = None) -> Path:
     """Build the FMU of one PlantModel and return its path.
 
     Parameters
@@ -206,6 +206,9 @@ def build_plant_fmu(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
     fmi_version : int
         2: FMI 2 co-simulation (pythonfmu, :class:`plants.fmu.fmi2_plant.PlantSlave2`);
         3: FMI 3 model exchange + co-simulation (pythonfmu3, :class:`plants.fmu.fmi3_plant.PlantSlave3`).
+    experiment : Experiment, optional
+        The model description's ``DefaultExperiment``; when None, that of the library scenario
+        of this plant (:func:`harness.build.model_annotations.library_experiment`).
 
     Returns
     -------
@@ -239,7 +242,8 @@ def build_plant_fmu(model_ref: str, out_dir, fmi_version: int = 2) -> Path:
                                           canHandleVariableCommunicationStepSize=True)
 
     units, ranges = variable_annotations(model, fmi_version)
-    return add_documentation(finish(annotate_fmu(Path(path), units, ranges)))
+    experiment = library_experiment(plant_ref=model_ref) if experiment is None else experiment
+    return add_documentation(finish(annotate_fmu(Path(path), units, ranges, experiment=experiment)))
 
 
 def build_plant_fmus(out_dir, model_refs: Iterable[str], versions: Sequence[int] = (2, 3)) -> dict:

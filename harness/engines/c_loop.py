@@ -161,10 +161,12 @@ def run_master_c(master, stop_time: float, step: float, start_time: float = 0.0,
     wall0 = time.perf_counter()
     k = 0
     error = None
+    initial = None
     chunk = max(1, min(block, progress_every if progress is not None else block))
     try:
         for out in master._out_ports:
             out.get(start_time)
+        initial = master.initial_values(start_time)
         while k < n:
             m = min(chunk, n - k)
             done = lib.gs_run(len(comps), ctypes.addressof(comps), m, t_grid.ctypes.data + 8 * k,
@@ -187,7 +189,7 @@ def run_master_c(master, stop_time: float, step: float, start_time: float = 0.0,
     warnings = {c.instance.name: c.instance.log.counts.get("warning", 0) for c in master.components}
     del keep
     return Record(t=t_grid[:k], columns=list(master.columns), data=data[:k], completed=error is None,
-                  error=error, wall_s=wall, warnings=warnings, stepping_loop="c")
+                  error=error, wall_s=wall, warnings=warnings, stepping_loop="c", initial=initial)
 
 
 __all__ = ["run_master_c", "supports", "library_problem"]

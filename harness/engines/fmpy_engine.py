@@ -7,9 +7,13 @@ whose harness annotation says ``interface="me"`` as a model-exchange FMU integra
 :class:`harness.engines.model_exchange2.ModelExchangePlant2` (FMI 2). Every Real and Integer
 output of every component is recorded as ``"<component>.<variable>"``.
 
-After initialization every bound parameter of every component is read back from its
-instance and compared with the binding (:func:`harness.fmi.parameters.check_parameters`):
-a value that did not arrive is an error before the first step.
+The components are initialized plants first (:func:`initialization_order`), each with the
+outputs after initialization of the components it reads from already set as its inputs
+(:func:`initial_inputs`): the controller's and the tracker's outputs after initialization are
+then their step-0 values, which a Jacobi step hands on. After initialization every bound
+parameter of every component is read back from its instance and compared with the binding
+(:func:`harness.fmi.parameters.check_parameters`): a value that did not arrive is an error
+before the first step.
 
 The stepping loop (``stepping_loop``): with 'auto' (the default, or the environment's
 ``RISE_CBF_STEPPING_LOOP``), the master's loop runs in C
@@ -90,11 +94,37 @@ def run_master(master: CoSimulation, stop: float, step: float, start_time: float
     return record
 
 
-def open_instance(system: SspSystem, name: str, stop_time: float):
-    """Instantiate and initialize one component with its bound parameters."""
+def initialization_order(spec) -> list:
+    """The components' names in the order they are initialized: the integrating ones first
+    (a plant's outputs after initialization wait for no input: x0), then each sampled one once
+    every component it reads from is initialized (the SSD's order among the ready ones; a
+    cycle of sampled components is broken in that order)."""
+    order = [c.name for c in spec.components if c.integrating]
+    waiting = [c.name for c in spec.components if not c.integrating]
+    while waiting:
+        ready = next((name for name in waiting
+                      if all(k.src in order for k in spec.connections if k.dst == name)), waiting[0])
+        waiting.remove(ready)
+        order.append(ready)
+    return order
+
+
+def initial_inputs(spec, name: str, initialized: dict) -> dict:
+    """{input: value} of component ``name``'s connections from components already initialized:
+    their outputs after initialization, set in ``name``'s initialization mode so that its own
+    outputs after initialization are computed from them (what the FMUs of this project do:
+    docs/user_guide.md, "What a host sees at t0")."""
+    return {k.dst_var: initialized[k.src].get_value(k.src_var) for k in spec.connections
+            if k.dst == name and k.src in initialized}
+
+
+def open_instance(system: SspSystem, name: str, stop_time: float, inputs=None):
+    """Instantiate and initialize one component with its bound parameters and, set in
+    initialization mode too, the ``inputs`` (:func:`initial_inputs`)."""
     comp = system.spec.component(name)
     version = system.fmi_version(name)
     start = system.spec.start_time
+    values = {**comp.parameters, **(inputs or {})}
     if comp.interface == "me":
         if version.startswith("2"):
             plant_class = ModelExchangePlant2
@@ -106,12 +136,12 @@ def open_instance(system: SspSystem, name: str, stop_time: float):
         if system.descriptions[name].modelExchange is None:
             raise SspError(f"component '{name}': interface 'me' needs a model-exchange FMU, got FMI {version} "
                            "co-simulation only")
-        return plant_class(comp.fmu, name, comp.parameters, start_time=start, stop_time=stop_time,
+        return plant_class(comp.fmu, name, values, start_time=start, stop_time=stop_time,
                            solver=comp.me_solver, substeps=comp.substeps)
     if version.startswith("2"):
-        return FmuInstance(comp.fmu, name, comp.parameters, start_time=start, stop_time=stop_time)
+        return FmuInstance(comp.fmu, name, values, start_time=start, stop_time=stop_time)
     if version.startswith("3"):
-        return Fmu3Instance(comp.fmu, name, comp.parameters, start_time=start, stop_time=stop_time)
+        return Fmu3Instance(comp.fmu, name, values, start_time=start, stop_time=stop_time)
     raise SspError(f"component '{name}': FMI {version} is not supported, expected FMI 2 or 3")
 
 
@@ -150,11 +180,16 @@ def run_fmpy(system: SspSystem, coupling: str = "gauss-seidel", stop_time: Optio
     healthy = False
     read_back = {}
     try:
+        initialized = {}
+        for name in initialization_order(spec):
+            inputs = initial_inputs(spec, name, initialized)
+            inst = (open_instance(system, name, stop, inputs) if pool is None else
+                    pool.acquire(system, name, stop, open_instance, inputs))
+            instances.append(inst)
+            initialized[name] = inst
         components = []
         for comp in spec.components:
-            inst = (open_instance(system, comp.name, stop) if pool is None else
-                    pool.acquire(system, comp.name, stop, open_instance))
-            instances.append(inst)
+            inst = initialized[comp.name]
             if comp.parameters:
                 read_back[comp.name] = check_parameters(comp.name, comp.parameters, inst.get_value)
             components.append(Component(inst, system.outputs(comp.name),

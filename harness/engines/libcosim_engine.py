@@ -173,7 +173,8 @@ def run_libcosim(system: SspSystem, stop_time: Optional[float] = None,
     t = time_grid(spec.start_time, spec.step, rows)[:rows]
     del execution  # unloads the FMUs now, not at some later garbage collection
     return Record(t=t, columns=columns, data=data, completed=error is None, error=error, wall_s=wall,
-                  warnings={c.name: 0 for c in spec.components}, parameters_read=read_back)
+                  warnings={c.name: 0 for c in spec.components}, parameters_read=read_back,
+                  initial=samples[0].copy() if done > 0 else None)  # sample 0: after initialization
 
 
 def _observe_parameters(execution, observer, system: SspSystem, types) -> list:

@@ -130,6 +130,11 @@ class Record:
         (:func:`harness.engines.c_loop.run_master_c`) or 'libcosim'.
     stepping_loop_reason : str, optional
         Why the C loop did not run, when it did not (filled by the fmpy engine).
+    initial : ndarray (len(columns),), optional
+        Every recorded output as read right after initialization, before the first step: the
+        values at t0 that a Jacobi step hands on (the controller's u applied over the first
+        step), which the FMUs of this project compute as their step-0 values; None when the
+        engine gives none.
     """
 
     t: np.ndarray
@@ -143,6 +148,7 @@ class Record:
     parameters_read: dict = field(default_factory=dict)
     stepping_loop: str = "python"
     stepping_loop_reason: Optional[str] = None
+    initial: Optional[np.ndarray] = None
 
     def column(self, name: str) -> np.ndarray:
         try:
@@ -307,9 +313,11 @@ class CoSimulation:
         wall0 = time.perf_counter()
         k = 0
         error = None
+        initial = None
         try:
-            for out in self._out_ports:  # every output after initialization (x(t0) of the plants)
+            for out in self._out_ports:  # every output after initialization: the values at t0
                 out.get(start_time)
+            initial = self.initial_values(start_time)
             for k in range(n):
                 t, h = t_list[k], h_list[k]
                 if noisy:  # this step's measurement of the source's outputs
@@ -364,4 +372,17 @@ class CoSimulation:
             progress(k, n)
         warnings = {c.instance.name: c.instance.log.counts.get("warning", 0) for c in self.components}
         return Record(t=t_grid[:k], columns=list(self.columns), data=data[:k], completed=error is None,
-                      error=error, wall_s=wall, warnings=warnings)
+                      error=error, wall_s=wall, warnings=warnings, initial=initial)
+
+    def initial_values(self, start_time: float) -> np.ndarray:
+        """Every recorded column's value after initialization (the Real outputs already read
+        into ``values``), the Integer outputs read now, the measured columns as the true values."""
+        row = np.empty(len(self.columns))
+        row[:self.n_real] = self.values
+        col = self.n_real
+        for ip in self._int_ports:
+            if ip is not None:
+                row[col:col + len(ip.values)] = ip.get(start_time)
+                col += len(ip.values)
+        row[col:] = self.values[self._noisy] if self._noisy else []
+        return row

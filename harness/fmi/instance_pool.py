@@ -31,18 +31,19 @@ class InstancePool:
         md = system.descriptions[name]
         return (md.guid, md.fmiVersion, name)
 
-    def acquire(self, system, name: str, stop_time: float, open_instance):
-        """An initialized instance of component ``name`` for this run."""
+    def acquire(self, system, name: str, stop_time: float, open_instance, inputs=None):
+        """An initialized instance of component ``name`` for this run, with ``inputs`` (``{name:
+        value}``) set in initialization mode beside its bound parameters."""
         key = self.key(system, name)
         idle = self._idle.get(key) if key is not None else None
         if idle:
             inst = idle.pop()
             inst.log.clear()
-            inst.reset(system.spec.component(name).parameters, start_time=system.spec.start_time,
-                       stop_time=stop_time)
+            inst.reset({**system.spec.component(name).parameters, **(inputs or {})},
+                       start_time=system.spec.start_time, stop_time=stop_time)
             self.reused += 1
             return inst
-        inst = open_instance(system, name, stop_time)
+        inst = open_instance(system, name, stop_time, inputs)
         inst.pool_key = key
         self.created += 1
         return inst

@@ -5,8 +5,9 @@ t + h. That is right for a plant (it integrates over the step), and it is how th
 harness treats every FMU that declares nothing. A sampled controller is different: its
 ``doStep(t, h)`` computes u from the inputs at t and holds it over [t, t + h); its
 outputs after the step belong to t, the start of the step. Reading them as values at
-t + h would record every controller column one row late (row 0 would hold start
-values) and, under Gauss-Seidel, gives the same loop but a shifted record.
+t + h would record every controller column one row late (row 0 would hold the outputs
+after initialization, the step-0 values, twice) and, under Gauss-Seidel, gives the same loop
+but a shifted record.
 
 FMI 2 and 3 have no attribute for this, so the project's sampled FMUs (the controller
 and the spiral tracker) declare it in the model description's tool annotation:

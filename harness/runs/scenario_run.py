@@ -469,6 +469,15 @@ def _nominal_of(system, record: Record, x: np.ndarray, p: dict) -> Optional[np.n
     return np.array([np.asarray(system.nominal(t, xk, p), dtype=float).ravel() for t, xk in zip(record.t, x)])
 
 
+def _initial_input(system, record: Record) -> np.ndarray:
+    """The controller's u as the engine read it after initialization (what a Jacobi step hands
+    the plant for the first step)."""
+    if record.initial is None:
+        raise ValueError("a Jacobi record: got no outputs after initialization (Record.initial), expected the "
+                         "engine's reading of them (the input the plant held over the first step)")
+    return np.array([record.initial[record.columns.index(f"controller.{v}")] for v in system.input_names])
+
+
 def scenario_signals(system, plant, record: Record, params: dict, coupling: str = "gauss-seidel") -> dict:
     """What the verdicts and reports read from a record.
 
@@ -496,7 +505,7 @@ def scenario_signals(system, plant, record: Record, params: dict, coupling: str 
     u = np.stack([record.column(f"controller.{v}") for v in system.input_names], axis=1)
     p = system.bound_params(params)
     estimate = increment_estimate(record.t, x, u, f_hat, [system.gain(t, xk, p) for t, xk in zip(record.t, x)],
-                                  delayed=coupling == "jacobi")
+                                  u_before=_initial_input(system, record) if coupling == "jacobi" else None)
     out = {"x": x, "b": b, "b_true": b, "b_measured": b_measured, "d_estimate": estimate,
            "d_residual": estimate - d_hat, "x_tilde_norm": record.column("controller.x_tilde_norm"),
            "ground_truth": binding.ground_truth is not None, "u": u, "u_nom": _nominal_of(system, record, x, p)}

@@ -186,7 +186,7 @@ def identification_verdict(t: np.ndarray, d_tilde: np.ndarray, x_tilde_norm: np.
 
 
 def increment_estimate(t: np.ndarray, x: np.ndarray, u: np.ndarray, f_hat: np.ndarray, gains,
-                       delayed: bool = False) -> np.ndarray:
+                       u_before: Optional[np.ndarray] = None) -> np.ndarray:
     """d estimated from the recorded state increments, with no ground truth:
     (x_{k+1} - x_k) / h_k - f_hat_k - g(x_k) u_applied,k (the last sample repeats the one before).
 
@@ -202,8 +202,11 @@ def increment_estimate(t: np.ndarray, x: np.ndarray, u: np.ndarray, f_hat: np.nd
         the secondary model when on), so the estimate is of the d the observer identifies.
     gains : sequence of ndarray (n, m)
         g(x_k).
-    delayed : bool
-        Jacobi coupling: over step k the plant applied u_{k-1} (u_0 over step 0).
+    u_before : ndarray (m,), optional
+        Jacobi coupling: the controller's u as read after initialization (its value at t0,
+        :attr:`harness.engines.master.Record.initial`); over step k the plant applied the u
+        read before that step: u_{k-1}, and ``u_before`` over step 0. None: Gauss-Seidel (over
+        step k the plant applied u_k).
 
     Returns
     -------
@@ -216,7 +219,7 @@ def increment_estimate(t: np.ndarray, x: np.ndarray, u: np.ndarray, f_hat: np.nd
     if len(t) < 2:
         return np.zeros_like(x)
     u = np.asarray(u, dtype=float)
-    applied = np.vstack([u[:1], u[:-1]]) if delayed else u
+    applied = u if u_before is None else np.vstack([np.reshape(u_before, (1, -1)), u[:-1]])
     g = np.asarray(gains, dtype=float).reshape(len(t), x.shape[1], -1)
     gu = np.einsum("kij,kj->ki", g, applied) if applied.size else np.zeros_like(x)
     out = np.empty_like(x)

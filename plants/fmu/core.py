@@ -92,6 +92,8 @@ class PlantCore:
         The model's parameters (passed to its callbacks).
     integrator : str
     substeps : int
+    initialized : bool
+        Initialization ended (:meth:`initialize`).
     """
 
     def __init__(self, model: PlantModel):
@@ -107,6 +109,7 @@ class PlantCore:
         self.params = {name: float(value) for name, value in model.params.items()}
         self.integrator = DEFAULT_INTEGRATOR
         self.substeps = DEFAULT_SUBSTEPS
+        self.initialized = False
         self._d = None  # cached d_true(t, x, u), None when stale
 
     # --- variable access (every write invalidates the cached ground truth) ---
@@ -121,6 +124,14 @@ class PlantCore:
 
     def set_time(self, t: float) -> None:
         self.t = float(t)
+        self._d = None
+
+    def set_x0(self, i: int, value: float) -> None:
+        """x0[i]; before initialization the state shows it at once (the outputs read in
+        initialization mode are those after it)."""
+        self.x0[i] = value
+        if not self.initialized:
+            self.x[i] = value
         self._d = None
 
     def set_param(self, name: str, value: float) -> None:
@@ -170,6 +181,7 @@ class PlantCore:
     def initialize(self) -> None:
         """Start from x0 (called when leaving initialization mode, after validation)."""
         self.x[:] = self.x0
+        self.initialized = True
         self._d = None
 
     def advance(self, t: float, h: float) -> Optional[str]:

@@ -76,6 +76,11 @@ class PlantSlave3(Fmi3HostSafety, PlantSteps, Fmi3SlaveBase, ModelExchange, CoSi
         self.description = model.description or f"plant {model.name}"
         register_plant_variables(self, self.core, _VOCABULARY)
 
+    def setup_experiment(self, start_time: float) -> None:
+        # pythonfmu3 passes fmi3EnterInitializationMode's startTime: the outputs after
+        # initialization (d_true of a time-varying model) are those at the start time
+        self.core.set_time(start_time)
+
     @property
     def time(self) -> float:
         """The model's current time (the PlantCore's ``t``)."""

@@ -82,7 +82,7 @@ def register_plant_variables(slave, core: PlantCore, words: SlaveVocabulary) -> 
     for i in range(model.n):
         slave.register_variable(real(f"x0[{i + 1}]", description=f"initial state, component {i + 1}",
                                      start=float(core.x0[i]), getter=lambda i=i: float(core.x0[i]),
-                                     setter=lambda v, i=i: core.x0.__setitem__(i, v), **par))
+                                     setter=lambda v, i=i: core.set_x0(i, v), **par))
     for name in model.params:
         slave.register_variable(real(name, description=f"model parameter {name}", start=core.params[name],
                                      getter=lambda name=name: core.params[name],

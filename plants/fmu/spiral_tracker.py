@@ -3,7 +3,9 @@
 kappa_nom(t, x) = xd_dot(t) - f_k(x) - K (x - xd(t)),  xd(t) = min(0.1 t, 5) (sin t, -cos t),
 K = gain * I (default 5 / s; the paper does not give K). It uses the true f_k, as the
 paper's nominal law does. Like the controller it is a sampled component: at
-``doStep(t, h)`` it reads x(t) and outputs u_nom(t), held over [t, t + h).
+``doStep(t, h)`` it reads x(t) and outputs u_nom(t), held over [t, t + h). At the end of
+initialization its outputs are u_nom(t0) and xd(t0) from the x set then (what the first
+``doStep`` outputs from the same x).
 """
 from __future__ import annotations
 
@@ -31,6 +33,7 @@ class SpiralTracker(Fmi2HostSafety, Fmi2Slave):
         super().__init__(**kwargs)
         hold_module_refs(vars(sys.modules[type(self).__module__]))
         self.gain = TRACKER_GAIN
+        self._start_time = 0.0
         self._x = np.zeros(N_STATES)
         self._u_nom = np.zeros(N_INPUTS)
         self._xd = np.zeros(N_STATES)
@@ -40,10 +43,17 @@ class SpiralTracker(Fmi2HostSafety, Fmi2Slave):
         register_vector(self, "u_nom", self, "_u_nom", Fmi2Causality.output, "nominal input", N_INPUTS)
         register_vector(self, "xd", self, "_xd", Fmi2Causality.output, "desired state xd(t)", N_STATES)
 
+    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
+        self._start_time = float(start_time)
+
     def exit_initialization_mode(self):
         if not (np.isfinite(self.gain) and self.gain > 0.0):
             self._fmi_log("error", f"invalid parameter 'gain': got {self.gain!r}, expected gain > 0")
             raise FmuRefusal(f"gain: got {self.gain!r}")
+        # the outputs at the start time: u_nom(t0) and xd(t0) from the x set now (what
+        # doStep(t0, h) outputs); a non-finite x leaves them at their start values
+        if all(map(math.isfinite, self._x.tolist())):
+            self._u_nom, self._xd = nominal_and_desired(self._start_time, self._x, self.gain)
 
     # one Python call per fmi2GetReal / fmi2SetReal, not one getter per variable
     get_real = vector_get_real

@@ -11,6 +11,7 @@
  * with a warning (FMI 3: fmi3Warning, FMI 2: fmi2OK, as the Python FMUs).
  */
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "fmi_glue.h"
@@ -34,16 +35,59 @@ const char* fg_init_refusal(const void* state) {
 
 int fg_built(const void* state) { return ((const nc_state_t*)state)->built; }
 
-/* the filter's time is the doStep's: the experiment's start changes nothing */
+/* the filter's time is the doStep's; the experiment's start is the time of the outputs after
+   initialization (sample_start) */
 int fg_start(void* state, double start, const fg_call_t* call) {
-    (void)state; (void)start; (void)call;
+    (void)call;
+    ((nc_state_t*)state)->time = start;
     return 0;
+}
+
+/* the messages of the sample at t0, at info level and named as the Python FMU names them
+   (they are not the first step's warnings) */
+typedef struct { const fg_call_t* call; double t0; } sample_ctx_t;
+
+static void sample_log(void* ctx, int level, const char* text) {
+    (void)level;
+    const sample_ctx_t* c = (const sample_ctx_t*)ctx;
+    fg_logf(c->call, 0, "the outputs at the start time t0 = %.6g (the step-0 sample, h = %.6g): %s", c->t0,
+            NC_SAMPLE_STEP, text);
+}
+
+/* The outputs at the start time (rise_cbf_fmu.controller_core.ControllerCore.sample_start):
+   the step-0 sample, doStep(t0, NC_SAMPLE_STEP) from the inputs set now, computed on a copy of
+   the state; only its outputs are kept (qp_events stays 0: no step was taken; u is 0 under a
+   one-sample delay, as the Python FMU's), so the first
+   doStep computes what it computed without the sample. Out of memory, or a refused sample:
+   the outputs keep their start values (fault says why a sample was refused). */
+static void sample_start(nc_state_t* s, const fg_call_t* call) {
+    nc_state_t* twin = (nc_state_t*)malloc(sizeof *twin);
+    if (!twin) {
+        fg_logf(call, 0, "the outputs at the start time were not computed: out of memory");
+        return;
+    }
+    memcpy(twin, s, sizeof *twin);
+    sample_ctx_t ctx = {call, s->time};
+    int rc = nc_step(twin, s->time, NC_SAMPLE_STEP, sample_log, &ctx);
+    for (int q = 0; q < NC_NVAR; q++) {
+        const nc_var_t* v = &NC_VARS[q];
+        if (v->causality != 'o' || v->vr == VR_QP_EVENTS) continue;
+        if (v->kind == 'r') s->rv[v->vr] = twin->rv[v->vr];
+        else if (v->kind == 'i' || v->kind == 'b') s->iv[v->vr] = twin->iv[v->vr];
+    }
+    /* u at t0 is the input applied over [t0, t0 + h): 0 under a one-sample delay (the filter's
+       u_prev before its first step) */
+    if (rc != 2 && s->delay) for (int j = 0; j < NC_M; j++) s->rv[VR_U[j]] = 0.0;
+    free(twin);
 }
 
 void fg_initialize(void* state, const fg_call_t* call) {
     nc_state_t* s = (nc_state_t*)state;
     char err[512];
-    if (!nc_initialize(s, err, sizeof err)) return;
+    if (!nc_initialize(s, err, sizeof err)) {
+        sample_start(s, call);
+        return;
+    }
     fg_logf(call, 2, "invalid %s", err);
     s->init_refused = 1;
     snprintf(s->init_message, sizeof s->init_message, "%s", err);

@@ -174,7 +174,9 @@ double np_get_real(np_state_t* s, const np_var_t* v) {
 void np_set_real(np_state_t* s, const np_var_t* v, double value) {
     switch (v->role) {
         case 'u': s->u[v->index] = value; break;
-        case '0': s->x0[v->index] = value; break;
+        /* before initialization (the only time x0 can be set) the state shows x0 at once: the
+           outputs in initialization mode are those after it */
+        case '0': s->x0[v->index] = value; s->x[v->index] = value; break;
         default: s->p[v->index] = value; break;
     }
     np_invalidate(s);

@@ -6,9 +6,9 @@
  *    read, so that a set input or parameter shows at once, as in the Python FMU; x0[i], the
  *    model parameters, `integrator` (String) and `substeps` (Integer);
  *  - inputs can be set at any time, parameters until initialization ends, nothing else ever;
- *  - the time starts at the experiment's start time (pythonfmu3 0.3.4 keeps 0 until the first
- *    doStep; this matters only for the outputs of a time-varying model read before the first
- *    step of a run that does not start at 0).
+ *  - the time starts at the experiment's start time, and x0 set before initialization shows in
+ *    the states at once: the outputs after initialization (and read in initialization mode) are
+ *    x0 and d_true(t0, x0, u), as in the Python FMUs.
  */
 #include <math.h>
 #include <stdio.h>

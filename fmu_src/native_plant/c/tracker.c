@@ -96,6 +96,9 @@ void fg_initialize(void* state, const fg_call_t* call) {
         return;
     }
     s->built = 1;
+    /* the outputs at the start time: u_nom(t0) and xd(t0) from the x set now (what the first
+       doStep outputs from the same x); a non-finite x leaves them at their start values */
+    if (isfinite(s->x[0]) && isfinite(s->x[1])) nominal_and_desired(s->time, s->x, s->gain, s->u_nom, s->xd);
 }
 
 void fg_terminate(void* state, const fg_call_t* call) { (void)state; (void)call; }
