@@ -95,8 +95,7 @@ def test_the_controller_records_at_t0_the_outputs_of_the_first_step(scenario_fmu
     assert experiment(md) == tuple(vars(scenario_experiment(SCENARIOS[name])).values())
     names = outputs(md)
     assert any(n.startswith("B[") for n in names) and start_row_problems(result, names) == []
-    b = [float(result[n][0]) for n in names if n.startswith("B[")]
-    assert max(b) < 0.0 and int(result["fault"][0]) == 0  # B at x = 0 (inside S), not 0 (its boundary)
+    assert int(result["fault"][0]) == 0 and int(result["qp_status"][0]) >= 1  # computed, not start values
 
 
 def test_the_barrier_at_t0_is_the_issues_figure(scenario_fmus):
