@@ -116,13 +116,20 @@ def test_negative_control_a_record_whose_row_0_is_zeroed_fails(scenario_fmus):
     assert any(p.startswith("B[1]: got 0.0 at t0, expected -1.25") for p in problems)
 
 
-def test_with_a_one_sample_delay_u_at_t0_is_the_held_zero(scenario_fmus):
+@pytest.mark.parametrize("backend", ["python", "native"])
+def test_with_a_one_sample_delay_u_at_t0_is_the_held_zero(scenario_fmus, tmp_path_factory, backend):
     """u at t0 is the input applied over the first step: 0 under input_delay = 1 (the filter's
-    assumption before its first step); B is still the first step's."""
-    result, _ = record_start(scenario_fmus["robot", 2]["controller"], start_values={"input_delay": 1})
+    assumption before its first step); B is still the first step's, u after it is not 0."""
+    if backend == "native" and not HAVE_TOOLS:
+        pytest.skip("the native backend needs gcc and casadi")
+    path = (scenario_fmus["robot", 2]["controller"] if backend == "python"
+            else native_controller("robot", 2, tmp_path_factory.mktemp("native")))
+    start = {"input_delay": 1, "p1": 0.5, "p2": -0.25}
+    result, _ = record_start(path, start_values=start)
     inputs = load_description(SCENARIOS["robot"].description).input_names
     assert inputs and [float(result[u][0]) for u in inputs] == [0.0] * len(inputs)
-    assert float(result["B[1]"][0]) == float(result["B[1]"][1]) == -1.25
+    assert any(float(result[u][1]) != 0.0 for u in inputs)
+    assert float(result["B[1]"][0]) == float(result["B[1]"][1]) != 0.0
 
 
 def _plant_fmus(scenario_fmus, tmp_path_factory):

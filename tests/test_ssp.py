@@ -81,7 +81,8 @@ def test_libcosim_equals_fmpy_jacobi_bit_for_bit(paper_ssp):
 
 def test_jacobi_is_gauss_seidel_with_one_step_delay(paper_ssp):
     """Row by row: in Jacobi the plant integrates the previous row's u (and the controller
-    sees the previous row's u_nom); in Gauss-Seidel the same row's. The plant's drift is
+    sees the previous row's u_nom), over the first step the u read after initialization (the
+    controller's step-0 value, row 0's u); in Gauss-Seidel the same row's. The plant's drift is
     its ground truth ``d_true`` (f_k(x): the paper's description has no known drift)."""
     system = read_ssp(paper_ssp)
     try:
@@ -91,7 +92,9 @@ def test_jacobi_is_gauss_seidel_with_one_step_delay(paper_ssp):
                        for p in ("plant.x", "controller.u", "plant.d_true"))
             # the paper plant (Euler): x_{k+1} = x_k + h (f(x_k) + u_applied)
             applied = (x[1:] - x[:-1]) / 1e-4 - f[:-1]
-            expected = u[:-1] if lag == 0 else np.vstack([np.zeros((1, 2)), u[:-2]])
+            at_t0 = np.array([rec.initial[rec.columns.index(f"controller.u[{i}]")] for i in (1, 2)])
+            np.testing.assert_array_equal(at_t0, u[0])  # the outputs after initialization: step 0's
+            expected = u[:-1] if lag == 0 else np.vstack([at_t0, u[:-2]])
             np.testing.assert_allclose(applied, expected, atol=1e-9)
     finally:
         remove_unpacked(system)

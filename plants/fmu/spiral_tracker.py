@@ -5,7 +5,9 @@ K = gain * I (default 5 / s; the paper does not give K). It uses the true f_k, a
 paper's nominal law does. Like the controller it is a sampled component: at
 ``doStep(t, h)`` it reads x(t) and outputs u_nom(t), held over [t, t + h). At the end of
 initialization its outputs are u_nom(t0) and xd(t0) from the x set then (what the first
-``doStep`` outputs from the same x).
+``doStep`` outputs from the same x), and in initialization mode they follow every set of x
+(a host that propagates initial values through its connections, as libcosim does, reads
+them there).
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ class SpiralTracker(Fmi2HostSafety, Fmi2Slave):
         hold_module_refs(vars(sys.modules[type(self).__module__]))
         self.gain = TRACKER_GAIN
         self._start_time = 0.0
+        self._initializing = False
         self._x = np.zeros(N_STATES)
         self._u_nom = np.zeros(N_INPUTS)
         self._xd = np.zeros(N_STATES)
@@ -46,18 +49,29 @@ class SpiralTracker(Fmi2HostSafety, Fmi2Slave):
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
         self._start_time = float(start_time)
 
+    def enter_initialization_mode(self):
+        self._initializing = True
+
     def exit_initialization_mode(self):
+        self._initializing = False
         if not (np.isfinite(self.gain) and self.gain > 0.0):
             self._fmi_log("error", f"invalid parameter 'gain': got {self.gain!r}, expected gain > 0")
             raise FmuRefusal(f"gain: got {self.gain!r}")
-        # the outputs at the start time: u_nom(t0) and xd(t0) from the x set now (what
-        # doStep(t0, h) outputs); a non-finite x leaves them at their start values
-        if all(map(math.isfinite, self._x.tolist())):
+        self._sample_start()
+
+    def _sample_start(self) -> None:
+        """The outputs at the start time: u_nom(t0) and xd(t0) from the x set now (what
+        doStep(t0, h) outputs); a non-finite x or gain leaves them as they are."""
+        if all(map(math.isfinite, self._x.tolist())) and math.isfinite(self.gain) and self.gain > 0.0:
             self._u_nom, self._xd = nominal_and_desired(self._start_time, self._x, self.gain)
+
+    def set_real(self, vrs, values):
+        vector_set_real(self, vrs, values)
+        if self._initializing:  # in initialization mode the outputs follow the inputs (initial unknowns)
+            self._sample_start()
 
     # one Python call per fmi2GetReal / fmi2SetReal, not one getter per variable
     get_real = vector_get_real
-    set_real = vector_set_real
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if not all(map(math.isfinite, self._x.tolist())):

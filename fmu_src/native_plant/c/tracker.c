@@ -160,6 +160,10 @@ int fg_set_float64(void* state, const unsigned* vr, size_t n, const double* valu
         }
         *p = values[i];
     }
+    /* before initialization ends the outputs follow the inputs (initial unknowns: a host that
+       propagates initial values through its connections, as libcosim does, reads them) */
+    if (!s->built && !s->init_refused && isfinite(s->x[0]) && isfinite(s->x[1]) && isfinite(s->gain) && s->gain > 0.0)
+        nominal_and_desired(s->time, s->x, s->gain, s->u_nom, s->xd);
     return 0;
 }
 
