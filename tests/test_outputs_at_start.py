@@ -18,14 +18,14 @@ import fmpy
 import numpy as np
 import pytest
 
-from harness.build.model_annotations import scenario_experiment
-from harness.build.native_controller import build_native_controller
-from harness.build.native_plants import build_native_plant, build_native_tracker
-from harness.runs.scenario_run import RunOptions, run_scenario
-from plants.models.paper_example import nominal_and_desired
-from plants.plant_model import resolve_model
-from rise_cbf_filter.system import load_description
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.build.model_annotations import scenario_experiment
+from rise_cbf.harness.build.native_controller import build_native_controller
+from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker
+from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario
+from rise_cbf.plants.models.paper_example import nominal_and_desired
+from rise_cbf.plants.plant_model import resolve_model
+from rise_cbf.rise_cbf_filter.system import load_description
+from rise_cbf.scenarios.library import SCENARIOS
 
 HAVE_TOOLS = (shutil.which("gcc") or shutil.which("cc")) is not None
 try:

@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.cli import main
-from harness.engines.dispatch import run_ssp
-from harness.fmi.output_timing import TOOL, fmu_outputs_are_sampled
-from harness.runs.scenario_run import RunOptions, coupled_system
-from harness.ssp.reader import SspError
-from harness.ssp.writer import NS, SSD_NAME, write_ssp
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.cli import main
+from rise_cbf.harness.engines.dispatch import run_ssp
+from rise_cbf.harness.fmi.output_timing import TOOL, fmu_outputs_are_sampled
+from rise_cbf.harness.runs.scenario_run import RunOptions, coupled_system
+from rise_cbf.harness.ssp.reader import SspError
+from rise_cbf.harness.ssp.writer import NS, SSD_NAME, write_ssp
+from rise_cbf.scenarios.library import SCENARIOS
 
 STEP, STOP = 1e-3, 0.2
 
@@ -109,7 +109,7 @@ def test_rise_cbf_ssp_gives_the_verdicts_of_run(ssps, capsys):
     assert s["safe"] is True and s["steps"] == int(round(STOP / STEP))
     assert (out / s["csv"]).is_file() and all((out / p).is_file() for p in s["plots"])
     # the same figures as the run pipeline on the same system
-    from harness.runs.scenario_run import run_scenario
+    from rise_cbf.harness.runs.scenario_run import run_scenario
 
     _, run = run_scenario(SCENARIOS["paper"], {k: str(v) for k, v in _fmus_of(ssps).items()},
                           RunOptions(preset="rise", stop_time=STOP, step=STEP))
@@ -118,7 +118,7 @@ def test_rise_cbf_ssp_gives_the_verdicts_of_run(ssps, capsys):
 
 
 def _fmus_of(ssps) -> dict:
-    from harness.ssp.reader import read_ssp
+    from rise_cbf.harness.ssp.reader import read_ssp
 
     system = read_ssp(ssps["annotated"], folder=ssps["root"] / "unpacked")
     return {c.name if c.name != "tracker" else "tracker": c.fmu for c in system.spec.components}

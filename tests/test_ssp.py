@@ -8,15 +8,15 @@ import zipfile
 import numpy as np
 import pytest
 
-from harness.engines.libcosim_engine import LibcosimUnsupported
-from harness.engines.dispatch import run_ssp, run_system
-from harness.engines.master import time_grid
-from harness.runs.scenario_run import RunOptions, run_scenario, coupled_system
-from harness.ssp.reader import SspError, read_ssp, remove_unpacked
-from harness.ssp.writer import NS, SSD_NAME, write_ssp
-from harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
-from plants.plant_model import resolve_model
-from scenarios.library import SCENARIOS
+from rise_cbf.harness.engines.libcosim_engine import LibcosimUnsupported
+from rise_cbf.harness.engines.dispatch import run_ssp, run_system
+from rise_cbf.harness.engines.master import time_grid
+from rise_cbf.harness.runs.scenario_run import RunOptions, run_scenario, coupled_system
+from rise_cbf.harness.ssp.reader import SspError, read_ssp, remove_unpacked
+from rise_cbf.harness.ssp.writer import NS, SSD_NAME, write_ssp
+from rise_cbf.harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
+from rise_cbf.plants.plant_model import resolve_model
+from rise_cbf.scenarios.library import SCENARIOS
 
 
 #: The paper scenario started off the origin (the plant's x0 parameters come from the scenario).
@@ -247,7 +247,7 @@ def test_not_an_archive_and_missing_ssd(tmp_path, paper_ssp):
 def test_cli_matrix_puts_the_engines_side_by_side(tmp_path, capsys):
     import json
 
-    from harness.cli import main
+    from rise_cbf.harness.cli import main
 
     out = tmp_path / "m"
     code = main(["matrix", "--scenarios", "robot", "--modes", "rise", "--variants", "fmi2-cs,fmi3-cs",

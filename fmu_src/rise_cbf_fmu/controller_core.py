@@ -1,9 +1,9 @@
 """What a controller FMU does, independent of the FMI version: variables and one step.
 
 :class:`ControllerCore` loads the bundled system description, lays out the variables of
-the table :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES` (families named from the
+the table :data:`rise_cbf.rise_cbf_filter.variables.CONTROLLER_VARIABLES` (families named from the
 description) as plain :class:`VariableSpec` records, builds the filter when initialization
-ends, and performs one step. The facade (:mod:`rise_cbf_fmu.controller_facade`, with its
+ends, and performs one step. The facade (:mod:`rise_cbf.rise_cbf_fmu.controller_facade`, with its
 FMI 2 and FMI 3 adapters) only translates these records into its library's variable
 classes and the returned messages into log calls, so both FMUs give the same outputs by
 construction.
@@ -43,11 +43,11 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from rise_cbf_filter.config import ConfigError, FilterConfig
-from rise_cbf_filter.qp import QPStatus
-from rise_cbf_filter.safety_filter import ComputedValueError, Fault, SafetyFilter, StepRefusedError, _first_bad
-from rise_cbf_filter.system import DescriptionError, load_description
-from rise_cbf_filter.variables import FMU_CONFIG_NAMES, TUNABLE, VARIABLES, entries
+from rise_cbf.rise_cbf_filter.config import ConfigError, FilterConfig
+from rise_cbf.rise_cbf_filter.qp import QPStatus
+from rise_cbf.rise_cbf_filter.safety_filter import ComputedValueError, Fault, SafetyFilter, StepRefusedError, _first_bad
+from rise_cbf.rise_cbf_filter.system import DescriptionError, load_description
+from rise_cbf.rise_cbf_filter.variables import FMU_CONFIG_NAMES, TUNABLE, VARIABLES, entries
 
 DESCRIPTION_FILE = "system_description.py"
 
@@ -55,8 +55,8 @@ DESCRIPTION_FILE = "system_description.py"
 EVENT_LOG_FIRST = 10
 EVENT_LOG_EVERY = 1000
 
-#: The Real outputs one step writes from :class:`~rise_cbf_filter.safety_filter.StepValues`,
-#: in one slice of ``io`` (the table's order: :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`).
+#: The Real outputs one step writes from :class:`~rise_cbf.rise_cbf_filter.safety_filter.StepValues`,
+#: in one slice of ``io`` (the table's order: :data:`rise_cbf.rise_cbf_filter.variables.CONTROLLER_VARIABLES`).
 STEP_OUTPUTS = ("u", "x_hat", "d_hat", "f_hat", "B", "d_ub", "du_norm", "x_tilde_norm", "qp_residual", "slack")
 
 #: The step the outputs at the start time are computed with when the FMU names none
@@ -123,7 +123,7 @@ class ControllerCore:
             value = getattr(cfg, name)
             self.gains[name] = value.value if hasattr(value, "value") else value  # an Enum as its string
         self.params = dict(s.params)
-        #: the component labels of each kind of family (rise_cbf_filter.variables.PER)
+        #: the component labels of each kind of family (rise_cbf.rise_cbf_filter.variables.PER)
         self.labels = {"state": list(s.state_names), "input": list(s.input_names), "parameter": list(self.params),
                        "barrier": list(s.barrier_names or [f"B[{i + 1}]" for i in range(self.r)])}
         # every Real input and output in one array, in the table's order; the families are

@@ -1,15 +1,15 @@
 """The controller FMU's facade, written once for FMI 2 (pythonfmu) and FMI 3 (pythonfmu3).
 
-:class:`ControllerFacade` is a mixin over :class:`rise_cbf_fmu.controller_core.ControllerCore`:
-it registers the core's variables (the table :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`)
+:class:`ControllerFacade` is a mixin over :class:`rise_cbf.rise_cbf_fmu.controller_core.ControllerCore`:
+it registers the core's variables (the table :data:`rise_cbf.rise_cbf_filter.variables.CONTROLLER_VARIABLES`)
 as its library's variable classes, hands every FMI call to the core and turns the core's
 messages into log calls. It imports no FMI library: each version's adapter
-(:mod:`rise_cbf_fmu.fmi2_controller`, :mod:`rise_cbf_fmu.fmi3_controller`) names its
+(:mod:`rise_cbf.rise_cbf_fmu.fmi2_controller`, :mod:`rise_cbf.rise_cbf_fmu.fmi3_controller`) names its
 library's classes and enums in a few class attributes (the pattern of fmpy's ``_FMU`` and
 ``_FMU2`` / ``_FMU3``), so the two FMUs give the same variables and outputs by construction.
 
 An adapter is ``class Slave(ControllerFacade, FmiNHostSafety, <library base>)`` (the facade
-first, so that its ``_fmi_step_refused`` overrides the hook of :class:`fmi_guard.HostSafety`,
+first, so that its ``_fmi_step_refused`` overrides the hook of :class:`rise_cbf.fmi_guard.HostSafety`,
 which guards every entry point wherever the class has it) with its own ``__init__``
 (:mod:`fmi_guard` guards the ``__init__`` a class defines) that calls
 ``super().__init__(**kwargs)`` and then :meth:`_start_controller`, and these attributes:
@@ -35,11 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
-from fmi_guard import FmuRefusal
-from rise_cbf_filter.safety_filter import Fault
-from rise_cbf_filter.variables import FMI_TYPES
-from rise_cbf_fmu.controller_core import ConfigError, ControllerCore, DescriptionError
-from rise_cbf_fmu.pythonfmu_guard import hold_refs_of_class_module
+from rise_cbf.fmi_guard import FmuRefusal
+from rise_cbf.rise_cbf_filter.safety_filter import Fault
+from rise_cbf.rise_cbf_filter.variables import FMI_TYPES
+from rise_cbf.rise_cbf_fmu.controller_core import ConfigError, ControllerCore, DescriptionError
+from rise_cbf.rise_cbf_fmu.pythonfmu_guard import hold_refs_of_class_module
 
 #: Key of the controller's state in the FMU state (the libraries serialize it as JSON).
 STATE_KEY = "rise_cbf_controller"
@@ -52,7 +52,7 @@ def library_types(module, fmi_version: int) -> dict:
 
 
 def status_levels(status) -> dict:
-    """``fmi_status`` (:class:`fmi_guard.HostSafety`) from a library's status enum."""
+    """``fmi_status`` (:class:`rise_cbf.fmi_guard.HostSafety`) from a library's status enum."""
     return {"error": status.error, "warning": status.warning, "info": status.ok}
 
 
@@ -61,7 +61,7 @@ class ControllerFacade:
     (the version-independent part of the controller FMUs; see the module docstring)."""
 
     #: The step the outputs at the start time are computed with (the build sets its
-    #: DefaultExperiment's stepSize; None: :data:`rise_cbf_fmu.controller_core.DEFAULT_SAMPLE_STEP`).
+    #: DefaultExperiment's stepSize; None: :data:`rise_cbf.rise_cbf_fmu.controller_core.DEFAULT_SAMPLE_STEP`).
     sample_step = None
     _start_time = 0.0
 
@@ -81,7 +81,7 @@ class ControllerFacade:
         self._index_variables(specs)
 
     def _variable(self, spec):
-        """The library's variable for one :class:`~rise_cbf_fmu.controller_core.VariableSpec`."""
+        """The library's variable for one :class:`~rise_cbf.rise_cbf_fmu.controller_core.VariableSpec`."""
         options = {"variability": self.variability_enum[spec.variability]}
         if spec.causality == "output":
             options.update(initial=self.initial_exact, start=spec.getter())

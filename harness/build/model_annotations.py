@@ -1,7 +1,7 @@
 """Units and allowed ranges in the model description of a built FMU, and a checker for them.
 
 pythonfmu 0.7's ``Real`` has no ``unit``, ``min`` or ``max``, so the builders
-(:mod:`harness.build.plants`, :mod:`harness.build.controller`, :mod:`harness.build.paper_fmus`) write
+(:mod:`rise_cbf.harness.build.plants`, :mod:`rise_cbf.harness.build.controller`, :mod:`rise_cbf.harness.build.paper_fmus`) write
 them afterwards: :func:`annotate_fmu` rewrites ``modelDescription.xml`` inside the
 ``.fmu`` zip, for FMI 2 and FMI 3 alike (one mechanism for both, although pythonfmu3's
 ``Float64`` has a ``unit``), with
@@ -12,11 +12,11 @@ them afterwards: :func:`annotate_fmu` rewrites ``modelDescription.xml`` inside t
 * for a parameter with an allowed range, ``min`` / ``max`` where the bound is inclusive
   (FMI's min and max are; an open bound such as ``alpha > 1`` has none) and, always, the
   range in words at the end of its description, ``"...; allowed: > 1"``, which the
-  documentation page (:mod:`harness.build.documentation`) shows.
+  documentation page (:mod:`rise_cbf.harness.build.documentation`) shows.
 
-The units are data: the plant's :attr:`~plants.plant_model.PlantModel.units` (and the
-derived ones of :func:`plants.fmu.fmi2_plant.variable_annotations`), the system
-description's :attr:`~rise_cbf_filter.system.SystemDescription.units` (and the derived
+The units are data: the plant's :attr:`~rise_cbf.plants.plant_model.PlantModel.units` (and the
+derived ones of :func:`rise_cbf.plants.fmu.fmi2_plant.variable_annotations`), the system
+description's :attr:`~rise_cbf.rise_cbf_filter.system.SystemDescription.units` (and the derived
 ones of :func:`controller_annotations`). :func:`unit_problems` checks a built FMU.
 """
 from __future__ import annotations
@@ -27,18 +27,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Optional
 
-from fmi_units import BASE_UNITS, Interval, UnitError, parse_unit
+from rise_cbf.fmi_units import BASE_UNITS, Interval, UnitError, parse_unit
 
-from rise_cbf_filter.variables import entries, resolve_unit
-from scenarios.library import SCENARIOS
+from rise_cbf.rise_cbf_filter.variables import entries, resolve_unit
+from rise_cbf.scenarios.library import SCENARIOS
 
-from harness.fmi.output_timing import declare_sampled_outputs
+from rise_cbf.harness.fmi.output_timing import declare_sampled_outputs
 import zipfile
-from harness.fmi.archive import replace_members
+from rise_cbf.harness.fmi.archive import replace_members
 from fmpy import read_model_description
 
-#: Allowed ranges of the controller's parameters, as :class:`rise_cbf_filter.config.FilterConfig`
-#: validates them: the table :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES`'s.
+#: Allowed ranges of the controller's parameters, as :class:`rise_cbf.rise_cbf_filter.config.FilterConfig`
+#: validates them: the table :data:`rise_cbf.rise_cbf_filter.variables.CONTROLLER_VARIABLES`'s.
 GAIN_RANGES = {e.name: e.range for e in entries(2, causality="parameter", per=None) if e.range is not None}
 
 #: The words :func:`annotate_fmu` puts before a range in a variable's description.
@@ -88,7 +88,7 @@ def scenario_experiment(scenario) -> Experiment:
 
 def library_experiment(description=None, plant_ref: Optional[str] = None) -> Experiment:
     """The DefaultExperiment of an FMU built from a description file or a plant model: that
-    of the first library scenario (:data:`scenarios.library.SCENARIOS`) with this description
+    of the first library scenario (:data:`rise_cbf.scenarios.library.SCENARIOS`) with this description
     or plant, else :data:`DEFAULT_EXPERIMENT` (a user's description)."""
     wanted = Path(description).resolve() if description is not None else None
     for scenario in SCENARIOS.values():
@@ -115,19 +115,19 @@ def controller_annotations(system, fmi_version: int = 2) -> tuple:
 
     Parameters
     ----------
-    system : rise_cbf_filter.system.SystemDescription
+    system : rise_cbf.rise_cbf_filter.system.SystemDescription
     fmi_version : int
         2 or 3 (3 adds the independent variable ``time``, in s).
 
     Returns
     -------
     (dict, dict)
-        ``{variable name: unit}`` and ``{parameter name: fmi_units.Interval}``.
+        ``{variable name: unit}`` and ``{parameter name: rise_cbf.fmi_units.Interval}``.
 
     Notes
     -----
-    Each entry of the table :data:`rise_cbf_filter.variables.CONTROLLER_VARIABLES` states its
-    unit (:func:`rise_cbf_filter.variables.resolve_unit`) from the description's ``units``:
+    Each entry of the table :data:`rise_cbf.rise_cbf_filter.variables.CONTROLLER_VARIABLES` states its
+    unit (:func:`rise_cbf.rise_cbf_filter.variables.resolve_unit`) from the description's ``units``:
     the measured states ``x`` and ``x_hat[i]`` in the state's unit; ``d_hat[i]`` and
     ``f_hat[i]`` in the state's unit per second; ``u`` and ``u_nom`` in the input's; ``B[i]``
     and the description's parameters as given. The gains alpha, k_d and k_b are in 1/s.
@@ -182,7 +182,7 @@ def _variables(root: ET.Element, version: str) -> dict:
 def annotate_model_description(xml: bytes, units: Mapping[str, str], ranges: Mapping[str, object],
                                sampled_outputs: bool = False, experiment: Optional[Experiment] = None) -> bytes:
     """The model description ``xml`` with the units and ranges written in (see the module docstring),
-    for ``sampled_outputs`` the declaration of :mod:`harness.fmi.output_timing`, and the
+    for ``sampled_outputs`` the declaration of :mod:`rise_cbf.harness.fmi.output_timing`, and the
     ``DefaultExperiment`` (:class:`Experiment`; :data:`DEFAULT_EXPERIMENT` when None).
 
     Parameters
@@ -268,7 +268,7 @@ def annotate_fmu(fmu_path, units: Mapping[str, str], ranges: Optional[Mapping[st
     units, ranges : mapping
         As in :func:`annotate_model_description`.
     sampled_outputs : bool
-        Declare the outputs sampled at the start of each step (:mod:`harness.fmi.output_timing`).
+        Declare the outputs sampled at the start of each step (:mod:`rise_cbf.harness.fmi.output_timing`).
     experiment : Experiment, optional
         The ``DefaultExperiment`` (:data:`DEFAULT_EXPERIMENT` when None).
 
@@ -295,7 +295,7 @@ def unit_problems(fmu_path, expected_units: Optional[Mapping[str, str]] = None) 
 
     Checks that every unit a variable uses is defined in ``<UnitDefinitions>``, that
     every defined unit's ``<BaseUnit>`` agrees with its name (where
-    :func:`fmi_units.parse_unit` reads the name), that ``min <= start <= max`` and
+    :func:`rise_cbf.fmi_units.parse_unit` reads the name), that ``min <= start <= max`` and
     ``min <= max``, and, given ``expected_units``, that each named variable has that unit.
 
     Parameters

@@ -1,10 +1,10 @@
 """Build a native (C) controller FMU from a system description: no Python at run time.
 
 :func:`build_native_controller` builds the Python controller FMU's model description
-(:func:`harness.build.controller.build_controller_fmu`, into a temporary folder, only to read
-its variable list), traces the description into C (:mod:`native_controller.generate`,
+(:func:`rise_cbf.harness.build.controller.build_controller_fmu`, into a temporary folder, only to read
+its variable list), traces the description into C (:mod:`rise_cbf.native_controller.generate`,
 CasADi at build time), compiles the generated and the hand-written C with the FMI glue of
-its version (:mod:`harness.build.native_toolchain`: the system's gcc, the FMI headers shipped
+its version (:mod:`rise_cbf.harness.build.native_toolchain`: the system's gcc, the FMI headers shipped
 in fmpy) and zips
 ``<out_dir>/<name>Controller_native.fmu`` (FMI 3: ``..._native_fmi3.fmu``): ``modelDescription.xml`` (the Python FMU's
 variables, parameters and outputs with the same value references, a new GUID,
@@ -20,13 +20,13 @@ import uuid
 import zipfile
 from pathlib import Path
 
-from harness.build.cache import cached_build
+from rise_cbf.harness.build.cache import cached_build
 # the toolchain's names that the harness reaches through this module too
-from harness.build.native_toolchain import (COMPILER_HINT, NativeBuildError, c_compiler, compile_and_pack, copy_glue,
+from rise_cbf.harness.build.native_toolchain import (COMPILER_HINT, NativeBuildError, c_compiler, compile_and_pack, copy_glue,
                                             fmi_headers, platform_folder)
-from harness.build.controller import build_controller_fmu
-from native_controller.generate import native_model_description, read_variables, sample_step_of, write_sources
-from rise_cbf_filter.system import load_description
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.native_controller.generate import native_model_description, read_variables, sample_step_of, write_sources
+from rise_cbf.rise_cbf_filter.system import load_description
 import xml.etree.ElementTree as ET
 
 
@@ -57,7 +57,7 @@ def build_native_controller(description: Path, out_dir: Path, fmi_version: int =
     ------
     NativeBuildError
         No compiler, a compile error (with gcc's output), another platform.
-    native_controller.generate.TraceError
+    rise_cbf.native_controller.generate.TraceError
         A callback of the description that CasADi cannot trace (naming it and the construct).
     """
     if fmi_version not in (2, 3):

@@ -1,6 +1,6 @@
 """The master's Gauss-Seidel stepping loop in C, for FMI 2 co-simulation components (issue 14).
 
-:func:`run_master_c` runs a prepared :class:`harness.engines.master.CoSimulation` like ``CoSimulation.run`` but
+:func:`run_master_c` runs a prepared :class:`rise_cbf.harness.engines.master.CoSimulation` like ``CoSimulation.run`` but
 steps it in compiled code (``gs_loop.c`` beside this module, built with gcc on first use
 and cached): the same FMI calls in the same order on the same ports, so the record is the
 Python loop's, bit for bit, without the per-call Python and ctypes overhead (about 2/3 of
@@ -8,12 +8,12 @@ the all-native paper loop's 16 us a step). It handles the common case only: Gaus
 coupling, no sensor noise, FMI 2 components (any FMU: it calls the FMU's own functions,
 native or pythonfmu); :func:`supports` says whether a master qualifies, and
 :func:`run_master_c` raises ``ValueError`` otherwise, so a caller falls back to
-``CoSimulation.run``. :func:`harness.engines.fmpy_engine.run_fmpy` uses it when every
+``CoSimulation.run``. :func:`rise_cbf.harness.engines.fmpy_engine.run_fmpy` uses it when every
 component is a native FMI 2 co-simulation FMU (``stepping_loop="auto"``, see there).
 
-The loop is compiled with :func:`harness.build.native_toolchain.c_compiler` (``$CC``, gcc or
+The loop is compiled with :func:`rise_cbf.harness.build.native_toolchain.c_compiler` (``$CC``, gcc or
 cc); without one, :func:`library_problem` says so (and what to install) and
-:func:`run_master_c` raises :class:`harness.build.native_toolchain.NativeBuildError`.
+:func:`run_master_c` raises :class:`rise_cbf.harness.build.native_toolchain.NativeBuildError`.
 """
 from __future__ import annotations
 
@@ -28,9 +28,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from harness.build.native_toolchain import NativeBuildError, c_compiler
-from harness.fmi.errors import STATUS_NAMES, FmuCallError
-from harness.engines.master import Record, time_grid
+from rise_cbf.harness.build.native_toolchain import NativeBuildError, c_compiler
+from rise_cbf.harness.fmi.errors import STATUS_NAMES, FmuCallError
+from rise_cbf.harness.engines.master import Record, time_grid
 
 #: The loop's C, shipped beside this module (package data).
 _SOURCE = Path(__file__).resolve().parent / "gs_loop.c"

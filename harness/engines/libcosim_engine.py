@@ -3,7 +3,7 @@
 libcosim loads the same ``SystemStructure.ssd`` through its own SSP loader (its own
 parameter bindings, connections and step). Its fixed-step algorithm is Jacobi: all
 components step in parallel from the values transferred after the previous step (see
-:mod:`harness.engines.master`, ``coupling="jacobi"``, for the exact semantics our master
+:mod:`rise_cbf.harness.engines.master`, ``coupling="jacobi"``, for the exact semantics our master
 reproduces). It loads FMI 1 and 2 co-simulation FMUs only: anything else is refused
 here, before libcosim sees it (an FMI 3 FMU makes it crash).
 
@@ -20,7 +20,7 @@ Parameters: libcosim applies the SSD's bindings itself and drops one whose type 
 match the variable with only a warning. After the first step every bound Real and
 Integer parameter is read back (a time series of it on the same observer, stopped after
 the check) and compared with the binding; a mismatch stops the run with
-:class:`harness.fmi.parameters.ParameterMismatch` naming it. (Boolean and String ones are
+:class:`rise_cbf.harness.fmi.parameters.ParameterMismatch` naming it. (Boolean and String ones are
 not read back: the observer's time series carry Real and Integer values only, and a
 last-value observer would read every variable of every FMU at every step.)
 """
@@ -34,10 +34,10 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from harness.engines.master import Record, time_grid
-from harness.fmi.archive import uri_safe_tmpdir
-from harness.fmi.parameters import check_parameters
-from harness.ssp.reader import SspSystem, SspError
+from rise_cbf.harness.engines.master import Record, time_grid
+from rise_cbf.harness.fmi.archive import uri_safe_tmpdir
+from rise_cbf.harness.fmi.parameters import check_parameters
+from rise_cbf.harness.ssp.reader import SspSystem, SspError
 
 INTEGER_TYPES = ("Integer", "Enumeration")
 
@@ -88,7 +88,7 @@ def run_libcosim(system: SspSystem, stop_time: Optional[float] = None,
     Parameters
     ----------
     system : SspSystem
-        Read (and validated) by :func:`harness.ssp.reader.read_ssp`; libcosim loads
+        Read (and validated) by :func:`rise_cbf.harness.ssp.reader.read_ssp`; libcosim loads
         ``system.folder`` itself.
     stop_time : float, optional
         Override of the SSD's stop time.

@@ -42,10 +42,10 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.errors import FmuCallError
 
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.ssp.system_structure import COUPLINGS
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.ssp.system_structure import COUPLINGS
 
 
 @dataclass
@@ -127,7 +127,7 @@ class Record:
         after initialization (filled by the engine).
     stepping_loop : str
         Which loop stepped the FMUs: 'python' (:meth:`CoSimulation.run`), 'c'
-        (:func:`harness.engines.c_loop.run_master_c`) or 'libcosim'.
+        (:func:`rise_cbf.harness.engines.c_loop.run_master_c`) or 'libcosim'.
     stepping_loop_reason : str, optional
         Why the C loop did not run, when it did not (filled by the fmpy engine).
     initial : ndarray (len(columns),), optional

@@ -25,7 +25,7 @@ FMI 3 (``Annotations``, the last child of ``fmiModelDescription``)::
     </Annotations>
 
 Other tools ignore the annotation. The harness reads it when an SSP file says nothing
-about the component (:mod:`harness.ssp.reader`); the SSP's own ``org.rise-cbf-fmu.harness``
+about the component (:mod:`rise_cbf.harness.ssp.reader`); the SSP's own ``org.rise-cbf-fmu.harness``
 annotation, when present, wins.
 """
 from __future__ import annotations

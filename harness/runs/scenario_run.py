@@ -18,27 +18,27 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from scenarios.scenario import Scenario
-from native_controller.generate import TraceError
-from rise_cbf_filter.rates import convergence_rate
-from rise_cbf_filter.system import load_description
-from rise_cbf_filter.variables import names, nominal_name
+from rise_cbf.scenarios.scenario import Scenario
+from rise_cbf.native_controller.generate import TraceError
+from rise_cbf.rise_cbf_filter.rates import convergence_rate
+from rise_cbf.rise_cbf_filter.system import load_description
+from rise_cbf.rise_cbf_filter.variables import names, nominal_name
 
 from fmpy import read_model_description
 
-from harness.build.plants import build_plant_fmu
-from harness.build.controller import build_controller_fmu
-from harness.build.native_controller import NativeBuildError, build_native_controller, c_compiler
-from harness.build.native_plants import build_native_plant, build_native_tracker
-from harness.build.paper_fmus import FMU_SOURCES
-from harness.engines.dispatch import run_spec
-from harness.engines.tools import TOOLS, resolve_coupling
-from harness.runs.loop_settings import LoopSettings, controller_parameters, fmu_parameters, monitor_summary, settings_summary, \
+from rise_cbf.harness.build.plants import build_plant_fmu
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.harness.build.native_controller import NativeBuildError, build_native_controller, c_compiler
+from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker
+from rise_cbf.harness.build.paper_fmus import FMU_SOURCES
+from rise_cbf.harness.engines.dispatch import run_spec
+from rise_cbf.harness.engines.tools import TOOLS, resolve_coupling
+from rise_cbf.harness.runs.loop_settings import LoopSettings, controller_parameters, fmu_parameters, monitor_summary, settings_summary, \
     true_barrier, typed_settings
-from harness.engines.master import Record
-from harness.runs.plant_binding import CouplingError, PlantBinding, ground_truth_names, resolve_binding
-from harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
-from harness.runs.verdicts import as_dict, gain_verdict, identification_verdict, increment_estimate, measured_identification, \
+from rise_cbf.harness.engines.master import Record
+from rise_cbf.harness.runs.plant_binding import CouplingError, PlantBinding, ground_truth_names, resolve_binding
+from rise_cbf.harness.ssp.system_structure import ComponentSpec, ConnectionSpec, CoupledSystem
+from rise_cbf.harness.runs.verdicts import as_dict, gain_verdict, identification_verdict, increment_estimate, measured_identification, \
     qp_health, safety_verdict
 
 FMI_VERSIONS = (2, 3)
@@ -74,14 +74,14 @@ class RunOptions:
     tool : str
         'fmpy' or 'libcosim' (FMI 2 co-simulation only).
     coupling : str, optional
-        'gauss-seidel' or 'jacobi'; each tool's default when None (see :mod:`harness.engines.dispatch`).
+        'gauss-seidel' or 'jacobi'; each tool's default when None (see :mod:`rise_cbf.harness.engines.dispatch`).
     bound : str, optional
         The controller's ``bound_form`` ('floored', 'theorem', 'sampled'); the scenario's when None.
     sensor_noise : float
         Standard deviation of the Gaussian noise on what the plant sends (0: none; fmpy only).
     noise_seed : int
     preset : str, optional
-        One of the scenario's presets (:class:`scenarios.scenario.Preset`), e.g. the paper's 'rise'.
+        One of the scenario's presets (:class:`rise_cbf.scenarios.scenario.Preset`), e.g. the paper's 'rise'.
     tracker_parameters : dict, optional
         Parameters of the tracker FMU (scenarios without a built-in nominal law), e.g. {"gain": 5.0}.
     tolerance : float
@@ -93,7 +93,7 @@ class RunOptions:
         (the C controller, and the C plant and tracker where the library has them:
         :func:`backend_plan`); nothing else changes. A run whose FMUs are all native FMI 2
         co-simulation FMUs, coupled Gauss-Seidel without sensor noise, is stepped in C
-        (:mod:`harness.engines.fmpy_engine`).
+        (:mod:`rise_cbf.harness.engines.fmpy_engine`).
     """
 
     fmi: int = 2
@@ -117,7 +117,7 @@ class RunOptions:
 
     @property
     def loop(self) -> LoopSettings:
-        """The bound and noise options (:class:`harness.runs.loop_settings.LoopSettings`)."""
+        """The bound and noise options (:class:`rise_cbf.harness.runs.loop_settings.LoopSettings`)."""
         return LoopSettings(self.bound, self.sensor_noise, self.noise_seed)
 
     def __post_init__(self):
@@ -139,7 +139,7 @@ class RunOptions:
 
 
 def scenario_preset(scenario: Scenario, name: Optional[str]):
-    """The scenario's :class:`scenarios.scenario.Preset` called ``name`` (None for None)."""
+    """The scenario's :class:`rise_cbf.scenarios.scenario.Preset` called ``name`` (None for None)."""
     if name is None:
         return None
     if name not in scenario.presets:
@@ -150,7 +150,7 @@ def scenario_preset(scenario: Scenario, name: Optional[str]):
 
 def check_backend(backend: str) -> None:
     """What the native backend needs at build time, before anything is built: a C compiler
-    and CasADi. Raises :class:`harness.build.native_controller.NativeBuildError` saying what to
+    and CasADi. Raises :class:`rise_cbf.harness.build.native_controller.NativeBuildError` saying what to
     install (or ValueError for an unknown backend); nothing for 'python'."""
     if backend not in BACKENDS:
         raise ValueError(f"backend: got {backend!r}, expected one of {', '.join(BACKENDS)}")
@@ -204,7 +204,7 @@ def plan_text(plan: dict, options: "RunOptions") -> str:
         loop = "stepping loop in C (all native, Gauss-Seidel)"
     elif any(v == PYTHON for v in plan.values()):
         loop = "stepping loop in Python (a Python component)"
-    elif options.fmi != 2:  # harness.engines.c_loop steps FMI 2 co-simulation instances only
+    elif options.fmi != 2:  # rise_cbf.harness.engines.c_loop steps FMI 2 co-simulation instances only
         loop = "stepping loop in Python (FMI 3: the C loop steps FMI 2 co-simulation FMUs only)"
     elif coupling == "jacobi" or options.sensor_noise > 0:
         loop = f"stepping loop in Python ({'Jacobi coupling' if coupling == 'jacobi' else 'sensor noise'})"
@@ -239,9 +239,9 @@ def build_scenario_fmus(scenario: Scenario, fmu_dir: Path, fmi: int, system=None
     used as they are. ``system``: the scenario's description, when the caller has loaded it.
 
     ``backend`` 'native': the controller is built by
-    :func:`harness.build.native_controller.build_native_controller` from the same description
+    :func:`rise_cbf.harness.build.native_controller.build_native_controller` from the same description
     (``<name>Controller_native[_fmi3].fmu``, built if missing), the library's plant by
-    :func:`harness.build.native_plants.build_native_plant` in the run's FMI version
+    :func:`rise_cbf.harness.build.native_plants.build_native_plant` in the run's FMI version
     (``<name>_native.fmu``, FMI 3 ``<name>Fmi3_native.fmu``; co-simulation only, so the
     ``interface='me'`` of an FMI 3 run, which the caller says with ``interface``, keeps the
     Python plant; a plant model CasADi cannot trace: the Python plant too, which the run's
@@ -302,7 +302,7 @@ def check_controller(controller, state_names, input_names) -> None:
 
 def fmu_variables(path: Path, name: str) -> SimpleNamespace:
     """``.name`` and ``.variables`` of an FMU file, for :func:`check_controller` and
-    :func:`harness.runs.plant_binding.resolve_binding`."""
+    :func:`rise_cbf.harness.runs.plant_binding.resolve_binding`."""
     md = read_model_description(str(path), validate=False)
     return SimpleNamespace(name=name, variables={v.name: v for v in md.modelVariables})
 
@@ -481,12 +481,12 @@ def _initial_input(system, record: Record) -> np.ndarray:
 def scenario_signals(system, plant, record: Record, params: dict, coupling: str = "gauss-seidel") -> dict:
     """What the verdicts and reports read from a record.
 
-    ``plant``: the :class:`harness.runs.plant_binding.PlantBinding` (or a library
+    ``plant``: the :class:`rise_cbf.harness.runs.plant_binding.PlantBinding` (or a library
     PlantModel, bound by name). Keys: x; B (the description's barrier at the plant's
     recorded state: ``b``, ``b_true``); the controller's ``B[i]`` outputs
     (``b_measured``: at the state it used); ``ground_truth`` (whether the plant gave
     ``d_true``); d and d_tilde; ||x_tilde||; ``d_estimate`` (d from the recorded
-    increments, :func:`harness.runs.verdicts.increment_estimate`) and ``d_residual``
+    increments, :func:`rise_cbf.harness.runs.verdicts.increment_estimate`) and ``d_residual``
     (d_estimate - d_hat); ``u`` (the controller's safe input, (N, m)) and ``u_nom``
     (the nominal input, (N, m), or None: see :func:`_nominal_of`).
 

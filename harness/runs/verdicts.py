@@ -9,8 +9,8 @@ from typing import Optional
 
 import numpy as np
 
-from rise_cbf_filter.qp import QPStatus
-from rise_cbf_filter.rates import estimate_derivative_bounds, gain_condition_met, required_beta
+from rise_cbf.rise_cbf_filter.qp import QPStatus
+from rise_cbf.rise_cbf_filter.rates import estimate_derivative_bounds, gain_condition_met, required_beta
 
 
 @dataclass(frozen=True)
@@ -204,7 +204,7 @@ def increment_estimate(t: np.ndarray, x: np.ndarray, u: np.ndarray, f_hat: np.nd
         g(x_k).
     u_before : ndarray (m,), optional
         Jacobi coupling: the controller's u as read after initialization (its value at t0,
-        :attr:`harness.engines.master.Record.initial`); over step k the plant applied the u
+        :attr:`rise_cbf.harness.engines.master.Record.initial`); over step k the plant applied the u
         read before that step: u_{k-1}, and ``u_before`` over step 0. None: Gauss-Seidel (over
         step k the plant applied u_k).
 
@@ -313,7 +313,7 @@ class GainVerdict:
     c1, c2 : float
     derivative_spacing : float
         Finite-difference spacing used for c1, c2 (see
-        :func:`rise_cbf_filter.rates.estimate_derivative_bounds`).
+        :func:`rise_cbf.rise_cbf_filter.rates.estimate_derivative_bounds`).
     beta_required : float
         c1 + c2 / max(1, alpha - k_d).
     gain_condition_met : bool or None

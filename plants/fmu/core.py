@@ -1,10 +1,10 @@
 """The FMI-independent core of the plant FMUs: parameters, validation, integration.
 
 :class:`PlantCore` holds one instance's parameters, inputs, state and time and steps a
-:class:`~plants.plant_model.PlantModel`; :func:`variable_annotations` gives the units and
+:class:`~rise_cbf.plants.plant_model.PlantModel`; :func:`variable_annotations` gives the units and
 ranges the builders write into the model description. It imports neither pythonfmu nor
-pythonfmu3, so each FMI version's slave (:mod:`plants.fmu.fmi2_plant`, pythonfmu;
-:mod:`plants.fmu.fmi3_plant`, pythonfmu3) needs only its own library, which its builder
+pythonfmu3, so each FMI version's slave (:mod:`rise_cbf.plants.fmu.fmi2_plant`, pythonfmu;
+:mod:`rise_cbf.plants.fmu.fmi3_plant`, pythonfmu3) needs only its own library, which its builder
 bundles: an FMI 3 plant runs in a host without pythonfmu.
 """
 from __future__ import annotations
@@ -13,9 +13,9 @@ import math
 from typing import Optional
 
 import numpy as np
-from fmi_units import Interval, per_second
+from rise_cbf.fmi_units import Interval, per_second
 
-from plants.plant_model import PlantModel
+from rise_cbf.plants.plant_model import PlantModel
 
 #: Values of the ``integrator`` parameter.
 INTEGRATORS = ("euler", "rk4")
@@ -52,7 +52,7 @@ def variable_annotations(model: PlantModel, fmi_version: int) -> tuple:
     Returns
     -------
     (dict, dict)
-        ``{variable name: unit}`` and ``{variable name: fmi_units.Interval}``.
+        ``{variable name: unit}`` and ``{variable name: rise_cbf.fmi_units.Interval}``.
     """
     if fmi_version not in (2, 3):
         raise ValueError(f"fmi_version: got {fmi_version!r}, expected 2 or 3")

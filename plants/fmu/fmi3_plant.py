@@ -3,7 +3,7 @@
 A concrete FMU is a two-line subclass that names its model::
 
     class PaperPlantFmi3(PlantSlave3, Fmi3SlaveBase):
-        model_ref = "plants.models.paper:PAPER_PLANT"
+        model_ref = "rise_cbf.plants.models.paper:PAPER_PLANT"
 
 ``Fmi3SlaveBase`` is repeated in the bases on purpose: pythonfmu3 finds the slave
 class with a regular expression over the script's source that requires
@@ -11,12 +11,12 @@ class with a regular expression over the script's source that requires
 (both in its builder and in the FMU's C++ loader), so ``class X(PlantSlave3):``
 alone builds nothing.
 
-It imports pythonfmu3 and the FMI-free :mod:`plants.fmu.core` and
-:mod:`plants.fmu.plant_slave`, never pythonfmu: the host needs what the model imports
-(numpy) and nothing else. Host safety as in :mod:`plants.fmu.fmi2_plant` (:mod:`fmi_guard`).
+It imports pythonfmu3 and the FMI-free :mod:`rise_cbf.plants.fmu.core` and
+:mod:`rise_cbf.plants.fmu.plant_slave`, never pythonfmu: the host needs what the model imports
+(numpy) and nothing else. Host safety as in :mod:`rise_cbf.plants.fmu.fmi2_plant` (:mod:`fmi_guard`).
 
-The variables are those of :class:`plants.fmu.fmi2_plant.PlantSlave2` (the same
-:func:`plants.fmu.plant_slave.register_plant_variables`: same names, parameters, start
+The variables are those of :class:`rise_cbf.plants.fmu.fmi2_plant.PlantSlave2` (the same
+:func:`rise_cbf.plants.fmu.plant_slave.register_plant_variables`: same names, parameters, start
 values and validation), plus what FMI 3 model exchange needs: the independent variable
 ``time``, a setter on each state and one derivative ``der(<state>)`` per state
 (``derivative`` = the state's value reference).
@@ -40,13 +40,13 @@ from __future__ import annotations
 import math
 from typing import ClassVar, List
 
-from fmi_guard import Fmi3HostSafety
+from rise_cbf.fmi_guard import Fmi3HostSafety
 from pythonfmu3 import (CoSimulation, Fmi3Causality, Fmi3Initial, Fmi3SlaveBase, Fmi3Status, Fmi3Variability,
                         Float64, Int32, ModelExchange, String)
 
-from plants.fmu.core import PlantCore
-from plants.fmu.plant_slave import PlantSteps, SlaveVocabulary, register_plant_variables
-from plants.plant_model import resolve_model
+from rise_cbf.plants.fmu.core import PlantCore
+from rise_cbf.plants.fmu.plant_slave import PlantSteps, SlaveVocabulary, register_plant_variables
+from rise_cbf.plants.plant_model import resolve_model
 
 #: Log levels -> pythonfmu3's statuses.
 _STATUS = {"error": Fmi3Status.error, "warning": Fmi3Status.warning, "info": Fmi3Status.ok}

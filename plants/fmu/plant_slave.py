@@ -1,8 +1,8 @@
 """What the FMI 2 and FMI 3 plant slaves share: their variables and their initialization and
 step methods, written once against a small vocabulary of the FMI library's names.
 
-The FMI 2 slave (:class:`plants.fmu.fmi2_plant.PlantSlave2`, pythonfmu) and the FMI 3 slave
-(:class:`plants.fmu.fmi3_plant.PlantSlave3`, pythonfmu3) hand :func:`register_plant_variables`
+The FMI 2 slave (:class:`rise_cbf.plants.fmu.fmi2_plant.PlantSlave2`, pythonfmu) and the FMI 3 slave
+(:class:`rise_cbf.plants.fmu.fmi3_plant.PlantSlave3`, pythonfmu3) hand :func:`register_plant_variables`
 their library's variable classes and enumerations (:class:`SlaveVocabulary`); this module
 imports neither library, so each slave needs only its own (an FMI 3 plant runs in a host
 without pythonfmu). :class:`PlantSteps` holds the methods both call the same way.
@@ -12,9 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from fmi_guard import FmuRefusal
+from rise_cbf.fmi_guard import FmuRefusal
 
-from plants.fmu.core import GROUND_TRUTH_DESCRIPTION, PlantCore
+from rise_cbf.plants.fmu.core import GROUND_TRUTH_DESCRIPTION, PlantCore
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,7 @@ class PlantSteps:
     """The plant slaves' initialization and co-simulation step, the same in both versions.
 
     Mixed in after the host-safety guard (``fmi_guard``), which wraps these methods; the
-    slave sets ``self.core`` (:class:`plants.fmu.core.PlantCore`) and logs with ``_fmi_log``.
+    slave sets ``self.core`` (:class:`rise_cbf.plants.fmu.core.PlantCore`) and logs with ``_fmi_log``.
     """
 
     core: PlantCore

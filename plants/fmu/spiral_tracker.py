@@ -15,13 +15,13 @@ import math
 import sys
 
 import numpy as np
-from fmi_guard import Fmi2HostSafety, FmuRefusal
+from rise_cbf.fmi_guard import Fmi2HostSafety, FmuRefusal
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Real
 
-from plants.fmu.variables import hold_module_refs, register_vector, vector_get_real, vector_set_real
-from plants.models.paper_example import N_INPUTS, N_STATES, TRACKER_GAIN, nominal_and_desired
+from rise_cbf.plants.fmu.variables import hold_module_refs, register_vector, vector_get_real, vector_set_real
+from rise_cbf.plants.models.paper_example import N_INPUTS, N_STATES, TRACKER_GAIN, nominal_and_desired
 
 
 class SpiralTracker(Fmi2HostSafety, Fmi2Slave):

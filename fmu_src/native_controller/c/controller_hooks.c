@@ -1,7 +1,7 @@
 /* The native safety filter (filter.c) as a model of the FMI glue (fmu_src/fmi_glue): its hooks.
  *
  * Every variable lives in the store of nc_state_t, indexed by value reference; the parameter
- * policy is the Python FMU's (rise_cbf_fmu.controller_core, fmi_guard): values set before
+ * policy is the Python FMU's (rise_cbf.rise_cbf_fmu.controller_core, fmi_guard): values set before
  * initialization ends are stored and validated when it ends (nc_initialize), which logs a bad
  * one at error status ("invalid parameter 'beta': got -1.0, expected beta >= 0"), every later
  * doStep being refused with that reason until the instance is reset; afterwards a fixed
@@ -54,7 +54,7 @@ static void sample_log(void* ctx, int level, const char* text) {
             NC_SAMPLE_STEP, text);
 }
 
-/* The outputs at the start time (rise_cbf_fmu.controller_core.ControllerCore.sample_start):
+/* The outputs at the start time (rise_cbf.rise_cbf_fmu.controller_core.ControllerCore.sample_start):
    the step-0 sample, doStep(t0, NC_SAMPLE_STEP) from the inputs set now, computed on a copy of
    the state; only its outputs are kept (qp_events stays 0: no step was taken; u is 0 under a
    one-sample delay, as the Python FMU's), so the first
