@@ -615,8 +615,8 @@ def crc32c(data: bytes) -> int:
     return crc ^ 0xFFFFFFFF
 
 
-#: Serialized state header of the native FMUs (fmu_src/fmi_glue/glue_common.c): tag, size, format, CRC-32C.
-STATE_HEADER = 24
+#: Serialized state header of the native FMUs (fmu_src/fmi_glue/glue_common.c): tag, size, format, CRC-32C, build identity.
+STATE_HEADER = 32
 
 
 @pytest.mark.parametrize("version", [2, 3])

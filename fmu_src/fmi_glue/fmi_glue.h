@@ -37,7 +37,11 @@ extern const fg_model_t fg_model;
 
 /* --- the hooks: the model's lifecycle ------------------------------------------------- */
 void fg_reset(void* state);                                /* the fresh state (instantiation, reset) */
-int fg_state_valid(const void* state, const void* other);  /* other is a state of this build */
+/* a saved state (other: a copy the host handed back, or deserialized bytes whose header and
+   checksum passed) checked field by field against the model's invariants before it replaces
+   state: the first broken one is recorded in *check (fg_check_fail), nothing else happens */
+typedef struct fg_check fg_check_t;
+void fg_state_check(const void* state, const void* other, fg_check_t* check);
 double fg_time(const void* state);                         /* the time the state is at */
 const char* fg_init_refusal(const void* state);            /* why initialization was refused, or NULL */
 int fg_built(const void* state);                           /* initialization ended successfully */
@@ -74,6 +78,18 @@ void fg_logf(const fg_call_t* call, int level, const char* fmt, ...) __attribute
 int fg_string_fits(const fg_call_t* call, const char* name, const char* text, size_t room);
 /* Python's repr of a float: the shortest %.*g that reads back exactly ('nan', 'inf' as Python) */
 void pyrepr(double v, char* out, size_t size);
+/* the checks of a saved state's fields (fg_state_check): each returns 1 when the field holds,
+   else records the field's name and the reason in check (the first failure only; every later
+   check then returns 0) and returns 0 */
+struct fg_check {
+    int failed;
+    char why[512];
+};
+int fg_check_fail(fg_check_t* check, const char* fmt, ...) __attribute__((format(printf, 2, 3)));
+int fg_check_int(fg_check_t* check, const char* field, long long value, long long lo, long long hi);
+int fg_check_flag(fg_check_t* check, const char* field, int value);              /* 0 or 1 */
+int fg_check_finite(fg_check_t* check, const char* field, const double* values, size_t n);
+int fg_check_text(fg_check_t* check, const char* field, const char* text, size_t room);  /* 0-terminated */
 /* a model without variables of a kind: n = 0 is fine, else 1 (logged) */
 int fg_no_such_variables(size_t n, const fg_call_t* call);
 

@@ -38,6 +38,46 @@ void pyrepr(double v, char* out, size_t size) {
     }
 }
 
+int fg_check_fail(fg_check_t* check, const char* fmt, ...) {
+    if (check->failed) return 0;
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(check->why, sizeof check->why, fmt, ap);
+    va_end(ap);
+    check->failed = 1;
+    return 0;
+}
+
+int fg_check_int(fg_check_t* check, const char* field, long long value, long long lo, long long hi) {
+    if (check->failed) return 0;
+    if (value >= lo && value <= hi) return 1;
+    return fg_check_fail(check, "field '%s': got %lld, expected %lld .. %lld", field, value, lo, hi);
+}
+
+int fg_check_flag(fg_check_t* check, const char* field, int value) {
+    if (check->failed) return 0;
+    if (value == 0 || value == 1) return 1;
+    return fg_check_fail(check, "field '%s': got %d, expected 0 or 1", field, value);
+}
+
+int fg_check_finite(fg_check_t* check, const char* field, const double* values, size_t n) {
+    if (check->failed) return 0;
+    for (size_t i = 0; i < n; i++)
+        if (!isfinite(values[i])) {
+            char v[64];
+            pyrepr(values[i], v, sizeof v);
+            return fg_check_fail(check, "field '%s[%zu]': got %s, expected a finite number", field, i, v);
+        }
+    return 1;
+}
+
+int fg_check_text(fg_check_t* check, const char* field, const char* text, size_t room) {
+    if (check->failed) return 0;
+    if (memchr(text, 0, room)) return 1;
+    return fg_check_fail(check, "field '%s': got no terminating 0 in its %zu characters, expected a string", field,
+                         room);
+}
+
 int fg_no_such_variables(size_t n, const fg_call_t* call) {
     if (n == 0) return 0;
     fg_logf(call, 2, "%s: this FMU has no variables of that type", call->fn);
@@ -97,13 +137,17 @@ int fgi_do_step(void* state, int terminated, double t, double h, const fg_call_t
 }
 
 /* --- FMU state ------------------------------------------------------------------------- */
-/* A serialized state: the model's tag (8 bytes), the state's size (8), the format version (4)
- * and the CRC-32C of the payload (4), then the payload (the state's bytes). The checksum
- * refuses every state whose bytes changed on a disk, a network or by hand (every error of up
- * to 32 bits in a row, and all but 1 in 2^32 of the others) before the model's own checks
- * (fg_state_valid) read a field of it. */
-#define FGI_HEADER 24
-#define FGI_FORMAT 2u
+/* A serialized state: the model's tag (8 bytes), the state's size (8), the format version (4),
+ * the CRC-32C of the payload (4) and the build identity (8: FNV-1a of the FMU's GUID or
+ * instantiation token, FG_GUID), then the payload (the state's bytes). The checksum refuses
+ * every state whose bytes changed on a disk, a network or by hand (every error of up to 32 bits
+ * in a row, and all but 1 in 2^32 of the others), the build identity a state of another build
+ * of the same model; then the model's checks (fg_state_check) judge every field of it. */
+#ifndef FG_GUID
+#define FG_GUID ""
+#endif
+#define FGI_HEADER 32
+#define FGI_FORMAT 3u
 
 /* CRC-32C (Castagnoli, reflected polynomial 0x82F63B78), bit by bit: no table, no global state */
 static unsigned fgi_crc32c(const unsigned char* bytes, size_t n) {
@@ -113,6 +157,24 @@ static unsigned fgi_crc32c(const unsigned char* bytes, size_t n) {
         for (int k = 0; k < 8; k++) crc = (crc >> 1) ^ (0x82F63B78u & (0u - (crc & 1u)));
     }
     return crc ^ 0xFFFFFFFFu;
+}
+
+/* the build identity: 64-bit FNV-1a of FG_GUID */
+static unsigned long long fgi_build_id(void) {
+    unsigned long long h = 0xcbf29ce484222325ull;
+    for (const char* c = FG_GUID; *c; c++) h = (h ^ (unsigned char)*c) * 0x100000001b3ull;
+    return h;
+}
+
+/* the model's checks of a saved state's fields: 0, or 1 (logged: the field and the reason) */
+static int fgi_refuse_fields(const void* state, const void* saved, const fg_call_t* call) {
+    fg_check_t check;
+    check.failed = 0;
+    check.why[0] = 0;
+    fg_state_check(state, saved, &check);
+    if (!check.failed) return 0;
+    fg_logf(call, 2, "%s: refused the state: %s", call->fn, check.why);
+    return 1;
 }
 
 int fgi_state_get(void** slot, const void* state, const fg_call_t* call) {
@@ -131,10 +193,7 @@ int fgi_state_set(void* state, const void* saved, const fg_call_t* call) {
         fg_logf(call, 2, "%s: got no state (NULL)", call->fn);
         return 1;
     }
-    if (!fg_state_valid(state, saved)) {
-        fg_logf(call, 2, "%s: got a state of another FMU or build", call->fn);
-        return 1;
-    }
+    if (fgi_refuse_fields(state, saved, call)) return 1;
     memcpy(state, saved, fg_model.state_size);
     return 0;
 }
@@ -156,6 +215,8 @@ int fgi_state_serialize(const void* saved, unsigned char* bytes, size_t size, co
     memcpy(bytes + 8, &n, 8);
     memcpy(bytes + 16, &format, 4);
     memcpy(bytes + 20, &crc, 4);
+    unsigned long long build = fgi_build_id();
+    memcpy(bytes + 24, &build, 8);
     memcpy(bytes + FGI_HEADER, saved, fg_model.state_size);
     return 0;
 }
@@ -163,12 +224,13 @@ int fgi_state_serialize(const void* saved, unsigned char* bytes, size_t size, co
 /* the state is checked in a heap copy (the controller's is large), then handed over */
 int fgi_state_deserialize(const void* state, const unsigned char* bytes, size_t size, void** slot,
                           const fg_call_t* call) {
-    unsigned long long stored = 0;
+    unsigned long long stored = 0, build = 0;
     unsigned format = 0, crc = 0;
     if (bytes && size == fgi_serialized_size()) {
         memcpy(&stored, bytes + 8, 8);
         memcpy(&format, bytes + 16, 4);
         memcpy(&crc, bytes + 20, 4);
+        memcpy(&build, bytes + 24, 8);
     }
     if (!bytes || size != fgi_serialized_size() || memcmp(bytes, fg_model.state_tag, 8) != 0 ||
         stored != fg_model.state_size) {
@@ -179,6 +241,11 @@ int fgi_state_deserialize(const void* state, const unsigned char* bytes, size_t 
     if (format != FGI_FORMAT) {
         fg_logf(call, 2, "%s: got a state of format version %u, expected %u (saved by another release)", call->fn,
                 format, FGI_FORMAT);
+        return 1;
+    }
+    if (build != fgi_build_id()) {
+        fg_logf(call, 2, "%s: got a state of another build (build identity %016llx, expected %016llx: this FMU's "
+                "GUID / instantiation token '%s')", call->fn, build, fgi_build_id(), FG_GUID);
         return 1;
     }
     if (crc != fgi_crc32c(bytes + FGI_HEADER, fg_model.state_size)) {
@@ -192,9 +259,8 @@ int fgi_state_deserialize(const void* state, const unsigned char* bytes, size_t 
         return 1;
     }
     memcpy(probe, bytes + FGI_HEADER, fg_model.state_size);
-    if (!fg_state_valid(state, probe)) {
+    if (fgi_refuse_fields(state, probe, call)) {
         free(probe);
-        fg_logf(call, 2, "%s: got a state of another build (%zu bytes)", call->fn, size);
         return 1;
     }
     if (*slot) {

@@ -1,7 +1,7 @@
 /* What the FMI 2 and the FMI 3 glue (fmi2_glue.c, fmi3_glue.c) share: the instance's
  * creation, the end of initialization, the refusals and the step of a doStep, and the FMU
- * state (a copy of the model's state; serialized as an 8-byte tag, the state's size as 8
- * bytes, then the state). Every message names the FMI function of the call (call->fn).
+ * state (a copy of the model's state; serialized behind a 32-byte header: the tag, the state's
+ * size, the format version, the CRC-32C of the state and the build identity). Every message names the FMI function of the call (call->fn).
  */
 #ifndef FMI_GLUE_COMMON_H
 #define FMI_GLUE_COMMON_H
@@ -33,13 +33,15 @@ int fgi_do_step(void* state, int terminated, double t, double h, const fg_call_t
 /* --- FMU state ------------------------------------------------------------------------- */
 /* a copy of the model's state in *slot (reused when not NULL): 0, or 1 out of memory (logged) */
 int fgi_state_get(void** slot, const void* state, const fg_call_t* call);
-/* the saved state restored into state: 0, or 1 (NULL or another build's: logged, unchanged) */
+/* the saved state restored into state: 0, or 1 (NULL, or a field that breaks the model's
+   invariants, fg_state_check: logged, unchanged) */
 int fgi_state_set(void* state, const void* saved, const fg_call_t* call);
 size_t fgi_serialized_size(void);
 /* the saved state as bytes[0 .. fgi_serialized_size()): 0, or 1 (logged) */
 int fgi_state_serialize(const void* saved, unsigned char* bytes, size_t size, const fg_call_t* call);
-/* bytes[0 .. size) as a saved state in *slot (reused when not NULL), checked against state's
-   build: 0, or 1 (logged, *slot unchanged) */
+/* bytes[0 .. size) as a saved state in *slot (reused when not NULL), checked (the header, the
+   build identity, the checksum, then every field: fg_state_check): 0, or 1 (logged, *slot
+   unchanged) */
 int fgi_state_deserialize(const void* state, const unsigned char* bytes, size_t size, void** slot,
                           const fg_call_t* call);
 

@@ -20,10 +20,7 @@ const fg_model_t fg_model = {sizeof(nc_state_t), {'N', 'C', 'F', 'M', 'U', 'S', 
 
 void fg_reset(void* state) { nc_reset((nc_state_t*)state); }
 
-int fg_state_valid(const void* state, const void* other) {
-    const nc_state_t *s = (const nc_state_t*)state, *o = (const nc_state_t*)other;
-    return o->magic == s->magic && o->version == s->version && o->size == s->size;
-}
+/* fg_state_check: controller_state.c */
 
 double fg_time(const void* state) { return ((const nc_state_t*)state)->time; }
 

@@ -20,7 +20,46 @@ void np_reset(np_state_t* s) {
     s->substeps = NP_SUBSTEPS_START;
 }
 
-int np_state_matches(const np_state_t* s) { return s->magic == NP_MAGIC && s->size == (unsigned)sizeof *s; }
+static int np_parameter_error(const np_state_t* s, char* msg, size_t size);
+
+/* a cached evaluation (d_true or der(<state>)) is what the state's t, x, u, p give, bit for bit */
+static void np_check_cache(const np_state_t* s, fg_check_t* c, int which, const double* cached, const char* field) {
+    double again[NP_N];
+    np_eval(which, s->t, s->x, s->u, s->p, again);
+    if (memcmp(again, cached, sizeof again) != 0)
+        fg_check_fail(c, "field '%s': got values other than the model gives at the state's t, x, u and p, expected "
+                      "them (or the cache marked stale)", field);
+}
+
+void np_state_check(const np_state_t* s, fg_check_t* c) {
+    if (s->magic != NP_MAGIC || s->size != (unsigned)sizeof *s) {
+        fg_check_fail(c, "field 'magic/size': got %08x/%u, expected %08x/%u (a state of this FMU)", s->magic, s->size,
+                      NP_MAGIC, (unsigned)sizeof *s);
+        return;
+    }
+    fg_check_text(c, "integrator", s->integrator, NP_STRLEN);
+    fg_check_text(c, "init_message", s->init_message, sizeof s->init_message);
+    fg_check_flag(c, "built", s->built);
+    fg_check_flag(c, "init_refused", s->init_refused);
+    fg_check_flag(c, "d_valid", s->d_valid);
+    fg_check_flag(c, "xdot_valid", s->xdot_valid);
+    if (!c->failed && s->built && s->init_refused)
+        fg_check_fail(c, "field 'init_refused': got 1 with built = 1, expected 0");
+    if (!c->failed && s->init_refused && !s->init_message[0])
+        fg_check_fail(c, "field 'init_message': got an empty text with init_refused = 1, expected the reason");
+    fg_check_finite(c, "t", &s->t, 1);
+    fg_check_finite(c, "x", s->x, NP_N);  /* x0 at the start, then only finite steps are taken */
+    if (c->failed) return;
+    if (s->built) {
+        char err[600];
+        if (np_parameter_error(s, err, sizeof err)) {
+            fg_check_fail(c, "field 'p' (the parameters of a built plant): %s", err);
+            return;
+        }
+    }
+    if (s->d_valid) np_check_cache(s, c, 1, s->d, "d");
+    if (s->xdot_valid && !c->failed) np_check_cache(s, c, 0, s->xdot, "xdot");
+}
 
 /* the values evaluated when read are stale (a set input or parameter, a new state or time) */
 void np_invalidate(np_state_t* s) {

@@ -21,6 +21,7 @@
 #ifndef NP_PLANT_CORE_H
 #define NP_PLANT_CORE_H
 
+#include "fmi_glue.h"
 #include "model.h"
 
 #define NP_STRLEN 256
@@ -40,7 +41,8 @@ typedef struct {
 } np_state_t;
 
 void np_reset(np_state_t* s);
-int np_state_matches(const np_state_t* s);           /* a state of this build (magic, size) */
+/* a saved state's fields against their invariants (fg_state_check, fmi_glue.h) */
+void np_state_check(const np_state_t* s, fg_check_t* check);
 void np_invalidate(np_state_t* s);                    /* the values evaluated when read are stale */
 int np_initialize(np_state_t* s, np_log_fn log, void* ctx);
 int np_advance(np_state_t* s, double t, double h, np_log_fn log, void* ctx);

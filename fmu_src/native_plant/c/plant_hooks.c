@@ -22,9 +22,9 @@ const fg_model_t fg_model = {sizeof(np_state_t), {'N', 'P', 'F', 'M', 'U', 'S', 
 
 void fg_reset(void* state) { np_reset((np_state_t*)state); }
 
-int fg_state_valid(const void* state, const void* other) {
+void fg_state_check(const void* state, const void* other, fg_check_t* check) {
     (void)state;
-    return np_state_matches((const np_state_t*)other);
+    np_state_check((const np_state_t*)other, check);
 }
 
 double fg_time(const void* state) { return ((const np_state_t*)state)->t; }

@@ -63,10 +63,26 @@ static void nominal_and_desired(double t, const double* x, double gain, double* 
 
 const fg_model_t fg_model = {sizeof(tr_state_t), {'T', 'R', 'F', 'M', 'U', 'S', 'T', '1'}, 0, ""};
 
-int fg_state_valid(const void* state, const void* other) {
+/* a saved state's fields: the flags, the message, xd on the spiral (|xd[i]| <= its largest
+   radius), a built tracker's gain finite and > 0 */
+void fg_state_check(const void* state, const void* other, fg_check_t* c) {
     const tr_state_t* o = (const tr_state_t*)other;
     (void)state;
-    return o->magic == TR_MAGIC && o->size == (unsigned)sizeof *o;
+    if (o->magic != TR_MAGIC || o->size != (unsigned)sizeof *o) {
+        fg_check_fail(c, "field 'magic/size': got %08x/%u, expected %08x/%u (a state of this FMU)", o->magic, o->size,
+                      TR_MAGIC, (unsigned)sizeof *o);
+        return;
+    }
+    fg_check_text(c, "init_message", o->init_message, sizeof o->init_message);
+    fg_check_flag(c, "built", o->built);
+    fg_check_flag(c, "init_refused", o->init_refused);
+    if (!c->failed && o->built && o->init_refused) fg_check_fail(c, "field 'init_refused': got 1 with built = 1, expected 0");
+    for (int i = 0; i < 2 && !c->failed; i++)  /* nan after a doStep at t = nan */
+        if (fabs(o->xd[i]) > TR_SPIRAL_MAX_RADIUS)
+            fg_check_fail(c, "field 'xd[%d]': got %g, expected |xd| <= %g (a point of the spiral)", i, o->xd[i],
+                          (double)TR_SPIRAL_MAX_RADIUS);
+    if (!c->failed && o->built && !(isfinite(o->gain) && o->gain > 0.0))
+        fg_check_fail(c, "field 'gain': got %g in a built tracker, expected a finite gain > 0", o->gain);
 }
 
 double fg_time(const void* state) { return ((const tr_state_t*)state)->time; }
