@@ -48,6 +48,13 @@ plain fmpy and libcosimpy hosts; see docs/failure_policy.md):
   value cannot be checked here. The guard checks the one thing it can: the
   ``modelDescription.xml`` beside ``resources/`` carries the GUID this code was built
   with (``fmu_manifest.json``); a mismatch refuses instantiation.
+* **An FMU state is JSON that nothing checks**: pythonfmu serializes ``_get_fmu_state``'s
+  dict as JSON and hands whatever bytes it gets back to ``_set_fmu_state``, so a number
+  changed on a disk or by hand is silently restored. The guard seals every state it saves
+  (:func:`seal_state`: the build identity, the digest of the bundled code, and the CRC-32 of
+  the state's canonical JSON) and
+  refuses a state whose seal is missing, names another build or does not match
+  (:func:`seal_problem`), with the reason logged.
 
 Standard library only: it is bundled into every FMU and imported before numpy.
 """
@@ -66,6 +73,7 @@ import sys
 import threading
 import time
 import traceback
+import zlib
 from typing import Optional
 
 #: Methods the pythonfmu 0.7 C++ layer calls on an FMI 2 slave (instance, then class level).
@@ -93,6 +101,8 @@ INITIALIZATION = ("setup_experiment", "enter_initialization_mode", "exit_initial
 
 #: Key of a deserialized FMU state that was refused (bad bytes): its value is the reason.
 REFUSED_STATE = "__refused_fmu_state__"
+#: Key of an FMU state's seal (:func:`seal_state`): the build identity and the checksum.
+STATE_SEAL = "__fmu_state_seal__"
 
 
 class FmuRefusal(Exception):
@@ -360,6 +370,19 @@ def guid_problem(resources: str) -> Optional[str]:
     return _GUID_CHECKED[resources]
 
 
+def build_identity(resources: str) -> str:
+    """The build's part of the identity an FMU state carries (:func:`state_identity`): the
+    digest of the code this FMU bundles and its kind (``fmu_manifest.json`` in ``resources/``:
+    ``code``, the same in the FMI 2 and the FMI 3 build of one source, so that a state moves
+    between them; else the GUID / instantiation token), or "-" without a manifest."""
+    try:
+        with open(os.path.join(os.path.abspath(resources), "fmu_manifest.json"), encoding="utf-8") as f:
+            manifest = json.load(f)
+            return f"{manifest.get('code') or manifest.get('guid') or ''}-{manifest.get('kind', '')}"
+    except (OSError, ValueError, AttributeError):
+        return ""
+
+
 # --- the guard ----------------------------------------------------------------------------
 
 def _where(err: BaseException) -> str:
@@ -437,12 +460,17 @@ def _guard(name: str, func):
                 if problem is not None:
                     self._fmi_log("error", f"set FMU state refused: {problem}")
                     self._fmi_fail(name, FmuRefusal(problem))
+                args = ({k: v for k, v in args[0].items() if k != STATE_SEAL},)
+            call = func
+            if name == "_get_fmu_state":
+                def call(self):
+                    return seal_state(func(self), state_identity(self))
             try:
-                return func(self, *args)
+                return call(self, *args)
             except KeyboardInterrupt:
                 redeliver_interrupt()
                 try:  # the call was cut short by the interrupt, not refused: do it again
-                    return func(self, *args)
+                    return call(self, *args)
                 except BaseException as err:  # noqa: B902
                     self._fmi_fail(name, err)
             except BaseException as err:  # noqa: B902
@@ -496,17 +524,70 @@ def _guard_init(init):
     return safe_init
 
 
+def state_identity(instance) -> str:
+    """The identity an FMU state of ``instance`` carries: its build's (:func:`build_identity`)
+    and the CRC-32 of its variables' names (two FMUs of one code base differ there)."""
+    identity = instance.__dict__.get("_fmi_state_identity")
+    if identity is None:
+        names = sorted(str(v.name) for v in getattr(instance, "vars", {}).values())
+        identity = f"{instance.__dict__.get('_fmi_build', '-')}-{zlib.crc32('|'.join(names).encode()):08x}"
+        instance.__dict__["_fmi_state_identity"] = identity
+    return identity
+
+
+def state_checksum(payload) -> int:
+    """The CRC-32 of an FMU state's payload in its canonical JSON form (keys sorted, as the
+    state reads back from its serialized bytes), for :func:`seal_state`."""
+    text = json.dumps(json.loads(json.dumps(payload)), sort_keys=True)
+    return zlib.crc32(text.encode("utf-8"))
+
+
+def seal_state(state, build: str):
+    """``state`` (a dict of the slave's ``_get_fmu_state``) with its seal: the build identity
+    (:func:`state_identity`) and the CRC-32 of the rest (:func:`state_checksum`). A state that is not a dict is returned as it is
+    (setting it is refused)."""
+    if not isinstance(state, dict):
+        return state
+    payload = {k: v for k, v in state.items() if k != STATE_SEAL}
+    return {**payload, STATE_SEAL: {"build": build, "crc32": state_checksum(payload)}}
+
+
+def seal_problem(state: dict, build: str) -> Optional[str]:
+    """Why a state's seal refuses it (None if it holds): no seal, another build, or a payload
+    whose checksum is not the seal's (a number or a name changed after it was saved)."""
+    seal = state.get(STATE_SEAL)
+    if not isinstance(seal, dict) or not isinstance(seal.get("crc32"), int) or "build" not in seal:
+        return f"got a state without its seal ({STATE_SEAL!r}: build identity and checksum), expected a state " \
+               "saved by this FMU"
+    if seal["build"] != build:
+        return f"got a state of another build (build identity {seal['build']!r}, expected {build!r}: the digest " \
+               "of this FMU's code, its kind and its variables)"
+    try:
+        crc = state_checksum({k: v for k, v in state.items() if k != STATE_SEAL})
+    except (TypeError, ValueError) as err:
+        return f"got a state that is not JSON ({err}), expected a state saved by this FMU"
+    if crc != seal["crc32"]:
+        return f"the state's checksum (CRC-32) does not match its content: got {crc:#010x}, expected " \
+               f"{seal['crc32']:#010x} (a number or a name was changed after it was saved)"
+    return None
+
+
 def _state_problem(instance, func, state) -> Optional[str]:
-    """Why ``state`` must not be set (None if it may): a refused deserialization, or, for
-    pythonfmu's own ``_set_fmu_state`` (which sets any name it is given as an attribute,
-    replacing the slave's own), a key that is not one of the FMU's variables."""
+    """Why ``state`` must not be set (None if it may): a refused deserialization, a broken seal
+    (:func:`seal_problem`), or, for pythonfmu's own ``_set_fmu_state`` (which sets any name it
+    is given as an attribute, replacing the slave's own), a key that is not one of the FMU's
+    variables."""
     if isinstance(state, dict) and REFUSED_STATE in state:
         return str(state[REFUSED_STATE])
+    if isinstance(state, dict):
+        problem = seal_problem(state, state_identity(instance))
+        if problem is not None:
+            return problem
     if getattr(func, "__module__", "").split(".")[0] in ("pythonfmu", "pythonfmu3"):
         if not isinstance(state, dict):
             return f"got a {type(state).__name__}, expected a state saved by this FMU"
         names = {v.name for v in getattr(instance, "vars", {}).values()}
-        unknown = sorted(str(k) for k in state if k not in names)
+        unknown = sorted(str(k) for k in state if k not in names and k != STATE_SEAL)
         if unknown:
             return (f"got the names {unknown[:5]}{' ...' if len(unknown) > 5 else ''}, expected only variables "
                     "of this FMU (a state saved by it)")
@@ -590,6 +671,7 @@ class HostSafety:
             problem = guid_problem(resources)
             if problem is not None:
                 raise FmuRefusal(problem)  # the instance becomes an unavailable one (_guard_init)
+            self.__dict__["_fmi_build"] = build_identity(resources)
 
     # --- log ---
 

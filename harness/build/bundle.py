@@ -10,7 +10,9 @@ Every builder of this project (:mod:`harness.build.paper_fmus`, :mod:`harness.bu
   ``<tag>`` is a SHA-256 of everything staged, so two builds with different code get
   different module names (the generated slave module carries the tag as well), and an
   FMU never shares a module with another build or with the host's installed project;
-* ``fmu_manifest.json``: the tag, the privately loaded names, the FMI version, the kind
+* ``fmu_manifest.json``: the tag, the digest of the staged code (``code``, the same for the
+  FMI 2 and FMI 3 builds of one source: the build identity an FMU state carries,
+  :func:`fmi_guard.seal_state`), the privately loaded names, the FMI version, the kind
   of FMU, the versions of pythonfmu/pythonfmu3 it was built with, and the runtime
   requirements (:func:`runtime_requirements`). After the build :func:`finish` adds the
   model description's GUID (checked at instantiation by :mod:`fmi_guard`) and writes the
@@ -154,7 +156,8 @@ def stage(folder: Path, files: Iterable[Path], entry_modules: Sequence[str], fmi
             private.add(name)
     for name in ("system_description",):
         private.discard(name)
-    h = hashlib.sha256(f"{_digest(folder)}|{salt}|{fmi_version}".encode())
+    code = _digest(folder)
+    h = hashlib.sha256(f"{code}|{salt}|{fmi_version}".encode())
     h.update(NAMESPACE_SOURCE.read_bytes())
     tag = h.hexdigest()[:12]
     namespace = NAMESPACE_PREFIX + tag
@@ -162,6 +165,7 @@ def stage(folder: Path, files: Iterable[Path], entry_modules: Sequence[str], fmi
                                             [folder / Path(p).name for p in extra_sources])
     manifest = {
         "tag": tag,
+        "code": code,
         "namespace": namespace,
         "private": sorted(private),
         "fmi": fmi_version,
