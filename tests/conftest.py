@@ -89,3 +89,45 @@ def paper_scenario_fmus(tmp_path_factory):
     from scenarios.library import SCENARIOS
 
     return build_scenario_fmus(SCENARIOS["paper"], tmp_path_factory.mktemp("paper_scenario_fmus"), 2)
+
+
+class NativeBuilds(Mapping):
+    """{kind: path} of the paper's native FMUs ('controller-fmi2', 'controller-fmi3',
+    'plant-fmi2', 'plant-fmi3', 'tracker-fmi2'), each built when it is first asked for."""
+
+    KINDS = ("controller-fmi2", "controller-fmi3", "plant-fmi2", "plant-fmi3", "tracker-fmi2")
+
+    def __init__(self, out: Path):
+        self._out = out
+        self._built = {}
+
+    def __getitem__(self, kind):
+        if kind not in self._built:
+            if kind not in self.KINDS:
+                raise KeyError(kind)
+            from harness.build.native_controller import build_native_controller
+            from harness.build.native_plants import build_native_plant, build_native_tracker
+            from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
+
+            out = self._out / kind
+            version = int(kind[-1])
+            if kind.startswith("controller"):
+                self._built[kind] = build_native_controller(PAPER_DESCRIPTION, out, fmi_version=version)
+            elif kind.startswith("plant"):
+                self._built[kind] = build_native_plant(PAPER_PLANT_REF, out, fmi_version=version)
+            else:
+                self._built[kind] = build_native_tracker(out)
+        return self._built[kind]
+
+    def __iter__(self):
+        return iter(self.KINDS)
+
+    def __len__(self) -> int:
+        return len(self.KINDS)
+
+
+@pytest.fixture(scope="session")
+def native_fmus(tmp_path_factory):
+    """{kind: path} of the paper's native FMUs (NativeBuilds), FMI 2 and FMI 3, each built once
+    per session when first used."""
+    return NativeBuilds(tmp_path_factory.mktemp("native_fmus"))

@@ -96,18 +96,6 @@ KINDS = {
 }
 
 
-def _build(name: str, out: Path) -> Path:
-    from harness.build.native_controller import build_native_controller
-    from harness.build.native_plants import build_native_plant, build_native_tracker
-    from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
-
-    return {"controller-fmi2": lambda: build_native_controller(PAPER_DESCRIPTION, out),
-            "controller-fmi3": lambda: build_native_controller(PAPER_DESCRIPTION, out, fmi_version=3),
-            "plant-fmi2": lambda: build_native_plant(PAPER_PLANT_REF, out),
-            "plant-fmi3": lambda: build_native_plant(PAPER_PLANT_REF, out, fmi_version=3),
-            "tracker-fmi2": lambda: build_native_tracker(out)}[name]()
-
-
 def offsets(fmu: Path, kind: str, folder: Path) -> dict:
     """The byte offsets and sizes of the fields KINDS[kind] changes, from the FMU's sources
     (offsetof and sizeof), and the state's size."""
@@ -147,9 +135,9 @@ def put(state: bytearray, where: tuple, kind: str, value) -> None:
 
 @pytest.fixture(scope="module", params=["controller-fmi2", "controller-fmi3", "plant-fmi2", "plant-fmi3",
                                         "tracker-fmi2"])
-def built(request, tmp_path_factory):
+def built(request, native_fmus, tmp_path_factory):
     folder = tmp_path_factory.mktemp(request.param)
-    fmu = _build(request.param, folder / "fmu")
+    fmu = native_fmus[request.param]
     kind = request.param.split("-")[0]
     return request.param, fmu, offsets(fmu, kind, folder / "offsets")
 
