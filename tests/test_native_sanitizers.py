@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -122,3 +123,50 @@ def test_valgrind_reports_the_planted_overflow(tmp_path_factory):
     exe, _ = _host(_build("tracker-fmi2", folder), folder, sanitize=False)
     proc = _valgrind(exe, "--overflow")
     assert proc.returncode == 9 and "Invalid read" in proc.stderr, (proc.returncode, proc.stderr[-2000:])
+
+
+#: The native tests run against sanitized builds (RISE_CBF_NATIVE_SANITIZE): the controller's
+#: steps against the Python FMU's, its lifecycle (reset, two instances, a refused input), its FMU
+#: state (round trips, changed bytes, re-sealed states with a broken field), FMI 2 and FMI 3.
+SANITIZED_TESTS = ("tests/test_native_controller.py", "tests/test_native_state_fields.py")
+SANITIZED_SELECTION = ("pushed_loop or reset_reruns or two_instances or serialization_round_trip or "
+                       "fmi3_state_round_trip or changed_byte or nan_input or (resealed and controller)")
+
+
+def test_the_native_tests_pass_against_sanitized_builds(tmp_path, monkeypatch):
+    """The selected native tests in a child pytest whose process preloads the ASan runtime
+    (the host is Python), against the native FMUs built with ``RISE_CBF_NATIVE_SANITIZE=1``:
+    they pass, and the sanitizers wrote no report (``log_path``). The sanitized builds are made
+    here first (CasADi, which generates their C, cannot be loaded under ASan: it dlopens with
+    RTLD_DEEPBIND), so that the child finds them in the session's build cache. Negative control:
+    the binaries carry the ASan runtime (a NEEDED entry) and the plain builds do not."""
+    from harness.build.native_controller import build_native_controller
+    from harness.build.native_toolchain import SANITIZE_ENV
+    from harness.build.paper_fmus import PAPER_DESCRIPTION
+
+    if not os.environ.get("RISE_CBF_BUILD_CACHE"):
+        pytest.skip("no session build cache to hand the sanitized builds to the child")
+    monkeypatch.setenv(SANITIZE_ENV, "1")
+    sanitized = [build_native_controller(PAPER_DESCRIPTION, tmp_path / "b2"),
+                 build_native_controller(PAPER_DESCRIPTION, tmp_path / "b3", fmi_version=3)]
+    for fmu in sanitized:
+        with zipfile.ZipFile(fmu) as z:
+            so = next(n for n in z.namelist() if n.endswith(".so"))
+            z.extract(so, tmp_path / "x")
+        needed = subprocess.run(["readelf", "-d", str(tmp_path / "x" / so)], capture_output=True, text=True).stdout
+        assert "libasan" in needed, needed[-1000:]
+    runtime = subprocess.run(["gcc", "-print-file-name=libasan.so"], capture_output=True, text=True).stdout.strip()
+    assert Path(runtime).is_file(), runtime
+    reports = tmp_path / "reports"
+    env = dict(os.environ, LD_PRELOAD=runtime, ASAN_OPTIONS=f"detect_leaks=0:exitcode=23:log_path={reports}",
+               UBSAN_OPTIONS=f"print_stacktrace=1:halt_on_error=1:log_path={reports}")
+    env.pop("PYTEST_ADDOPTS", None)
+    root = Path(__file__).resolve().parent.parent
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-n", "0", "-p", "no:cacheprovider", "-q", "-m",
+                           "not slow", "-k", SANITIZED_SELECTION, *SANITIZED_TESTS], cwd=root, env=env,
+                          capture_output=True, text=True, timeout=900)
+    found = sorted(reports.parent.glob(reports.name + "*"))
+    texts = [p.read_text(errors="replace")[-3000:] for p in found]
+    assert proc.returncode == 0 and not found, (proc.returncode, proc.stdout[-3000:], texts)
+    passed = int(proc.stdout.rsplit(" passed", 1)[0].split()[-1])
+    assert passed >= 10, proc.stdout[-2000:]

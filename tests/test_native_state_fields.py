@@ -14,6 +14,7 @@ refuses. The fields' offsets come from the FMU's own sources (offsetof, compiled
 """
 from __future__ import annotations
 
+import importlib.util
 import math
 import shutil
 import struct
@@ -28,7 +29,8 @@ from fmpy import read_model_description
 from harness.fmi.fmi2_instance import FmuInstance
 from harness.fmi.fmi3_instance import Fmu3Instance
 
-pytest.importorskip("casadi")
+if importlib.util.find_spec("casadi") is None:  # found, not imported: a sanitized run cannot load it
+    pytest.skip("no casadi", allow_module_level=True)
 if shutil.which("gcc") is None:
     pytest.skip("no gcc", allow_module_level=True)
 

@@ -149,13 +149,16 @@ int fgi_do_step(void* state, int terminated, double t, double h, const fg_call_t
 #define FGI_HEADER 32
 #define FGI_FORMAT 3u
 
-/* CRC-32C (Castagnoli, reflected polynomial 0x82F63B78), bit by bit: no table, no global state */
+/* CRC-32C (Castagnoli, reflected polynomial 0x82F63B78), a byte at a time with a table made on
+   the stack for the call (no global state; 2 K operations against the state's 75 K bytes) */
 static unsigned fgi_crc32c(const unsigned char* bytes, size_t n) {
-    unsigned crc = 0xFFFFFFFFu;
-    for (size_t i = 0; i < n; i++) {
-        crc ^= bytes[i];
-        for (int k = 0; k < 8; k++) crc = (crc >> 1) ^ (0x82F63B78u & (0u - (crc & 1u)));
+    unsigned table[256], crc = 0xFFFFFFFFu;
+    for (unsigned b = 0; b < 256; b++) {
+        unsigned r = b;
+        for (int k = 0; k < 8; k++) r = (r >> 1) ^ (0x82F63B78u & (0u - (r & 1u)));
+        table[b] = r;
     }
+    for (size_t i = 0; i < n; i++) crc = table[(crc ^ bytes[i]) & 0xFFu] ^ (crc >> 8);
     return crc ^ 0xFFFFFFFFu;
 }
 

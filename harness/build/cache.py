@@ -136,6 +136,8 @@ def cached_build(out_param: str = "out_dir", toolchain=None):
                      "environment": _environment_fingerprint(),
                      "flags": {k: os.environ.get(k) for k in ("CC", "CFLAGS", "LDFLAGS")},
                      "compiler": _compiler_fingerprint(toolchain()) if toolchain is not None else None}
+            if toolchain is not None:  # a sanitized native build (harness.build.native_toolchain.SANITIZE_ENV)
+                ident["sanitize"] = os.environ.get("RISE_CBF_NATIVE_SANITIZE")
             key = hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:24]
             cache = Path(root)
             cache.mkdir(parents=True, exist_ok=True)

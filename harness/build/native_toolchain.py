@@ -26,6 +26,17 @@ CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off", "-fno-fast
           "-Wno-unused-but-set-variable")
 
 
+#: Set to 1 to build the native FMUs with AddressSanitizer and UndefinedBehaviorSanitizer (the
+#: first finding ends the process); a host then preloads the runtimes (tests/test_native_sanitizers.py).
+SANITIZE_ENV = "RISE_CBF_NATIVE_SANITIZE"
+SANITIZE_FLAGS = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g")
+
+
+def sanitizer_flags() -> tuple:
+    """SANITIZE_FLAGS when ``$RISE_CBF_NATIVE_SANITIZE`` is set (not 0), else ()."""
+    return SANITIZE_FLAGS if os.environ.get(SANITIZE_ENV, "0") not in ("", "0") else ()
+
+
 class NativeBuildError(RuntimeError):
     """The native FMU could not be built (no compiler, compile error, unsupported platform)."""
 
@@ -91,7 +102,7 @@ def compile_and_pack(root: Path, identifier: str, guid: str, xml: str, out_path:
     binary.parent.mkdir(parents=True, exist_ok=True)
     src = Path(root) / "sources"
     sources = sorted(str(p) for p in src.glob("*.c"))
-    cmd = [cc, *CFLAGS, f"-I{src}", f"-I{headers}", "-DCASADI_SYMBOL_EXPORT=", f'-DFG_GUID="{guid}"',
+    cmd = [cc, *CFLAGS, *sanitizer_flags(), f"-I{src}", f"-I{headers}", "-DCASADI_SYMBOL_EXPORT=", f'-DFG_GUID="{guid}"',
            "-o", str(binary), *sources, "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -100,5 +111,5 @@ def compile_and_pack(root: Path, identifier: str, guid: str, xml: str, out_path:
     return pack_fmu(root, out_path)
 
 
-__all__ = ["CFLAGS", "COMPILER_HINT", "NativeBuildError", "c_compiler", "copy_glue", "compile_and_pack",
-           "fmi_headers", "platform_folder"]
+__all__ = ["CFLAGS", "COMPILER_HINT", "NativeBuildError", "SANITIZE_ENV", "SANITIZE_FLAGS", "c_compiler", "copy_glue",
+           "compile_and_pack", "fmi_headers", "platform_folder", "sanitizer_flags"]
