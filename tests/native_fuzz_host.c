@@ -13,6 +13,12 @@
  *   native_fuzz_host --overflow                   the negative control: one heap read past a
  *                                                 block, which the sanitizer or valgrind must report
  *
+ * With FUZZ_LIBFUZZER (clang -fsanitize=fuzzer; tests/test_native_fuzz.py, bench/fuzz_native.py)
+ * it is a libFuzzer target instead: the input is the random stream, over 1 to 3 instances at
+ * once, and one more kind of operation re-seals a state with changed payload bytes (its CRC-32C
+ * recomputed) so that the model's field checks, not the checksum, judge it. FUZZ_PLANTED adds
+ * the negative control: a heap read past a block behind a two-byte guard.
+ *
  * Prints "fuzz done: N operations, S steps taken" and exits 0 when nothing was found. The FMI
  * version's calls are the adapters below (one per kind of call); the fuzz itself is one loop.
  */
@@ -30,8 +36,23 @@
 #include "fmi2Functions.h"
 #endif
 
+#ifdef FUZZ_LIBFUZZER
+/* libFuzzer's input is the random stream: 2 bytes a number (what below() needs), 0 once it is
+   used up (the run ends) */
+static const uint8_t* input;
+static size_t input_left;
+static uint64_t next(void) {
+    uint64_t v = 0;
+    size_t n = input_left < 2 ? input_left : 2;
+    memcpy(&v, input, n);
+    input += n;
+    input_left -= n;
+    return v;
+}
+#else
 static uint64_t rng = 88172645463325252ull;
 static uint64_t next(void) { rng ^= rng << 13; rng ^= rng >> 7; rng ^= rng << 17; return rng; }
+#endif
 static unsigned below(unsigned n) { return (unsigned)(next() % n); }
 
 static double any_double(void) {
@@ -200,6 +221,159 @@ static void the_rest(instance_t c, const unsigned* vr, size_t n) {
 /* --- the fuzz ------------------------------------------------------------------------------ */
 #define MAXN 8
 
+/* CRC-32C, as the glue seals a serialized state (bytes 20 .. 24 of its header, over the payload
+   from byte 32): a fuzzed state re-sealed gets past the checksum to the field checks */
+#define STATE_HEADER 32
+static unsigned crc32c(const unsigned char* bytes, size_t n) {
+    unsigned crc = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; i++) {
+        crc ^= bytes[i];
+        for (int k = 0; k < 8; k++) crc = (crc >> 1) ^ (0x82F63B78u & (0u - (crc & 1u)));
+    }
+    return crc ^ 0xFFFFFFFFu;
+}
+
+/* one instance under fuzz and what the fuzz keeps for it */
+typedef struct {
+    instance_t c;
+    void* states[4];
+    unsigned char bytes[1 << 17];
+    size_t nbytes;
+    double t;
+} target_t;
+
+static long steps = 0;
+
+/* one FMI call (or a few) on the target with random arguments; 0, or an exit code */
+static int operation(target_t* x, unsigned nvar) {
+    instance_t c = x->c;
+    unsigned vr[MAXN];
+    double reals[MAXN];
+    int ints[MAXN];
+    boolean_t bools[MAXN];
+    const char* strs[MAXN];
+    size_t n = below(MAXN + 1), nv = below(5) ? n : below(MAXN + 1);
+    memset(vr, 0, sizeof vr); memset(reals, 0, sizeof reals); memset(ints, 0, sizeof ints);
+    memset(bools, 0, sizeof bools); memset(strs, 0, sizeof strs);
+    for (size_t i = 0; i < (n > nv ? n : nv); i++) {  /* the entries a call may read */
+        vr[i] = any_vr(nvar); reals[i] = any_double(); ints[i] = (int)(next() % 11) - 3;
+        bools[i] = below(2); strs[i] = any_string();
+    }
+    /* the arrays as long as the call says: n value references, nv (FMI 3) or n values */
+    size_t nvals = FUZZ_FMI == 3 ? nv : n;
+    int null_arrays = below(25) == 0;
+    unsigned* v = null_arrays && below(2) ? NULL : (unsigned*)exact(vr, n * sizeof vr[0]);
+    double* vreal = null_arrays ? NULL : (double*)exact(reals, nvals * sizeof reals[0]);
+    int* vint = (int*)exact(ints, nvals * sizeof ints[0]);
+    boolean_t* vbool = (boolean_t*)exact(bools, nvals * sizeof bools[0]);
+    const char** vstr = (const char**)exact(strs, nvals * sizeof strs[0]);
+    int slot = below(4);
+    switch (below(21)) {
+        case 0: case 1: CHECK(SET_REAL(c, v, n, vreal, nv), "set Float64"); break;
+        case 2: CHECK(GET_REAL(c, v, n, vreal, nv), "get Float64"); break;
+        case 3: CHECK(SET_INT(c, v, n, vint, nv), "set Int32"); break;
+        case 4: CHECK(GET_INT(c, v, n, vint, nv), "get Int32"); break;
+        case 5: CHECK(SET_BOOL(c, v, n, vbool, nv), "set Boolean"); break;
+        case 6: CHECK(GET_BOOL(c, v, n, vbool, nv), "get Boolean"); break;
+        case 7: CHECK(SET_STRING(c, v, n, vstr, nv), "set String"); break;
+        case 8:
+            for (size_t i = 0; i < nvals; i++) vstr[i] = NULL;
+            if (GET_STRING(c, v, n, vstr, nv) == OK)
+                for (size_t i = 0; i < nvals; i++) seen += vstr[i] ? strlen(vstr[i]) : 0;
+            break;
+        case 9: CHECK(enter_initialization(c, below(3) ? 0.0 : any_double()), "enter initialization"); break;
+        case 10: CHECK(EXIT_INITIALIZATION(c), "exit initialization"); break;
+        case 11: case 12: case 13: {
+            double h = below(4) ? 1e-3 : any_double(), at = below(4) ? x->t : any_double();
+            int st = do_step(c, at, h);
+            check_status(st, "doStep");
+            if (st <= WARNING) { steps++; x->t = at + h; }
+            break;
+        }
+        case 14: CHECK(below(2) ? TERMINATE(c) : RESET(c), "terminate / reset"); x->t = 0.0; break;
+        case 15: CHECK(GET_STATE(c, &x->states[slot]), "get FMU state"); break;
+        case 16:
+            CHECK(SET_STATE(c, x->states[slot]), "set FMU state");
+            if (below(3) == 0) CHECK(FREE_STATE(c, &x->states[slot]), "free FMU state");
+            break;
+        case 17: {
+            size_t size = 0;
+            CHECK(STATE_SIZE(c, x->states[slot], &size), "serialized FMU state size");
+            if (size > sizeof x->bytes) { fprintf(stderr, "a serialized state of %zu bytes\n", size); return 5; }
+            size_t room = below(4) ? size : below((unsigned)size + 1);
+            unsigned char* out = (unsigned char*)exact(x->bytes, room);
+            if (SERIALIZE(c, x->states[slot], out, room) == OK) { memcpy(x->bytes, out, size); x->nbytes = size; }
+            break;
+        }
+        case 18: {
+            size_t size = x->nbytes;
+            if (below(2) && x->nbytes)
+                for (int j = 0, m = below(4); j < m; j++)
+                    x->bytes[below((unsigned)x->nbytes)] ^= (unsigned char)(1 + below(255));
+            if (below(5) == 0) size = below((unsigned)sizeof x->bytes);
+            CHECK(DESERIALIZE(c, exact(x->bytes, size), size, &x->states[slot]), "deserialize FMU state");
+            break;
+        }
+        case 19: {  /* a few payload bytes changed and the state re-sealed: the field checks judge it */
+            if (x->nbytes <= STATE_HEADER) break;
+            size_t payload = x->nbytes - STATE_HEADER;
+            for (int j = 0, m = 1 + below(4); j < m; j++) {
+                size_t at = STATE_HEADER + (below(4) ? below((unsigned)payload) : below(64) * 4 % payload);
+                x->bytes[at] = (unsigned char)next();
+            }
+            unsigned crc = crc32c(x->bytes + STATE_HEADER, payload);
+            memcpy(x->bytes + 20, &crc, 4);
+            if (DESERIALIZE(c, exact(x->bytes, x->nbytes), x->nbytes, &x->states[slot]) == OK) {
+                CHECK(SET_STATE(c, x->states[slot]), "set a re-sealed FMU state");
+                int st = do_step(c, x->t, 1e-3);
+                check_status(st, "doStep after a re-sealed state");
+            }
+            break;
+        }
+        default: the_rest(c, vr, n);
+    }
+    release();
+    return 0;
+}
+
+static void finish(target_t* x) {
+    for (int slot = 0; slot < 4; slot++) FREE_STATE(x->c, &x->states[slot]);
+    FREE_INSTANCE(x->c);
+}
+
+#ifdef FUZZ_LIBFUZZER
+/* libFuzzer: the first 2 bytes choose the number of instances (1 .. 3) and whether the first
+   logs; the rest drives operations on them, each on an instance the stream picks, until it is
+   used up (at most 400 operations) */
+#ifndef FUZZ_NVAR
+#define FUZZ_NVAR 64
+#endif
+static target_t targets[3];
+int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+#ifdef FUZZ_PLANTED
+    /* the negative control: a read past a heap block behind a two-byte guard the fuzzer must find */
+    if (size >= 2 && data[0] == 'F' && data[1] == 'Z') {
+        volatile char* block = (volatile char*)malloc(16);
+        seen += (unsigned long)block[16];
+        free((void*)block);
+    }
+#endif
+    input = data;
+    input_left = size;
+    unsigned ninst = 1 + below(3);
+    for (unsigned i = 0; i < ninst; i++) {
+        memset(&targets[i], 0, sizeof targets[i]);
+        targets[i].c = instantiate(FG_GUID, i == 0 && below(2));
+        if (!targets[i].c) { fprintf(stderr, "instantiation failed\n"); abort(); }
+    }
+    for (int k = 0; k < 400 && input_left > 0; k++) {
+        int rc = operation(&targets[below(ninst)], FUZZ_NVAR);
+        if (rc) abort();
+    }
+    for (unsigned i = 0; i < ninst; i++) finish(&targets[i]);
+    return 0;
+}
+#else
 int main(int argc, char** argv) {
     if (argc == 2 && !strcmp(argv[1], "--overflow")) {
         volatile char* block = (volatile char*)malloc(16);
@@ -210,88 +384,19 @@ int main(int argc, char** argv) {
     }
     if (argc != 5) { fprintf(stderr, "usage: %s SEED OPERATIONS NVAR TOKEN\n", argv[0]); return 2; }
     rng += strtoull(argv[1], NULL, 10) * 2654435761ull;
-    long operations = atol(argv[2]);
+    long operations = atol(argv[2]), done = 0;
     unsigned nvar = (unsigned)atoi(argv[3]);
     const char* token = argv[4];
-    long steps = 0, done = 0;
-    unsigned vr[MAXN];
-    double reals[MAXN];
-    int ints[MAXN];
-    boolean_t bools[MAXN];
-    const char* strs[MAXN];
-    void* states[4] = {NULL, NULL, NULL, NULL};
-    static unsigned char bytes[1 << 17];
-    size_t nbytes = 0;
-    double t = 0.0;
     if (refusals_fail(token)) { fprintf(stderr, "an instantiation that must be refused was not\n"); return 4; }
-    instance_t c = instantiate(token, below(2));
-    if (!c) { fprintf(stderr, "instantiation failed\n"); return 4; }
+    static target_t x;
+    x.c = instantiate(token, below(2));
+    if (!x.c) { fprintf(stderr, "instantiation failed\n"); return 4; }
     for (long k = 0; k < operations; k++, done++) {
-        size_t n = below(MAXN + 1), nv = below(5) ? n : below(MAXN + 1);
-        for (size_t i = 0; i < MAXN; i++) {
-            vr[i] = any_vr(nvar); reals[i] = any_double(); ints[i] = (int)(next() % 11) - 3;
-            bools[i] = below(2); strs[i] = any_string();
-        }
-        /* the arrays as long as the call says: n value references, nv (FMI 3) or n values */
-        size_t nvals = FUZZ_FMI == 3 ? nv : n;
-        int null_arrays = below(25) == 0;
-        unsigned* v = null_arrays && below(2) ? NULL : (unsigned*)exact(vr, n * sizeof vr[0]);
-        double* vreal = null_arrays ? NULL : (double*)exact(reals, nvals * sizeof reals[0]);
-        int* vint = (int*)exact(ints, nvals * sizeof ints[0]);
-        boolean_t* vbool = (boolean_t*)exact(bools, nvals * sizeof bools[0]);
-        const char** vstr = (const char**)exact(strs, nvals * sizeof strs[0]);
-        int slot = below(4);
-        switch (below(20)) {
-            case 0: case 1: CHECK(SET_REAL(c, v, n, vreal, nv), "set Float64"); break;
-            case 2: CHECK(GET_REAL(c, v, n, vreal, nv), "get Float64"); break;
-            case 3: CHECK(SET_INT(c, v, n, vint, nv), "set Int32"); break;
-            case 4: CHECK(GET_INT(c, v, n, vint, nv), "get Int32"); break;
-            case 5: CHECK(SET_BOOL(c, v, n, vbool, nv), "set Boolean"); break;
-            case 6: CHECK(GET_BOOL(c, v, n, vbool, nv), "get Boolean"); break;
-            case 7: CHECK(SET_STRING(c, v, n, vstr, nv), "set String"); break;
-            case 8:
-                for (size_t i = 0; i < nvals; i++) vstr[i] = NULL;
-                if (GET_STRING(c, v, n, vstr, nv) == OK)
-                    for (size_t i = 0; i < nvals; i++) seen += vstr[i] ? strlen(vstr[i]) : 0;
-                break;
-            case 9: CHECK(enter_initialization(c, below(3) ? 0.0 : any_double()), "enter initialization"); break;
-            case 10: CHECK(EXIT_INITIALIZATION(c), "exit initialization"); break;
-            case 11: case 12: case 13: {
-                double h = below(4) ? 1e-3 : any_double(), at = below(4) ? t : any_double();
-                int st = do_step(c, at, h);
-                check_status(st, "doStep");
-                if (st <= WARNING) { steps++; t = at + h; }
-                break;
-            }
-            case 14: CHECK(below(2) ? TERMINATE(c) : RESET(c), "terminate / reset"); t = 0.0; break;
-            case 15: CHECK(GET_STATE(c, &states[slot]), "get FMU state"); break;
-            case 16:
-                CHECK(SET_STATE(c, states[slot]), "set FMU state");
-                if (below(3) == 0) CHECK(FREE_STATE(c, &states[slot]), "free FMU state");
-                break;
-            case 17: {
-                size_t size = 0;
-                CHECK(STATE_SIZE(c, states[slot], &size), "serialized FMU state size");
-                if (size > sizeof bytes) { fprintf(stderr, "a serialized state of %zu bytes\n", size); return 5; }
-                size_t room = below(4) ? size : below((unsigned)size + 1);
-                unsigned char* out = (unsigned char*)exact(bytes, room);
-                if (SERIALIZE(c, states[slot], out, room) == OK) { memcpy(bytes, out, size); nbytes = size; }
-                break;
-            }
-            case 18: {
-                size_t size = nbytes;
-                if (below(2) && nbytes)
-                    for (int j = 0, m = below(4); j < m; j++) bytes[below((unsigned)nbytes)] ^= (unsigned char)(1 + below(255));
-                if (below(5) == 0) size = below((unsigned)sizeof bytes);
-                CHECK(DESERIALIZE(c, exact(bytes, size), size, &states[slot]), "deserialize FMU state");
-                break;
-            }
-            default: the_rest(c, vr, n);
-        }
-        release();
+        int rc = operation(&x, nvar);
+        if (rc) return rc;
     }
-    for (int slot = 0; slot < 4; slot++) FREE_STATE(c, &states[slot]);
-    FREE_INSTANCE(c);
+    finish(&x);
     printf("fuzz done: %ld operations, %ld steps taken (%lu characters of messages read)\n", done, steps, seen);
     return 0;
 }
+#endif
