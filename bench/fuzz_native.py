@@ -3,7 +3,7 @@ seconds, tests/test_native_fuzz.py): executions, edges and features covered, and
 the committed seed corpus (tests/data/fuzz_corpus/<kind>/). With ``--update-corpus`` the corpus
 the run grew is minimized (libFuzzer's -merge=1) and its CORPUS_FILES largest files replace the
 committed one. A crash file is
-copied to tests/data/fuzz_regressions/<kind>/, where the tests rerun it. Usage::
+copied to tests/data/fuzz_regressions/ (a folder per kind), where the tests rerun it. Usage::
 
     python bench/fuzz_native.py [--seconds 60] [--update-corpus]
 """

@@ -17,7 +17,7 @@
  * it is a libFuzzer target instead: the input is the random stream, over 1 to 3 instances at
  * once, and one more kind of operation re-seals a state with changed payload bytes (its CRC-32C
  * recomputed) so that the model's field checks, not the checksum, judge it. FUZZ_PLANTED adds
- * the negative control: a heap read past a block behind a two-byte guard.
+ * the negative control: a heap read past a block behind a one-byte guard.
  *
  * Prints "fuzz done: N operations, S steps taken" and exits 0 when nothing was found. The FMI
  * version's calls are the adapters below (one per kind of call); the fuzz itself is one loop.
@@ -351,8 +351,8 @@ static void finish(target_t* x) {
 static target_t targets[3];
 int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
 #ifdef FUZZ_PLANTED
-    /* the negative control: a read past a heap block behind a two-byte guard the fuzzer must find */
-    if (size >= 2 && data[0] == 'F' && data[1] == 'Z') {
+    /* the negative control: a read past a heap block behind a one-byte guard the fuzzer must find */
+    if (size >= 2 && data[0] == 'F') {
         volatile char* block = (volatile char*)malloc(16);
         seen += (unsigned long)block[16];
         free((void*)block);

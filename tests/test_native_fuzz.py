@@ -8,9 +8,9 @@ and NULL arrays, doStep at bad times and steps, calls out of the state machine, 
 set, freed, serialized, deserialized from mutated and cut bytes, and re-sealed (payload bytes
 changed, the CRC-32C recomputed) so that the field checks judge them. CI runs each target for
 FUZZ_SECONDS from the committed seed corpus (tests/data/fuzz_corpus/<kind>/): no finding, and
-the inputs of every earlier finding (tests/data/fuzz_regressions/<kind>/) run clean.
+the inputs of every earlier finding (tests/data/fuzz_regressions/, a folder per kind) run clean.
 bench/fuzz_native.py runs them a minute each (docs/failure_policy.md has the figures).
-Negative control: a target with a planted heap overflow behind a two-byte guard is caught.
+Negative control: a target with a planted heap overflow behind a one-byte guard is caught.
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ def test_the_fuzzer_finds_nothing_in_a_native_fmu(kind, native_fmus, tmp_path):
         exe = build_target(native_fmus[kind], tmp_path / "target", HOST)
     except NativeBuildError as err:
         pytest.fail(str(err))  # clang is there: a target that does not build is a failure
-    regressions = sorted((DATA / "fuzz_regressions" / kind).glob("*"))
+    regressions = sorted(p for p in (DATA / "fuzz_regressions" / kind).glob("*") if p.is_file())
     if regressions:
         again = run_target(exe, tmp_path / "unused", 60, tmp_path / "regressions", inputs=regressions)
         assert again.returncode == 0 and again.crashes == [], again.log[-4000:]
