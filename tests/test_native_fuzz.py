@@ -6,9 +6,10 @@ tests/native_fuzz_host.c): the input drives FMI calls on one to three instances 
 get with extreme and non-finite values, out-of-range and repeated value references, wrong counts
 and NULL arrays, doStep at bad times and steps, calls out of the state machine, FMU states got,
 set, freed, serialized, deserialized from mutated and cut bytes, and re-sealed (payload bytes
-changed, the CRC-32C recomputed) so that the field checks judge them. CI runs each target for
-FUZZ_SECONDS from the committed seed corpus (tests/data/fuzz_corpus/<kind>/): no finding, and
-the inputs of every earlier finding (tests/data/fuzz_regressions/, a folder per kind) run clean.
+changed, the CRC-32C recomputed) so that the field checks judge them. CI runs each target
+(built at -O0: a third of the compile time) for FUZZ_SECONDS from the committed seed corpus
+(tests/data/fuzz_corpus/<kind>/): no finding, and the inputs of every earlier finding
+(tests/data/fuzz_regressions/, a folder per kind) run clean.
 bench/fuzz_native.py runs them a minute each (docs/failure_policy.md has the figures).
 Negative control: a target with a planted heap overflow behind a one-byte guard is caught.
 """
@@ -33,7 +34,7 @@ FUZZ_SECONDS = 3
 @pytest.mark.parametrize("kind", ["controller-fmi2", "controller-fmi3", "plant-fmi2", "plant-fmi3", "tracker-fmi2"])
 def test_the_fuzzer_finds_nothing_in_a_native_fmu(kind, native_fmus, tmp_path):
     try:
-        exe = build_target(native_fmus[kind], tmp_path / "target", HOST)
+        exe = build_target(native_fmus[kind], tmp_path / "target", HOST, optimize="-O0")
     except NativeBuildError as err:
         pytest.fail(str(err))  # clang is there: a target that does not build is a failure
     regressions = sorted(p for p in (DATA / "fuzz_regressions" / kind).glob("*") if p.is_file())
@@ -50,6 +51,7 @@ def test_the_fuzzer_finds_nothing_in_a_native_fmu(kind, native_fmus, tmp_path):
 
 
 def test_the_fuzzer_catches_a_planted_overflow(native_fmus, tmp_path):
-    exe = build_target(native_fmus["tracker-fmi2"], tmp_path / "target", HOST, defines=("FUZZ_PLANTED",))
+    exe = build_target(native_fmus["tracker-fmi2"], tmp_path / "target", HOST, defines=("FUZZ_PLANTED",),
+                       optimize="-O0")
     run = run_target(exe, tmp_path / "corpus", 30, tmp_path / "crashes")
     assert run.returncode != 0 and run.crashes and "heap-buffer-overflow" in run.log, run.log[-3000:]

@@ -167,6 +167,8 @@ def test_the_native_tests_pass_against_sanitized_builds(tmp_path, monkeypatch):
                           capture_output=True, text=True, timeout=900)
     found = sorted(reports.parent.glob(reports.name + "*"))
     texts = [p.read_text(errors="replace")[-3000:] for p in found]
-    assert proc.returncode == 0 and not found, (proc.returncode, proc.stdout[-3000:], texts)
+    missed = any("RTLD_DEEPBIND" in text for text in texts)  # the child missed the cache and imported CasADi
+    assert proc.returncode == 0 and not found, (proc.returncode, "a build missed the cache" if missed else "",
+                                                 proc.stdout[-3000:], texts)
     passed = int(proc.stdout.rsplit(" passed", 1)[0].split()[-1])
     assert passed >= 10, proc.stdout[-2000:]

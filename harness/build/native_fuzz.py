@@ -22,7 +22,7 @@ from fmpy import read_model_description
 from harness.build.native_toolchain import NativeBuildError, fmi_headers
 
 #: clang's flags of a target: libFuzzer, ASan and UBSan (the first finding ends the run).
-FUZZ_FLAGS = ("-g", "-O1", "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all",
+FUZZ_FLAGS = ("-g", "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all",
               "-fno-omit-frame-pointer", "-ffp-contract=off", "-w")
 #: What installs clang's libFuzzer (Debian).
 FUZZ_HINT = "apt-get install clang libfuzzer-14-dev libclang-rt-14-dev"
@@ -48,9 +48,11 @@ def clang() -> str:
     return found
 
 
-def build_target(fmu: Path, folder: Path, host: Path, defines=()) -> Path:
+def build_target(fmu: Path, folder: Path, host: Path, defines=(), optimize: str = "-O1") -> Path:
     """The libFuzzer target of ``fmu`` in ``folder`` (the FMU's sources compiled with ``host``);
-    ``defines``: extra ``NAME`` or ``NAME=VALUE`` for the host. NativeBuildError if clang fails."""
+    ``defines``: extra ``NAME`` or ``NAME=VALUE`` for the host; ``optimize``: "-O1" (the long
+    runs) or "-O0" (a third of the compile time, for the short ones). NativeBuildError if clang
+    fails."""
     md = read_model_description(str(fmu), validate=False)
     version = 3 if md.fmiVersion.startswith("3") else 2
     token = md.guid if version == 2 else md.instantiationToken
@@ -59,7 +61,7 @@ def build_target(fmu: Path, folder: Path, host: Path, defines=()) -> Path:
         z.extractall(folder, [n for n in z.namelist() if n.startswith("sources/")])
     src = folder / "sources"
     exe = folder / "fuzz_target"
-    cmd = [clang(), *FUZZ_FLAGS, f"-I{src}", f"-I{fmi_headers()}", "-DCASADI_SYMBOL_EXPORT=", "-DFUZZ_LIBFUZZER",
+    cmd = [clang(), optimize, *FUZZ_FLAGS, f"-I{src}", f"-I{fmi_headers()}", "-DCASADI_SYMBOL_EXPORT=", "-DFUZZ_LIBFUZZER",
            f"-DFUZZ_FMI={version}", f"-DFUZZ_NVAR={len(md.modelVariables)}", f'-DFG_GUID="{token}"',
            *(f"-D{d}" for d in defines), "-o", str(exe), str(host), *sorted(str(p) for p in src.glob("*.c")), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
