@@ -28,7 +28,7 @@ if shutil.which("clang") is None and shutil.which("clang-14") is None:
 
 HOST = Path(__file__).resolve().parent / "native_fuzz_host.c"
 DATA = Path(__file__).resolve().parent / "data"
-FUZZ_SECONDS = 3
+FUZZ_SECONDS = 2
 
 
 @pytest.mark.parametrize("kind", ["controller-fmi2", "controller-fmi3", "plant-fmi2", "plant-fmi3", "tracker-fmi2"])

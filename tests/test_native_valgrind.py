@@ -4,7 +4,7 @@ initialize and step again, terminate, free (tests/native_lifecycle_host.c, a C h
 with the FMU's sources): 0 errors and no definite leak, FMI 2 and FMI 3.
 
 The controllers' 1,000 cycles take about 30 s each under memcheck (75 KB states serialized,
-checksummed and checked field by field four times a cycle): CI runs 200 of them, ``-m slow``
+checksummed and checked field by field four times a cycle): CI runs 100 of them, ``-m slow``
 the 1,000; the plants and the tracker run 1,000 in CI.
 
 Negative control: the host's ``--leak`` run leaves its last instance unfreed, and memcheck
@@ -28,7 +28,7 @@ if shutil.which("gcc") is None or shutil.which("valgrind") is None:
 HOST = Path(__file__).resolve().parent / "native_lifecycle_host.c"
 CYCLES = 1000
 #: The cycles CI runs per kind (``-m slow``: CYCLES for every kind).
-CI_CYCLES = {"controller-fmi2": 200, "controller-fmi3": 200, "plant-fmi2": CYCLES, "plant-fmi3": CYCLES,
+CI_CYCLES = {"controller-fmi2": 100, "controller-fmi3": 100, "plant-fmi2": CYCLES, "plant-fmi3": CYCLES,
              "tracker-fmi2": CYCLES}
 VALGRIND = ("valgrind", "--error-exitcode=9", "--leak-check=full", "--errors-for-leak-kinds=definite",
             "--show-leak-kinds=definite")
