@@ -16,10 +16,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from harness.build.native_controller import build_native_controller
-from harness.build.native_fuzz import build_target, run_target
-from harness.build.native_plants import build_native_plant, build_native_tracker
-from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
+from rise_cbf.harness.build.native_controller import build_native_controller
+from rise_cbf.harness.build.native_fuzz import build_target, run_target
+from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
 
 ROOT = Path(__file__).resolve().parent.parent
 HOST = ROOT / "tests" / "native_fuzz_host.c"

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from harness.build.cache import ENV_VAR as BUILD_CACHE
-from harness.build.paper_fmus import build_all
+from rise_cbf.harness.build.cache import ENV_VAR as BUILD_CACHE
+from rise_cbf.harness.build.paper_fmus import build_all
 from session_results import SESSION_ENV_VAR
 
 
@@ -50,7 +50,7 @@ class ScenarioBuilds(Mapping):
     built when it is first asked for (most modules need one or two of the twelve)."""
 
     def __init__(self, out: Path):
-        from scenarios.library import SCENARIOS
+        from rise_cbf.scenarios.library import SCENARIOS
 
         self._scenarios = SCENARIOS
         self._out = out
@@ -61,7 +61,7 @@ class ScenarioBuilds(Mapping):
             name, fmi = key
             if name not in self._scenarios or fmi not in (2, 3):
                 raise KeyError(key)
-            from harness.runs.scenario_run import build_scenario_fmus
+            from rise_cbf.harness.runs.scenario_run import build_scenario_fmus
 
             self._built[key] = build_scenario_fmus(self._scenarios[name], self._out, fmi)
         return self._built[key]
@@ -85,8 +85,8 @@ def scenario_fmus(tmp_path_factory):
 def paper_scenario_fmus(tmp_path_factory):
     """{role: path} of the ``paper`` scenario's FMI 2 FMUs (controller, generic plant with
     ``d_true`` outputs, tracker): what ``rise-cbf paper`` runs; built once per session."""
-    from harness.runs.scenario_run import build_scenario_fmus
-    from scenarios.library import SCENARIOS
+    from rise_cbf.harness.runs.scenario_run import build_scenario_fmus
+    from rise_cbf.scenarios.library import SCENARIOS
 
     return build_scenario_fmus(SCENARIOS["paper"], tmp_path_factory.mktemp("paper_scenario_fmus"), 2)
 
@@ -105,9 +105,9 @@ class NativeBuilds(Mapping):
         if kind not in self._built:
             if kind not in self.KINDS:
                 raise KeyError(kind)
-            from harness.build.native_controller import build_native_controller
-            from harness.build.native_plants import build_native_plant, build_native_tracker
-            from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
+            from rise_cbf.harness.build.native_controller import build_native_controller
+            from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker
+            from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
 
             out = self._out / kind
             version = int(kind[-1])

@@ -20,16 +20,16 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from harness.build.paper_fmus import PAPER_DESCRIPTION
-from harness.build.native_controller import build_native_controller
-from harness.build.controller import build_controller_fmu
-from harness.fmi.fmi3_instance import Fmu3Instance
-from harness.fmi.errors import FmuCallError
-from harness.fmi.fmi2_instance import FmuInstance
-from plants.models.paper_example import euler_step, nominal_tracker
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
+from rise_cbf.harness.build.native_controller import build_native_controller
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
+from rise_cbf.harness.fmi.errors import FmuCallError
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.plants.models.paper_example import euler_step, nominal_tracker
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "fmu_src"))
-from native_controller.generate import TraceError, trace_system  # noqa: E402
+from rise_cbf.native_controller.generate import TraceError, trace_system  # noqa: E402
 
 H = 1e-4
 STEPS = 2000
@@ -166,7 +166,7 @@ def test_other_descriptions_match_python_on_the_same_inputs(tmp_path, name):
     """Built-in nominal laws (min/max/np.clip saturations), input boxes, g(x), a moving barrier,
     infeasible steps (linear): both FMUs read the same state sequence (x(t) sweeping the sample box),
     so only the filters differ. OSQP's relaxed QP runs at eps 1e-9 (linear's infeasible steps): 1e-8."""
-    from rise_cbf_filter.system import load_description
+    from rise_cbf.rise_cbf_filter.system import load_description
 
     desc = Path(PAPER_DESCRIPTION).parent / f"{name}.py"
     system = load_description(desc)
@@ -318,13 +318,13 @@ def test_nan_input_is_refused_naming_it_and_the_step_can_be_retried(fmus):
 
 
 def test_untraceable_description_names_the_callback(tmp_path):
-    from rise_cbf_filter.system import load_description
+    from rise_cbf.rise_cbf_filter.system import load_description
 
     path = tmp_path / "branchy.py"
     path.write_text(textwrap.dedent('''
         import numpy as np
-        from rise_cbf_filter.config import FilterConfig
-        from rise_cbf_filter.system import SystemDescription
+        from rise_cbf.rise_cbf_filter.config import FilterConfig
+        from rise_cbf.rise_cbf_filter.system import SystemDescription
 
         def describe(resources):
             def barrier(t, x, p):
@@ -445,7 +445,7 @@ def test_dense_qp_solver_against_brute_force(tmp_path):
 
     from scipy.optimize import linprog
 
-    from harness.build.native_controller import c_compiler
+    from rise_cbf.harness.build.native_controller import c_compiler
 
     src = Path(__file__).resolve().parent.parent / "fmu_src" / "native_controller" / "c"
     (tmp_path / "model.h").write_text("#define NC_N 1\n#define NC_M 4\n#define NC_R 4\n#define NC_K 2\n"
@@ -593,7 +593,7 @@ def test_cli_build_backend_native(tmp_path, capsys):
     without --system or --paper-only a clear error."""
     from fmpy import read_model_description
 
-    from harness.cli import main
+    from rise_cbf.harness.cli import main
 
     assert main(["build", "--backend", "native", "--paper-only", "--out", str(tmp_path)]) == 0
     built = sorted(p.name for p in tmp_path.glob("*.fmu"))

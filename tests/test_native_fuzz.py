@@ -20,8 +20,8 @@ from pathlib import Path
 
 import pytest
 
-from harness.build.native_fuzz import build_target, run_target
-from harness.build.native_toolchain import NativeBuildError
+from rise_cbf.harness.build.native_fuzz import build_target, run_target
+from rise_cbf.harness.build.native_toolchain import NativeBuildError
 
 if shutil.which("clang") is None and shutil.which("clang-14") is None:
     pytest.skip("no clang (apt-get install clang libfuzzer-14-dev libclang-rt-14-dev)", allow_module_level=True)

@@ -28,7 +28,7 @@ LDD_EXTRA = re.compile(r"^(linux-vdso\.so\.1|/lib64/ld-linux-x86-64\.so\.2|/lib/
 
 def fmi_functions(version: int) -> set:
     """The FMI functions a binary of ``version`` may export (its header's declarations)."""
-    from harness.build.native_toolchain import fmi_headers
+    from rise_cbf.harness.build.native_toolchain import fmi_headers
 
     text = (fmi_headers() / f"fmi{version}Functions.h").read_text()
     return set(re.findall(rf"FMI{version}_Export\s+fmi{version}\w+TYPE\s+(fmi{version}\w+)\s*;", text))

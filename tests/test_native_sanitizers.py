@@ -35,9 +35,9 @@ VALGRIND_RUN = (4, 3000)
 
 
 def _build(kind: str, out: Path) -> Path:
-    from harness.build.native_controller import build_native_controller
-    from harness.build.native_plants import build_native_plant, build_native_tracker
-    from harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
+    from rise_cbf.harness.build.native_controller import build_native_controller
+    from rise_cbf.harness.build.native_plants import build_native_plant, build_native_tracker
+    from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION, PAPER_PLANT_REF
 
     return {"controller-fmi2": lambda: build_native_controller(PAPER_DESCRIPTION, out),
             "controller-fmi3": lambda: build_native_controller(PAPER_DESCRIPTION, out, fmi_version=3),
@@ -50,7 +50,7 @@ def _host(fmu: Path, folder: Path, sanitize: bool) -> tuple:
     """The fuzzing host compiled with the FMU's sources: (executable, number of variables)."""
     from fmpy import read_model_description
 
-    from harness.build.native_toolchain import fmi_headers
+    from rise_cbf.harness.build.native_toolchain import fmi_headers
 
     md = read_model_description(str(fmu), validate=False)
     version = 3 if md.fmiVersion.startswith("3") else 2
@@ -140,9 +140,9 @@ def test_the_native_tests_pass_against_sanitized_builds(tmp_path, monkeypatch):
     here first (CasADi, which generates their C, cannot be loaded under ASan: it dlopens with
     RTLD_DEEPBIND), so that the child finds them in the session's build cache. Negative control:
     the binaries carry the ASan runtime (a NEEDED entry) and the plain builds do not."""
-    from harness.build.native_controller import build_native_controller
-    from harness.build.native_toolchain import SANITIZE_ENV
-    from harness.build.paper_fmus import PAPER_DESCRIPTION
+    from rise_cbf.harness.build.native_controller import build_native_controller
+    from rise_cbf.harness.build.native_toolchain import SANITIZE_ENV
+    from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
 
     if not os.environ.get("RISE_CBF_BUILD_CACHE"):
         pytest.skip("no session build cache to hand the sanitized builds to the child")

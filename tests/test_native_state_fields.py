@@ -26,8 +26,8 @@ import pytest
 
 from fmpy import read_model_description
 
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.fmi.fmi3_instance import Fmu3Instance
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
 
 if importlib.util.find_spec("casadi") is None:  # found, not imported: a sanitized run cannot load it
     pytest.skip("no casadi", allow_module_level=True)
@@ -101,7 +101,7 @@ KINDS = {
 def offsets(fmu: Path, kind: str, folder: Path) -> dict:
     """The byte offsets and sizes of the fields KINDS[kind] changes, from the FMU's sources
     (offsetof and sizeof), and the state's size."""
-    from harness.build.native_toolchain import fmi_headers
+    from rise_cbf.harness.build.native_toolchain import fmi_headers
 
     struct_name, header, fields, control = KINDS[kind]
     with zipfile.ZipFile(fmu) as z:

@@ -37,7 +37,7 @@ VALGRIND = ("valgrind", "--error-exitcode=9", "--leak-check=full", "--errors-for
 def lifecycle_host(fmu: Path, folder: Path) -> tuple:
     """The lifecycle host compiled with the FMU's sources: (executable, its arguments after
     CYCLES: the GUID / instantiation token and the Real inputs' value references)."""
-    from harness.build.native_toolchain import fmi_headers
+    from rise_cbf.harness.build.native_toolchain import fmi_headers
 
     md = read_model_description(str(fmu), validate=False)
     version = 3 if md.fmiVersion.startswith("3") else 2

@@ -17,11 +17,11 @@ import json
 
 import pytest
 
-from fmi_guard import STATE_SEAL, state_checksum
-from harness.build.controller import build_controller_fmu
-from harness.build.paper_fmus import PAPER_DESCRIPTION
-from harness.fmi.fmi2_instance import FmuInstance
-from harness.fmi.fmi3_instance import Fmu3Instance
+from rise_cbf.fmi_guard import STATE_SEAL, state_checksum
+from rise_cbf.harness.build.controller import build_controller_fmu
+from rise_cbf.harness.build.paper_fmus import PAPER_DESCRIPTION
+from rise_cbf.harness.fmi.fmi2_instance import FmuInstance
+from rise_cbf.harness.fmi.fmi3_instance import Fmu3Instance
 
 #: digits changed per FMU (spread over the state), and bytes set to 0x80 / 0xff
 DIGITS = 5

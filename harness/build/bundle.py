@@ -1,7 +1,7 @@
 """What one FMU build bundles: its private namespace, its manifest and its runtime requirements.
 
-Every builder of this project (:mod:`harness.build.paper_fmus`, :mod:`harness.build.controller`,
-:mod:`harness.build.plants`) stages the FMU's ``resources/`` in a temporary folder with
+Every builder of this project (:mod:`rise_cbf.harness.build.paper_fmus`, :mod:`rise_cbf.harness.build.controller`,
+:mod:`rise_cbf.harness.build.plants`) stages the FMU's ``resources/`` in a temporary folder with
 :func:`stage` and hands pythonfmu / pythonfmu3 the staged files:
 
 * the bundled packages and modules (``rise_cbf_filter``, ``plants``, ``fmi_units``,
@@ -12,7 +12,7 @@ Every builder of this project (:mod:`harness.build.paper_fmus`, :mod:`harness.bu
   FMU never shares a module with another build or with the host's installed project;
 * ``fmu_manifest.json``: the tag, the digest of the staged code (``code``, the same for the
   FMI 2 and FMI 3 builds of one source: the build identity an FMU state carries,
-  :func:`fmi_guard.seal_state`), the privately loaded names, the FMI version, the kind
+  :func:`rise_cbf.fmi_guard.seal_state`), the privately loaded names, the FMI version, the kind
   of FMU, the versions of pythonfmu/pythonfmu3 it was built with, and the runtime
   requirements (:func:`runtime_requirements`). After the build :func:`finish` adds the
   model description's GUID (checked at instantiation by :mod:`fmi_guard`) and writes the
@@ -41,16 +41,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
-import fmi_units
+from rise_cbf import fmi_units
 
-from harness.fmi.archive import replace_members
+from rise_cbf.harness.fmi.archive import replace_members
 
 #: The dependency-free top-level modules of ``fmu_src/`` beside ``fmi_units``. They are
 #: located by path (they are bundled, never imported by the harness): ``fmi_namespace.py``
 #: becomes each build's namespace module, ``fmi_guard.py`` is bundled into every FMU.
 _FMU_SRC = Path(fmi_units.__file__).resolve().parent
 NAMESPACE_SOURCE = _FMU_SRC / "fmi_namespace.py"
-#: Name of the manifest in ``resources/`` (``fmi_namespace.MANIFEST``).
+#: Name of the manifest in ``resources/`` (``rise_cbf.fmi_namespace.MANIFEST``).
 MANIFEST = "fmu_manifest.json"
 #: Prefix of the private namespace module (``_rcfmu_<tag>``).
 NAMESPACE_PREFIX = "_rcfmu_"
@@ -91,7 +91,7 @@ class StagedBundle:
     items: list = field(default_factory=list)
 
     def private(self, dotted: str) -> str:
-        """``rise_cbf_filter.config`` -> ``_rcfmu_<tag>.rise_cbf_filter.config``."""
+        """``rise_cbf.rise_cbf_filter.config`` -> ``_rcfmu_<tag>.rise_cbf_filter.config``."""
         return f"{self.namespace}.{dotted}"
 
     def write_script(self, module_name: str, source: str) -> Path:
@@ -129,7 +129,7 @@ def stage(folder: Path, files: Iterable[Path], entry_modules: Sequence[str], fmi
         Packages (folders) and files to bundle; :data:`GUARD_MODULES` are added.
     entry_modules : sequence of str
         Dotted names (of bundled modules) the FMU imports first, for
-        :func:`runtime_requirements` (e.g. ``rise_cbf_fmu.fmi2_controller``).
+        :func:`runtime_requirements` (e.g. ``rise_cbf.rise_cbf_fmu.fmi2_controller``).
     fmi_version : int
     kind : str
         'controller', 'plant' or 'tracker' (recorded in the manifest).
@@ -394,7 +394,7 @@ def annotate_requirements(xml: bytes, manifest: dict) -> bytes:
 
 def finish(fmu_path: Path) -> Path:
     """Record the model description's GUID in the manifest and the requirements in the
-    model description (after the build and :func:`harness.build.model_annotations.annotate_fmu`)."""
+    model description (after the build and :func:`rise_cbf.harness.build.model_annotations.annotate_fmu`)."""
     fmu_path = Path(fmu_path)
     with zipfile.ZipFile(fmu_path) as z:
         xml = z.read("modelDescription.xml")

@@ -31,7 +31,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from harness.build.file_lock import exclusive
+from rise_cbf.harness.build.file_lock import exclusive
 
 ENV_VAR = "RISE_CBF_BUILD_CACHE"
 
@@ -136,7 +136,7 @@ def cached_build(out_param: str = "out_dir", toolchain=None):
                      "environment": _environment_fingerprint(),
                      "flags": {k: os.environ.get(k) for k in ("CC", "CFLAGS", "LDFLAGS")},
                      "compiler": _compiler_fingerprint(toolchain()) if toolchain is not None else None}
-            if toolchain is not None:  # a sanitized native build (harness.build.native_toolchain.SANITIZE_ENV)
+            if toolchain is not None:  # a sanitized native build (rise_cbf.harness.build.native_toolchain.SANITIZE_ENV)
                 ident["sanitize"] = os.environ.get("RISE_CBF_NATIVE_SANITIZE")
             key = hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:24]
             cache = Path(root)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from harness.build.native_toolchain import NativeBuildError, fmi_headers
+from rise_cbf.harness.build.native_toolchain import NativeBuildError, fmi_headers
 
 #: clang's flags of a target: libFuzzer, ASan and UBSan (the first finding ends the run).
 FUZZ_FLAGS = ("-g", "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all",

@@ -1,11 +1,11 @@
 """The C toolchain of the native FMUs: the compiler, the FMI headers, the glue and the build.
 
-Every native FMU (:mod:`harness.build.native_controller`, :mod:`harness.build.native_plants`)
+Every native FMU (:mod:`rise_cbf.harness.build.native_controller`, :mod:`rise_cbf.harness.build.native_plants`)
 is one model's C (``sources/``: its hand-written files and what its generator wrote) plus the
 FMI glue of its FMI version (:mod:`fmi_glue`, copied in by :func:`copy_glue`), compiled by
 :func:`compile_and_pack` with the system's gcc against the FMI headers shipped in fmpy
 (``fmpy/c-code``) into ``binaries/<platform>/<identifier>.so`` and zipped with its model
-description (:func:`harness.build.native_archive.pack_fmu`).
+description (:func:`rise_cbf.harness.build.native_archive.pack_fmu`).
 """
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from fmi_glue import glue_files
+from rise_cbf.fmi_glue import glue_files
 
-from harness.build.native_archive import pack_fmu
+from rise_cbf.harness.build.native_archive import pack_fmu
 import fmpy
 
 #: gcc flags: no fused multiply-add contraction, so the C rounds as the Python filter does.

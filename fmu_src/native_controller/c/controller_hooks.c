@@ -1,7 +1,7 @@
 /* The native safety filter (filter.c) as a model of the FMI glue (fmu_src/fmi_glue): its hooks.
  *
  * Every variable lives in the store of nc_state_t, indexed by value reference; the parameter
- * policy is the Python FMU's (rise_cbf_fmu.controller_core, fmi_guard): values set before
+ * policy is the Python FMU's (rise_cbf.rise_cbf_fmu.controller_core, fmi_guard): values set before
  * initialization ends are stored and validated when it ends (nc_initialize), which logs a bad
  * one at error status ("invalid parameter 'beta': got -1.0, expected beta >= 0"), every later
  * doStep being refused with that reason until the instance is reset; afterwards a fixed
