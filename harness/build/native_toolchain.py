@@ -28,6 +28,17 @@ CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off", "-fno-fast
           "-Wno-unused-but-set-variable")
 
 
+#: Set to 1 to build the native FMUs with AddressSanitizer and UndefinedBehaviorSanitizer (the
+#: first finding ends the process); a host then preloads the runtimes (tests/test_native_sanitizers.py).
+SANITIZE_ENV = "RISE_CBF_NATIVE_SANITIZE"
+SANITIZE_FLAGS = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g")
+
+
+def sanitizer_flags() -> tuple:
+    """SANITIZE_FLAGS when ``$RISE_CBF_NATIVE_SANITIZE`` is set (not 0), else ()."""
+    return SANITIZE_FLAGS if os.environ.get(SANITIZE_ENV, "0") not in ("", "0") else ()
+
+
 #: What a missing compiler's message tells the user to do.
 COMPILER_HINT = "install a C compiler (apt-get install gcc) or use --backend python"
 
@@ -89,7 +100,7 @@ def compile_and_pack(root: Path, identifier: str, guid: str, xml: str, out_path:
     host = host_platform()
     write_identity(Path(root) / "sources", guid)
     # an FMI 2 FMU built on ARM64 keeps its binary in linux64, where fmpy on ARM64 looks
-    compile_binary(root, identifier, host.name, fmi_version, cc, headers, CFLAGS,
+    compile_binary(root, identifier, host.name, fmi_version, cc, headers, (*CFLAGS, *sanitizer_flags()),
                    Path(root) / "binaries" / platform_folder(fmi_version) / f"{identifier}{host.suffix}")
     (Path(root) / "modelDescription.xml").write_text(source_description(root, xml, fmi_version), encoding="utf-8")
     return pack_fmu(root, out_path)
@@ -121,5 +132,5 @@ def with_platforms(fmu: Path, platforms) -> Path:
     return add_platforms(fmu, parse_platforms(platforms), fmu, c_compiler, fmi_headers(), CFLAGS)
 
 
-__all__ = ["CFLAGS", "COMPILER_HINT", "NativeBuildError", "c_compiler", "copy_glue", "compile_and_pack",
-           "cross_platforms", "fmi_headers", "platform_folder", "with_platforms"]
+__all__ = ["CFLAGS", "COMPILER_HINT", "NativeBuildError", "SANITIZE_ENV", "SANITIZE_FLAGS", "c_compiler", "copy_glue",
+           "compile_and_pack", "cross_platforms", "fmi_headers", "platform_folder", "sanitizer_flags", "with_platforms"]
