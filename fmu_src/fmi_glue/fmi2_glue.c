@@ -23,16 +23,6 @@
 #include "fmi2Functions.h"
 #include "glue_common.h"
 
-/* the build's GUID (FMI 3: instantiation token), written beside the sources by
-   harness/build/native_platforms.py: every binary compiled from them carries it */
-#if !defined(FG_GUID) && defined(__has_include)
-#if __has_include("fg_identity.h")
-#include "fg_identity.h"
-#endif
-#endif
-#ifndef FG_GUID
-#define FG_GUID ""
-#endif
 
 typedef struct {
     void* state;               /* the model's */

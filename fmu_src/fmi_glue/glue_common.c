@@ -143,15 +143,6 @@ int fgi_do_step(void* state, int terminated, double t, double h, const fg_call_t
  * every state whose bytes changed on a disk, a network or by hand (every error of up to 32 bits
  * in a row, and all but 1 in 2^32 of the others), the build identity a state of another build
  * of the same model; then the model's checks (fg_state_check) judge every field of it. */
-/* the build's identity, from the FMU's sources/fg_identity.h (written by the build) */
-#if !defined(FG_GUID) && defined(__has_include)
-#if __has_include("fg_identity.h")
-#include "fg_identity.h"
-#endif
-#endif
-#ifndef FG_GUID
-#define FG_GUID ""
-#endif
 #define FGI_HEADER 32
 #define FGI_FORMAT 3u
 

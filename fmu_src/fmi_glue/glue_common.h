@@ -6,6 +6,18 @@
 #ifndef FMI_GLUE_COMMON_H
 #define FMI_GLUE_COMMON_H
 
+/* the build's GUID (FMI 3: instantiation token), written beside the sources by
+   harness/build/native_platforms.py: every binary compiled from them carries it, in the
+   GUID check at instantiation and in the build identity of a serialized state */
+#if !defined(FG_GUID) && defined(__has_include)
+#if __has_include("fg_identity.h")
+#include "fg_identity.h"
+#endif
+#endif
+#ifndef FG_GUID
+#define FG_GUID ""
+#endif
+
 #include "fmi_glue.h"
 
 /* a fresh model state and a copy of the instance name (NULL: ""): 1, or 0 when out of memory
