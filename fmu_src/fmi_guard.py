@@ -529,7 +529,9 @@ def state_identity(instance) -> str:
     and the CRC-32 of its variables' names (two FMUs of one code base differ there)."""
     identity = instance.__dict__.get("_fmi_state_identity")
     if identity is None:
-        names = sorted(str(v.name) for v in getattr(instance, "vars", {}).values())
+        # FMI 3 declares the independent variable (time), FMI 2 does not: a state moves between them
+        names = sorted(str(v.name) for v in getattr(instance, "vars", {}).values()
+                       if not str(getattr(v, "causality", "")).endswith("independent"))
         identity = f"{instance.__dict__.get('_fmi_build', '-')}-{zlib.crc32('|'.join(names).encode()):08x}"
         instance.__dict__["_fmi_state_identity"] = identity
     return identity
