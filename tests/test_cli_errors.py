@@ -241,7 +241,7 @@ def test_out_that_is_a_file(tmp_path, capsys):
      lambda t: f"rise-cbf run: error: --plant {t}: got a folder, expected a file"),
     (lambda t: ["run", "nosuch"], 2,
      lambda t: "rise-cbf run: scenario: got 'nosuch', expected one of paper, acc, robot, timevarying, linear, "
-               "pendulum (or --system DESC.py --plant PLANT.fmu for your own)"),
+               "pendulum, swarm (or --system DESC.py --plant PLANT.fmu for your own)"),
     (lambda t: ["build", "--system", str(t / "P.fmu")], 2,
      lambda t: f"rise-cbf build: error: --system {t / 'P.fmu'}: got a .fmu file, expected a Python system "
                "description (.py) defining describe(resources)"),

@@ -71,7 +71,8 @@ def test_the_comparison_flags_a_changed_verdict():
 @needs_tools
 def test_every_scenario_gives_the_python_verdicts_natively(tmp_path):
     """Cross-section, in CI: the six scenarios x rise x fmi2-cs (the paper over 2 s)."""
-    args = ["--modes", "rise", "--variants", "fmi2-cs", "--paper-stop-time", "2", "--workers", "2"]
+    args = ["--scenarios", "paper,acc,robot,timevarying,linear,pendulum", "--modes", "rise", "--variants", "fmi2-cs",
+            "--paper-stop-time", "2", "--workers", "2"]
     python = _matrix(tmp_path / "python", *args)
     native = _matrix(tmp_path / "native", "--backend", "native", *args)
     assert len(python) == len(native) == 6

@@ -19,7 +19,9 @@ from rise_cbf.rise_cbf_filter.system import (DescriptionError, SystemDescription
 
 ROOT = Path(__file__).resolve().parents[1]
 TANK = ROOT / "examples" / "tank_level.py"
-LIBRARY = sorted(p for p in (ROOT / "scenarios" / "descriptions").glob("*.py") if p.name != "__init__.py")
+#: The library's descriptions but the swarm's (n = 40: 27 s of search here); tests/test_swarm.py
+#: checks Remark 7 on it (its refusals with the reason, and the margin along a run).
+LIBRARY = sorted(p for p in (ROOT / "scenarios" / "descriptions").glob("*.py") if p.name not in ("__init__.py", "swarm.py"))
 
 #: Sample counts of the defaults: rise-cbf build (300), validate_description (500).
 DEFAULT_COUNTS = (300, 500)

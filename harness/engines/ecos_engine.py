@@ -320,7 +320,8 @@ class _EcosRun:
         for col, is_sampled in enumerate(sampled):
             data[:, col] = samples[1:rows + 1, col] if is_sampled else samples[:rows, col]
         return Record(t=grid[:rows], columns=columns, data=data, completed=error is None, error=error, wall_s=wall,
-                      warnings=self.warnings, logs=self.logs, parameters_read=self.read_back, stepping_loop="ecos")
+                      warnings=self.warnings, logs=self.logs, parameters_read=self.read_back, stepping_loop="ecos",
+                      initial=samples[0].copy() if done > 0 else None)  # sample 0: after initialization
 
     def _step_error(self, grid, k: int, now: float, row, faults) -> Optional[str]:
         """Why step k (from t_k) failed, or None: an FMU message of a failed status, a

@@ -323,8 +323,11 @@ RAISED = {1: "KeyboardInterrupt", 2: "SystemExit", 3: "ValueError"}
 def test_description_raises_twice_fmpy(fault_controllers, fmi, raised):
     result = run_case('''
         f = Fmpy(sys.argv[1])
-        f.init(raise_kind=float(sys.argv[2]), raise_at=0.0)
+        # from the second step on: the description runs at t0 already, for the outputs at the
+        # end of initialization, and a raise there refuses the initialization instead
+        f.init(raise_kind=float(sys.argv[2]), raise_at=1e-3)
         f.set("level", 1.0)
+        f.step(1e-3)
         for n in range(2):
             try:
                 try:
@@ -364,8 +367,9 @@ def test_interrupt_waits_for_the_host_logger_the_call_ends_with(fault_controller
             time.sleep(0.5)
 
         f = Fmpy(sys.argv[1], log_message=slow_logger)
-        f.init(raise_kind=1.0, raise_at=0.0)
+        f.init(raise_kind=1.0, raise_at=1e-3)  # from the second step on (see test_description_raises_twice_fmpy)
         f.set("level", 1.0)
+        f.step(1e-3)
         try:
             try:
                 f.step(1e-3)
