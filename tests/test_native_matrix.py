@@ -70,12 +70,14 @@ def test_the_comparison_flags_a_changed_verdict():
 
 @needs_tools
 def test_every_scenario_gives_the_python_verdicts_natively(tmp_path):
-    """Cross-section, in CI: the six scenarios x rise x fmi2-cs (the paper over 2 s)."""
-    args = ["--scenarios", "paper,acc,robot,timevarying,linear,pendulum", "--modes", "rise", "--variants", "fmi2-cs",
-            "--paper-stop-time", "2", "--workers", "2"]
+    """Cross-section, in CI: three scenarios (the paper over 1 s, the robot, the pendulum) x rise x
+    fmi2-cs, end to end through the matrix. Every scenario's native controller is compared with the
+    Python one step by step in tests/test_native_controller.py, and the whole matrix runs with -m slow."""
+    args = ["--scenarios", "paper,robot,pendulum", "--modes", "rise", "--variants", "fmi2-cs",
+            "--paper-stop-time", "1", "--workers", "2"]
     python = _matrix(tmp_path / "python", *args)
     native = _matrix(tmp_path / "native", "--backend", "native", *args)
-    assert len(python) == len(native) == 6
+    assert len(python) == len(native) == 3
     assert all(r["stepping_loop"] == "c" for r in native)
     assert verdict_differences(python, native) == []
 

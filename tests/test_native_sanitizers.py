@@ -30,7 +30,10 @@ HOST = Path(__file__).resolve().parent / "native_fuzz_host.c"
 TOKEN = "{native-fuzz-host}"
 SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")
 #: What the fuzzing hosts run: (seed, operations) under the sanitizers and under valgrind.
-ASAN_RUNS = ((1, 20000), (2, 20000), (3, 20000))
+# one seed in the suite (the libFuzzer targets of tests/test_native_fuzz.py search the same surface
+# under the same sanitizers, guided by coverage); three with -m slow
+ASAN_RUNS = ((1, 20000),)
+ASAN_RUNS_SLOW = ((1, 20000), (2, 20000), (3, 20000))
 VALGRIND_RUN = (4, 3000)
 
 
@@ -80,9 +83,11 @@ def _asan_env() -> dict:
     return env
 
 
-def test_the_fuzzing_host_finds_nothing_under_asan_and_ubsan(fmu, tmp_path):
+@pytest.mark.parametrize("runs", [pytest.param(ASAN_RUNS, id="one-seed"),
+                                  pytest.param(ASAN_RUNS_SLOW, id="three-seeds", marks=pytest.mark.slow)])
+def test_the_fuzzing_host_finds_nothing_under_asan_and_ubsan(fmu, tmp_path, runs):
     exe, nvar = _host(fmu, tmp_path, sanitize=True)
-    for seed, operations in ASAN_RUNS:
+    for seed, operations in runs:
         proc = subprocess.run([str(exe), str(seed), str(operations), str(nvar), TOKEN], capture_output=True, text=True,
                               env=_asan_env(), timeout=600)
         assert proc.returncode == 0 and f"fuzz done: {operations} operations" in proc.stdout, \

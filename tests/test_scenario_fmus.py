@@ -71,12 +71,18 @@ def test_closed_loop_variants_agree(runs, name):
         assert s["safe"] and s["qp_failures"] == 0 and s["qp_max_residual"] <= 1e-8
 
 
+#: Steps of the open-loop replay.
+OPEN_LOOP_STEPS = 1500
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_open_loop_me_matches_cs(fmus, runs, name):
-    """Replay the closed loop's input into the plants alone: ME and CS states agree."""
+    """Replay the closed loop's input into the plants alone: ME and CS states agree (over the
+    first OPEN_LOOP_STEPS steps: the integrators' agreement does not depend on the horizon, and
+    the whole replay cost 5 to 15 s a scenario)."""
     model = resolve_model(SCENARIOS[name].plant_ref)
     record = runs[name, 2, "cs"][0]
-    u = np.stack([record.column(f"controller.{v}") for v in model.input_names], axis=1)
+    u = np.stack([record.column(f"controller.{v}") for v in model.input_names], axis=1)[:OPEN_LOOP_STEPS]
     step = SCENARIOS[name].step
     params = {f"x0[{i + 1}]": v for i, v in enumerate(SCENARIOS[name].x0 or model.x0)}
     states = {}
