@@ -251,7 +251,8 @@ def test_cli_matrix_puts_the_engines_side_by_side(tmp_path, capsys):
 
     out = tmp_path / "m"
     code = main(["matrix", "--scenarios", "robot", "--modes", "rise", "--variants", "fmi2-cs,fmi3-cs",
-                 "--tools", "fmpy,libcosim", "--out", str(out), "--no-progress", "--workers", "2", "--keep-ssp"])
+                 "--tools", "fmpy,libcosim", "--stop-time", "3", "--out", str(out), "--no-progress", "--workers", "2",
+                 "--keep-ssp"])
     assert code == 0
     rows = json.loads((out / "matrix.json").read_text())
     # libcosim runs fmi2-cs only: 2 fmpy rows + 1 libcosim row
