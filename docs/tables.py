@@ -458,7 +458,6 @@ UNGENERATED = {
     ("README.md", "file"): "not results: the files a run writes",
     ("README.md", "verdict"): "not results: what each verdict means",
     ("docs/developers.md", "#"): "no results file: two runs' pytest --durations, copied by hand",
-    ("docs/developers.md", "what"): "no results file: the suite's wall times, measured by hand on fresh clones",
     ("docs/developers.md", "folder"): "not results: the layout",
     ("docs/engines.md", "what"): "not results: how the model-exchange engine integrates and handles events",
     ("docs/failure_policy.md", "code"): "not results: the fault and QP status codes",
