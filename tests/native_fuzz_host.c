@@ -109,8 +109,9 @@ static void release(void) {
 }
 
 /* --- the FMI version's calls: instantiation, variables, lifecycle, FMU state ------------- */
+#include "fmi_host_calls.h"
+
 #if FUZZ_FMI == 3
-typedef fmi3Instance instance_t;
 typedef bool boolean_t;
 #define OK fmi3OK
 #define WARNING fmi3Warning
@@ -139,20 +140,6 @@ static int enter_initialization(instance_t c, double start) {
     return fmi3EnterInitializationMode(c, 0, 0.0, start, 0, 0.0);
 }
 #define EXIT_INITIALIZATION fmi3ExitInitializationMode
-static int do_step(instance_t c, double t, double h) {
-    fmi3Boolean a, b, e;
-    fmi3Float64 last;
-    return fmi3DoStep(c, t, h, 1, &a, &b, &e, &last);
-}
-#define TERMINATE fmi3Terminate
-#define RESET fmi3Reset
-#define GET_STATE fmi3GetFMUState
-#define SET_STATE fmi3SetFMUState
-#define FREE_STATE fmi3FreeFMUState
-#define STATE_SIZE fmi3SerializedFMUStateSize
-#define SERIALIZE(c, s, bytes, size) fmi3SerializeFMUState(c, s, bytes, size)
-#define DESERIALIZE(c, bytes, size, s) fmi3DeserializeFMUState(c, bytes, size, s)
-#define FREE_INSTANCE fmi3FreeInstance
 static void the_rest(instance_t c, const unsigned* vr, size_t n) {
     size_t count = 0;
     CHECK(fmi3GetNumberOfContinuousStates(c, &count), "fmi3GetNumberOfContinuousStates");
@@ -161,7 +148,6 @@ static void the_rest(instance_t c, const unsigned* vr, size_t n) {
     CHECK(fmi3SetDebugLogging(c, below(2), 0, NULL), "fmi3SetDebugLogging");
 }
 #else
-typedef fmi2Component instance_t;
 typedef fmi2Boolean boolean_t;
 #define OK fmi2OK
 #define WARNING fmi2Warning
@@ -195,16 +181,6 @@ static int enter_initialization(instance_t c, double start) {
     return fmi2EnterInitializationMode(c);
 }
 #define EXIT_INITIALIZATION fmi2ExitInitializationMode
-static int do_step(instance_t c, double t, double h) { return fmi2DoStep(c, t, h, 1); }
-#define TERMINATE fmi2Terminate
-#define RESET fmi2Reset
-#define GET_STATE fmi2GetFMUstate
-#define SET_STATE fmi2SetFMUstate
-#define FREE_STATE fmi2FreeFMUstate
-#define STATE_SIZE fmi2SerializedFMUstateSize
-#define SERIALIZE(c, s, bytes, size) fmi2SerializeFMUstate(c, s, (fmi2Byte*)(bytes), size)
-#define DESERIALIZE(c, bytes, size, s) fmi2DeSerializeFMUstate(c, (const fmi2Byte*)(bytes), size, s)
-#define FREE_INSTANCE fmi2FreeInstance
 static void the_rest(instance_t c, const unsigned* vr, size_t n) {
     fmi2Real time;
     fmi2Boolean terminated;

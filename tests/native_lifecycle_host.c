@@ -29,8 +29,9 @@ static void expect(int status, int allowed, const char* what) {
     }
 }
 
+#include "fmi_host_calls.h"
+
 #if FUZZ_FMI == 3
-typedef fmi3Instance instance_t;
 static void logger(fmi3InstanceEnvironment env, fmi3Status st, fmi3String cat, fmi3String msg) {
     (void)env; (void)st; (void)cat; (void)msg;
 }
@@ -41,25 +42,10 @@ static void initialize(instance_t c) {
     expect(fmi3EnterInitializationMode(c, 0, 0.0, 0.0, 0, 0.0), fmi3OK, "fmi3EnterInitializationMode");
     expect(fmi3ExitInitializationMode(c), fmi3OK, "fmi3ExitInitializationMode");
 }
-static int do_step(instance_t c, double t, double h) {
-    fmi3Boolean a, b, e;
-    fmi3Float64 last;
-    return fmi3DoStep(c, t, h, 1, &a, &b, &e, &last);
-}
 #define STEP_OK fmi3Warning
 #define SET_REAL(c, v, n, x) fmi3SetFloat64(c, v, n, x, n)
 #define GET_REAL(c, v, n, x) fmi3GetFloat64(c, v, n, x, n)
-#define GET_STATE fmi3GetFMUState
-#define SET_STATE fmi3SetFMUState
-#define FREE_STATE fmi3FreeFMUState
-#define STATE_SIZE fmi3SerializedFMUStateSize
-#define SERIALIZE(c, s, bytes, size) fmi3SerializeFMUState(c, s, bytes, size)
-#define DESERIALIZE(c, bytes, size, s) fmi3DeserializeFMUState(c, bytes, size, s)
-#define RESET fmi3Reset
-#define TERMINATE fmi3Terminate
-#define FREE_INSTANCE fmi3FreeInstance
 #else
-typedef fmi2Component instance_t;
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status st, fmi2String cat, fmi2String fmt, ...) {
     (void)env; (void)name; (void)st; (void)cat; (void)fmt;
 }
@@ -72,19 +58,9 @@ static void initialize(instance_t c) {
     expect(fmi2EnterInitializationMode(c), fmi2OK, "fmi2EnterInitializationMode");
     expect(fmi2ExitInitializationMode(c), fmi2OK, "fmi2ExitInitializationMode");
 }
-static int do_step(instance_t c, double t, double h) { return fmi2DoStep(c, t, h, 1); }
 #define STEP_OK fmi2OK
 #define SET_REAL(c, v, n, x) fmi2SetReal(c, v, n, x)
 #define GET_REAL(c, v, n, x) fmi2GetReal(c, v, n, x)
-#define GET_STATE fmi2GetFMUstate
-#define SET_STATE fmi2SetFMUstate
-#define FREE_STATE fmi2FreeFMUstate
-#define STATE_SIZE fmi2SerializedFMUstateSize
-#define SERIALIZE(c, s, bytes, size) fmi2SerializeFMUstate(c, s, (fmi2Byte*)(bytes), size)
-#define DESERIALIZE(c, bytes, size, s) fmi2DeSerializeFMUstate(c, (const fmi2Byte*)(bytes), size, s)
-#define RESET fmi2Reset
-#define TERMINATE fmi2Terminate
-#define FREE_INSTANCE fmi2FreeInstance
 #endif
 
 #define MAXVR 16
